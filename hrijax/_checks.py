@@ -1,0 +1,92 @@
+"""Eager input validation at the public boundary.
+
+Every check runs only on concrete values: inside ``jit``/``vmap`` the arguments are
+tracers and the checks are skipped, so the jitted core stays branch-free. Callers
+that want validation call the public function eagerly once (or validate before
+jitting); wrong *shapes* are still caught under tracing because shapes are static.
+"""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+
+
+def is_concrete(x) -> bool:
+    """True when ``x`` holds values (not a tracer), so value checks can run."""
+    return not isinstance(x, jax.core.Tracer)
+
+
+def as_series(x, name: str, *, allow_nan: bool = False, min_length: int = 1):
+    """Validate a time series and return it as a ``(T, d)`` array.
+
+    A ``(T,)`` input is promoted to ``(T, 1)``. Raises ``ValueError`` naming
+    ``name`` on a wrong rank, an empty series, or NaN/inf (NaN allowed only when
+    ``allow_nan``; inf is never allowed).
+    """
+    x = jax.numpy.asarray(x)
+    if x.ndim == 1:
+        x = x[:, None]
+    if x.ndim != 2:
+        raise ValueError(
+            f"{name} must be a time series of shape (T, d) or (T,), got shape {x.shape}"
+        )
+    if x.shape[0] < min_length:
+        raise ValueError(f"{name} must have at least {min_length} samples, got {x.shape[0]}")
+    if not jax.numpy.issubdtype(x.dtype, jax.numpy.floating):
+        x = x.astype(jax.numpy.result_type(float))
+    check_finite(x, name, allow_nan=allow_nan)
+    return x
+
+
+def as_batch(xs, name: str, *, allow_nan: bool = False, min_series: int = 1):
+    """Validate a batch of equal-length series ``(N, T, d)`` (``(N, T)`` promoted)."""
+    xs = jax.numpy.asarray(xs)
+    if xs.ndim == 2:
+        xs = xs[..., None]
+    if xs.ndim != 3:
+        raise ValueError(
+            f"{name} must be a batch of time series of shape (N, T, d) or (N, T), "
+            f"got shape {xs.shape}"
+        )
+    if xs.shape[0] < min_series:
+        raise ValueError(f"{name} must hold at least {min_series} series, got {xs.shape[0]}")
+    if not jax.numpy.issubdtype(xs.dtype, jax.numpy.floating):
+        xs = xs.astype(jax.numpy.result_type(float))
+    check_finite(xs, name, allow_nan=allow_nan)
+    return xs
+
+
+def check_finite(x, name: str, *, allow_nan: bool = False) -> None:
+    """Raise ``ValueError`` if concrete ``x`` holds NaN (unless allowed) or inf."""
+    if not is_concrete(x):
+        return
+    a = np.asarray(x)
+    if np.isinf(a).any():
+        raise ValueError(f"{name} contains inf; expected finite values")
+    if not allow_nan and np.isnan(a).any():
+        raise ValueError(
+            f"{name} contains NaN; this function does not accept missing samples "
+            "(use the missing-data functions: pchip_fill, generalize_interpolated, "
+            "generalize_mdtw)"
+        )
+
+
+def check_positive(value, name: str, *, allow_zero: bool = False) -> None:
+    """Raise ``ValueError`` if concrete scalar ``value`` is not > 0 (or >= 0)."""
+    if not is_concrete(value):
+        return
+    v = np.asarray(value)
+    bad = (v < 0) if allow_zero else (v <= 0)
+    if np.isnan(v).any() or bad.any():
+        rel = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{name} must be {rel}, got {value!r}")
+
+
+def check_int(value, name: str, *, minimum: int | None = None) -> int:
+    """Return ``value`` as a Python int, or raise ``ValueError`` naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    if minimum is not None and value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value}")
+    return int(value)

@@ -1,0 +1,50 @@
+"""DTW, soft-DTW, generalization of demonstrations and missing data (thesis ch. 2).
+
+Core functions take ONE pair / one set of demos; batch with ``jax.vmap``.
+``pairwise_dtw`` is the one batched helper (all pairs).
+"""
+
+from hrijax.soft_dtw.barycenter import BarycenterResult, dba, soft_dtw_barycenter
+from hrijax.soft_dtw.dtw import DTWResult, dtw, dtw_distance, pairwise_dtw
+from hrijax.soft_dtw.missing import (
+    generalize_interpolated,
+    generalize_mdtw,
+    missing_mask,
+    pchip_fill,
+    remove_segments,
+)
+from hrijax.soft_dtw.pipeline import (
+    GeneralizeResult,
+    generalize,
+    moving_average,
+    select_template,
+    time_normalize,
+    warp_to,
+    weighted_average,
+)
+from hrijax.soft_dtw.soft import soft_dtw, soft_dtw_divergence, soft_dtw_from_cost
+
+__all__ = [
+    "BarycenterResult",
+    "DTWResult",
+    "GeneralizeResult",
+    "dba",
+    "dtw",
+    "dtw_distance",
+    "generalize",
+    "generalize_interpolated",
+    "generalize_mdtw",
+    "missing_mask",
+    "moving_average",
+    "pairwise_dtw",
+    "pchip_fill",
+    "remove_segments",
+    "select_template",
+    "soft_dtw",
+    "soft_dtw_barycenter",
+    "soft_dtw_divergence",
+    "soft_dtw_from_cost",
+    "time_normalize",
+    "warp_to",
+    "weighted_average",
+]

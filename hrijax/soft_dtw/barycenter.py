@@ -1,0 +1,174 @@
+"""Barycenters of time series beyond the thesis' template + weighted average.
+
+* :func:`dba`: DTW barycenter averaging (Petitjean et al. 2011).
+* :func:`soft_dtw_barycenter`: minimizes the weighted soft-DTW to the series
+  (Cuturi & Blondel 2017) with optax's L-BFGS.
+
+Both run a fixed number of iterations under ``lax.scan`` and report the objective's
+history and ``converged`` instead of stopping in Python.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from hrijax._checks import as_batch, as_series, check_int, check_positive
+from hrijax.soft_dtw import _engine
+from hrijax.soft_dtw.dtw import _dtw_core
+from hrijax.soft_dtw.soft import _soft_dtw_core
+
+__all__ = ["BarycenterResult", "dba", "soft_dtw_barycenter"]
+
+
+class BarycenterResult(NamedTuple):
+    """Attributes:
+    barycenter: ``(T, d)``.
+    losses: ``(n_iter,)`` objective before each iteration's update.
+    converged: ``()`` bool, relative change of the last step below ``tol``.
+    """
+
+    barycenter: jax.Array
+    losses: jax.Array
+    converged: jax.Array
+
+
+def _prepare(xs, weights, init, n_iter):
+    xs = as_batch(xs, "xs")
+    N, T, d = xs.shape
+    if weights is None:
+        weights = jnp.full((N,), 1.0 / N, xs.dtype)
+    else:
+        weights = jnp.asarray(weights, xs.dtype)
+        if weights.shape != (N,):
+            raise ValueError(f"weights must have shape ({N},), got {weights.shape}")
+        check_positive(weights, "weights", allow_zero=True)
+        check_positive(weights.sum(), "weights.sum()")
+        weights = weights / weights.sum()
+    if init is None:
+        init = xs[0] if N == 1 else _medoid(xs)
+    else:
+        init = as_series(init, "init")
+        if init.shape[1] != d:
+            raise ValueError(f"init must have d = {d} columns, got shape {init.shape}")
+    n_iter = check_int(n_iter, "n_iter", minimum=1)
+    return xs, weights, init.astype(xs.dtype), n_iter
+
+
+def _medoid(xs):
+    from hrijax.soft_dtw.pipeline import select_template
+
+    return xs[select_template(xs)]
+
+
+def _converged(losses, tol):
+    last, prev = losses[-1], losses[-2] if losses.shape[0] > 1 else jnp.inf
+    return jnp.abs(prev - last) <= tol * jnp.maximum(jnp.abs(last), 1e-12)
+
+
+@partial(jax.jit, static_argnames="n_iter")
+def _dba_core(xs, weights, init, band, n_iter, tol):
+    L = init.shape[0]
+    T = xs.shape[1]
+    full_x = jnp.asarray(T)
+
+    def step(z, _):
+        res = jax.vmap(_dtw_core.__wrapped__, (None, 0, None, None, None, None))(
+            z, xs, band, jnp.asarray(L), full_x, "sqeuclidean"
+        )
+        ok = res.path[..., 0] >= 0  # (N, K)
+        seg = jnp.where(ok, res.path[..., 0], L)
+        vals = xs[jnp.arange(xs.shape[0])[:, None], jnp.clip(res.path[..., 1], 0, T - 1)]
+        w = jnp.where(ok, weights[:, None], 0.0)
+        sums = jax.ops.segment_sum((w[..., None] * vals).reshape(-1, xs.shape[2]),
+                                   seg.reshape(-1), num_segments=L + 1)[:L]
+        counts = jax.ops.segment_sum(w.reshape(-1), seg.reshape(-1), num_segments=L + 1)[:L]
+        new = sums / jnp.maximum(counts, 1e-30)[:, None]
+        return new, jnp.sum(weights * res.distance)
+
+    z, losses = jax.lax.scan(step, init, None, length=n_iter)
+    return BarycenterResult(z, losses, _converged(losses, tol))
+
+
+def dba(xs, *, weights=None, init=None, n_iter: int = 10, band=None, tol: float = 1e-6):
+    """DTW barycenter averaging (Petitjean et al. 2011), optionally weighted.
+
+    Alternates (1) DTW alignment of the barycenter to every series with the squared
+    Euclidean local cost and (2) replacing each barycenter sample by the weighted
+    mean of the samples aligned to it. Step (2) is the exact minimizer for fixed
+    alignments, so the objective ``sum_s w_s DTW_sq(z, x_s)`` never increases.
+
+    Args:
+      xs: ``(N, T, d)`` finite series.
+      weights: optional ``(N,)`` non-negative weights (normalized to sum 1).
+      init: optional ``(L, d)`` starting barycenter; default the DTW medoid.
+      n_iter: iterations. band: optional Sakoe-Chiba half-width.
+      tol: relative change of the objective that counts as converged.
+
+    Returns:
+      :class:`BarycenterResult` (``losses`` in squared units of the data).
+    """
+    xs, weights, init, n_iter = _prepare(xs, weights, init, n_iter)
+    b = _engine.band_value(band, init.shape[0], xs.shape[1])
+    return _dba_core(xs, weights, init, b, n_iter, jnp.asarray(tol, xs.dtype))
+
+
+@partial(jax.jit, static_argnames=("n_iter", "metric"))
+def _sdtw_bary_core(xs, weights, init, gamma, band, n_iter, tol, metric):
+    L, T = init.shape[0], xs.shape[1]
+
+    def objective(z):
+        vals = jax.vmap(_soft_dtw_core.__wrapped__, (None, 0, None, None, None, None, None))(
+            z, xs, gamma, band, jnp.asarray(L), jnp.asarray(T), metric
+        )
+        return jnp.sum(weights * vals)
+
+    opt = optax.lbfgs()
+    value_and_grad = optax.value_and_grad_from_state(objective)
+
+    def step(carry, _):
+        z, state = carry
+        value, grad = value_and_grad(z, state=state)
+        updates, state = opt.update(grad, state, z, value=value, grad=grad, value_fn=objective)
+        return (optax.apply_updates(z, updates), state), value
+
+    (z, _), losses = jax.lax.scan(step, (init, opt.init(init)), None, length=n_iter)
+    return BarycenterResult(z, losses, _converged(losses, tol))
+
+
+def soft_dtw_barycenter(
+    xs,
+    gamma: float,
+    *,
+    weights=None,
+    init=None,
+    n_iter: int = 30,
+    band=None,
+    tol: float = 1e-6,
+    metric: str = "sqeuclidean",
+):
+    """Soft-DTW barycenter: ``argmin_z sum_s w_s sdtw_gamma(z, x_s)`` by L-BFGS (optax).
+
+    Args:
+      xs: ``(N, T, d)`` finite series.
+      gamma: soft-DTW smoothing > 0.
+      weights, init, band, tol: as :func:`dba`.
+      n_iter: L-BFGS iterations (each with a zoom line search).
+      metric: local cost, as :func:`soft_dtw`.
+
+    Returns:
+      :class:`BarycenterResult`.
+    """
+    xs, weights, init, n_iter = _prepare(xs, weights, init, n_iter)
+    check_positive(gamma, "gamma")
+    if metric not in ("euclidean", "sqeuclidean"):
+        raise ValueError(f"metric must be 'euclidean' or 'sqeuclidean', got {metric!r}")
+    b = _engine.band_value(band, init.shape[0], xs.shape[1])
+    return _sdtw_bary_core(
+        xs, weights, init, jnp.asarray(gamma, xs.dtype), b, n_iter, jnp.asarray(tol, xs.dtype),
+        metric,
+    )

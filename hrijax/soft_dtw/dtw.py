@@ -1,0 +1,144 @@
+"""Dynamic time warping (thesis section 2.3.4, eqs. 2.4-2.7)."""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from hrijax._checks import as_batch, as_series
+from hrijax.soft_dtw import _engine
+
+__all__ = ["DTWResult", "dtw", "dtw_distance", "pairwise_dtw"]
+
+
+class DTWResult(NamedTuple):
+    """Result of :func:`dtw` for one pair ``x (n, d)``, ``y (m, d)``.
+
+    Attributes:
+      distance: ``()`` the minimal summed local cost ``E(F)`` (eq. 2.6) over warping
+        paths; with ``metric="euclidean"`` it is in the units of the series.
+      path: ``(n + m - 1, 2)`` int32; rows ``[:path_length]`` are the warping path
+        ``c(k) = (i(k), j(k))`` from ``(0, 0)`` to the last cell (eq. 2.4), the
+        remaining rows are ``-1`` (a fixed size, so it is jit-able).
+      path_length: ``()`` int32, number of valid rows in ``path``.
+      cost: ``(n, m)`` accumulated cost ``p(i, j)`` of eq. 2.7; ``inf`` on cells the
+        band or the lengths exclude.
+    """
+
+    distance: jax.Array
+    path: jax.Array
+    path_length: jax.Array
+    cost: jax.Array
+
+
+def _prepare(x, y, band, lengths, metric):
+    x = as_series(x, "x")
+    y = as_series(y, "y")
+    if x.shape[1] != y.shape[1]:
+        raise ValueError(
+            f"x and y must have the same number of dimensions d, got {x.shape[1]} and {y.shape[1]}"
+        )
+    if metric not in ("euclidean", "sqeuclidean"):
+        raise ValueError(f"metric must be 'euclidean' or 'sqeuclidean', got {metric!r}")
+    dtype = jnp.promote_types(x.dtype, y.dtype)
+    x, y = x.astype(dtype), y.astype(dtype)
+    ne, me = _engine.cast_lengths(x, y, lengths)
+    b = _engine.band_value(band, x.shape[0], y.shape[0])
+    return x, y, b, ne, me
+
+
+@partial(jax.jit, static_argnames="metric")
+def _dtw_core(x, y, band, ne, me, metric):
+    n, m = x.shape[0], y.shape[0]
+    D = _engine.pair_cost(x, y, metric)
+    S, _ = _engine.skew(D, _engine.valid_mask(n, m, ne, me, band))
+    acc = _engine.hard_accumulate(S)
+    distance = acc[ne + me - 2, ne - 1]
+    path, length = _engine.backtrack(acc, ne, me)
+    cost = _engine.unskew(acc)
+    return DTWResult(distance, path, length, jnp.where(cost >= _engine.BIG, jnp.inf, cost))
+
+
+@partial(jax.jit, static_argnames="metric")
+def _distance_core(x, y, band, ne, me, metric):
+    n, m = x.shape[0], y.shape[0]
+    D = _engine.pair_cost(x, y, metric)
+    S, _ = _engine.skew(D, _engine.valid_mask(n, m, ne, me, band))
+    return _engine.hard_value(S, ne + me - 2, ne - 1)
+
+
+def dtw(x, y, *, band=None, lengths=None, metric: str = "euclidean") -> DTWResult:
+    """DTW of one pair with Sakoe's symmetric1 step pattern (eq. 2.7).
+
+    ``p(i, j) = D(i, j) + min(p(i-1, j), p(i, j-1), p(i-1, j-1))`` with the local
+    cost ``D(i, j) = ||x_i - y_j||`` (eq. 2.5, L2, not squared). Paths are monotone,
+    continuous and run from ``(0, 0)`` to ``(n-1, m-1)`` (section 2.3.4).
+
+    Args:
+      x: ``(n, d)`` (or ``(n,)``) series, finite.
+      y: ``(m, d)`` (or ``(m,)``) series, finite.
+      band: optional Sakoe-Chiba half-width: cells with ``|i - j|`` beyond ``band``
+        (widened by the length difference) are excluded; ``0`` is the diagonal.
+      lengths: optional ``(n_eff, m_eff)`` valid lengths (may be traced, for vmapping
+        over padded batches); samples past them are ignored.
+      metric: ``"euclidean"`` (eq. 2.5, default) or ``"sqeuclidean"``.
+
+    Returns:
+      :class:`DTWResult`.
+
+    Raises:
+      ValueError: on a wrong rank, mismatched ``d``, NaN/inf, a bad band or lengths.
+    """
+    x, y, b, ne, me = _prepare(x, y, band, lengths, metric)
+    return _dtw_core(x, y, b, ne, me, metric)
+
+
+def dtw_distance(x, y, *, band=None, lengths=None, metric: str = "euclidean"):
+    """DTW distance only (:func:`dtw` without the path; faster, less memory)."""
+    x, y, b, ne, me = _prepare(x, y, band, lengths, metric)
+    return _distance_core(x, y, b, ne, me, metric)
+
+
+@partial(jax.jit, static_argnames="metric")
+def _pairwise_core(xs, iu, ju, band, lengths, metric):
+    f = jax.vmap(_distance_core.__wrapped__, in_axes=(0, 0, None, 0, 0, None))
+    d = f(xs[iu], xs[ju], band, lengths[iu], lengths[ju], metric)
+    n = xs.shape[0]
+    out = jnp.zeros((n, n), d.dtype).at[iu, ju].set(d)
+    return out + out.T
+
+
+def pairwise_dtw(xs, *, band=None, lengths=None, metric: str = "euclidean"):
+    """All-pairs DTW distances of a batch, ``(N, N)`` symmetric with a zero diagonal.
+
+    The ``N (N - 1) / 2`` pairs run as one vmapped, jitted computation; calls with
+    the same shapes reuse one compilation.
+
+    Args:
+      xs: ``(N, T, d)`` (or ``(N, T)``) series, finite.
+      band: as :func:`dtw`.
+      lengths: optional ``(N,)`` int valid lengths of padded series.
+      metric: as :func:`dtw`.
+    """
+    xs = as_batch(xs, "xs")
+    N, T = xs.shape[:2]
+    if metric not in ("euclidean", "sqeuclidean"):
+        raise ValueError(f"metric must be 'euclidean' or 'sqeuclidean', got {metric!r}")
+    if lengths is None:
+        lengths = jnp.full((N,), T)
+    else:
+        lengths = jnp.asarray(lengths)
+        if lengths.shape != (N,) or not jnp.issubdtype(lengths.dtype, jnp.integer):
+            raise ValueError(f"lengths must be an int array of shape ({N},), got {lengths!r}")
+        if not isinstance(lengths, jax.core.Tracer):
+            if int(lengths.min()) < 1 or int(lengths.max()) > T:
+                raise ValueError(f"lengths must lie in [1, {T}]")
+    b = _engine.band_value(band, T, T)
+    if N < 2:
+        return jnp.zeros((N, N), xs.dtype)
+    iu, ju = (jnp.asarray(a) for a in np.triu_indices(N, k=1))
+    return _pairwise_core(xs, iu, ju, b, lengths, metric)

@@ -1,0 +1,251 @@
+"""Generalizing demonstrations (thesis sections 2.3.4-2.3.5).
+
+template selection -> DTW warp of every demo onto the template's time axis ->
+weighted average (eq. 2.8) -> centred moving-average low-pass filter. One DTW per
+joint angle by default, as the thesis does; joint (multivariate) alignment is an
+option.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from hrijax._checks import as_batch, as_series, check_int, check_positive
+from hrijax.soft_dtw import _engine
+from hrijax.soft_dtw.dtw import _distance_core, _dtw_core, pairwise_dtw
+
+__all__ = [
+    "GeneralizeResult",
+    "generalize",
+    "moving_average",
+    "select_template",
+    "time_normalize",
+    "warp_to",
+    "weighted_average",
+]
+
+DEFAULT_EPS = 1e-6  # rad^2: eq. 2.8's sigma^2 floor (a 1 mrad spread)
+
+
+def select_template(xs, *, band=None) -> jax.Array:
+    """Index of the demo with the least summed DTW distance to the others (2.3.4).
+
+    Args:
+      xs: ``(N, T, d)`` demos, finite. band: as :func:`dtw`.
+
+    Returns:
+      ``()`` int index into ``xs``.
+    """
+    return jnp.argmin(pairwise_dtw(xs, band=band).sum(axis=1))
+
+
+def warp_to(template, x, path) -> jax.Array:
+    """Warp ``x`` onto the template's time axis along a DTW path.
+
+    Each template index ``i`` takes the mean of the samples ``x[j]`` that the path
+    maps to it (several samples mapped to one index are averaged; every index gets at
+    least one since paths are continuous).
+
+    Args:
+      template: ``(n, d)`` the template (only its length is used).
+      x: ``(m, d)`` the series to warp.
+      path: ``(K, 2)`` int path from ``dtw(template, x)``: rows ``(i, j)``, padding
+        rows ``-1`` are ignored (a :class:`DTWResult`'s ``path``).
+
+    Returns:
+      ``(n, d)`` warped series.
+    """
+    template = jnp.asarray(template)
+    x = jnp.asarray(x)
+    if x.ndim == 1:
+        x = x[:, None]
+    path = jnp.asarray(path)
+    if path.ndim != 2 or path.shape[1] != 2:
+        raise ValueError(f"path must have shape (K, 2), got {path.shape}")
+    n = template.shape[0]
+    ok = path[:, 0] >= 0
+    seg = jnp.where(ok, path[:, 0], n)
+    vals = jnp.where(ok[:, None], x[jnp.clip(path[:, 1], 0, x.shape[0] - 1)], 0.0)
+    sums = jax.ops.segment_sum(vals, seg, num_segments=n + 1)[:n]
+    counts = jax.ops.segment_sum(ok.astype(x.dtype), seg, num_segments=n + 1)[:n]
+    return sums / jnp.maximum(counts, 1.0)[:, None]
+
+
+def weighted_average(aligned, *, eps: float = DEFAULT_EPS) -> jax.Array:
+    """Weighted average of aligned demos (eq. 2.8), with a variance floor.
+
+    ``x_t = sum_i x_it / (s_it^2 + eps) / sum_i 1 / (s_it^2 + eps)`` with
+    ``s_it^2 = (x_it - mu_t)^2``. The thesis divides by ``s_it^2`` alone, which is 0
+    when a demo sits on the mean (always with two demos): ``eps`` (units of x
+    squared, default 1e-6) bounds the weights. NaN samples are missing: they get no
+    weight and are left out of ``mu_t``; a time step with no sample at all is NaN.
+
+    Args:
+      aligned: ``(N, T, d)`` demos on a common time axis.
+      eps: > 0.
+
+    Returns:
+      ``(T, d)`` generalized trajectory.
+    """
+    aligned = as_batch(aligned, "aligned", allow_nan=True)
+    check_positive(eps, "eps")
+    return _weighted_average(aligned, eps)
+
+
+def _weighted_average(aligned, eps):
+    present = ~jnp.isnan(aligned)
+    x = jnp.where(present, aligned, 0.0)
+    count = present.sum(axis=0, keepdims=True)
+    mu = x.sum(axis=0, keepdims=True) / jnp.maximum(count, 1)
+    w = jnp.where(present, 1.0 / ((x - mu) ** 2 + eps), 0.0)
+    wsum = w.sum(axis=0)
+    mean = (w * x).sum(axis=0) / jnp.where(wsum > 0, wsum, 1.0)
+    return jnp.where(count[0] > 0, mean, jnp.nan)
+
+
+def moving_average(x, window: int) -> jax.Array:
+    """Centred moving average (the thesis' "low pass" / "averaging" filter).
+
+    Each sample becomes the mean of the ``window`` samples centred on it; near the
+    ends the window shrinks to the samples that exist, so the ends are not pulled
+    towards zero.
+
+    Args:
+      x: ``(T, d)`` (or ``(T,)``) finite series.
+      window: odd int >= 1 (1 is the identity).
+
+    Returns:
+      Array of ``x``'s shape.
+    """
+    window = check_int(window, "window", minimum=1)
+    if window % 2 == 0:
+        raise ValueError(f"window must be odd so the average is centred, got {window}")
+    squeeze = jnp.ndim(x) == 1
+    x = as_series(x, "x")
+    out = _moving_average(x, window)
+    return out[:, 0] if squeeze else out
+
+
+def _moving_average(x, window: int):
+    h = window // 2
+    T = x.shape[0]
+    c = jnp.concatenate([jnp.zeros((1, x.shape[1]), x.dtype), jnp.cumsum(x, axis=0)])
+    t = jnp.arange(T)
+    lo = jnp.clip(t - h, 0, T)
+    hi = jnp.clip(t + h + 1, 0, T)
+    return (c[hi] - c[lo]) / (hi - lo)[:, None].astype(x.dtype)
+
+
+def time_normalize(x, n_steps: int, *, length=None) -> jax.Array:
+    """Resample a series to ``n_steps`` equally spaced samples (linear interpolation).
+
+    Args:
+      x: ``(T, d)`` (or ``(T,)``) series. n_steps: >= 2.
+      length: optional valid length of a padded ``x`` (may be traced).
+
+    Returns:
+      ``(n_steps, d)`` (or ``(n_steps,)``).
+    """
+    n_steps = check_int(n_steps, "n_steps", minimum=2)
+    squeeze = jnp.ndim(x) == 1
+    x = as_series(x, "x")
+    T = x.shape[0]
+    L = T if length is None else jnp.asarray(length)
+    s = jnp.linspace(0.0, 1.0, n_steps) * (L - 1)
+    lo = jnp.clip(jnp.floor(s).astype(jnp.int32), 0, T - 1)
+    hi = jnp.clip(lo + 1, 0, L - 1)
+    f = (s - lo)[:, None].astype(x.dtype)
+    out = (1 - f) * x[lo] + f * x[hi]
+    return out[:, 0] if squeeze else out
+
+
+class GeneralizeResult(NamedTuple):
+    """Result of :func:`generalize` for ``N`` demos of shape ``(T, d)``.
+
+    Attributes:
+      trajectory: ``(T, d)`` generalized trajectory (after the low-pass filter).
+      unfiltered: ``(T, d)`` the weighted average before filtering.
+      aligned: ``(N, T, d)`` every demo warped onto its template's time axis.
+      template_index: ``(d,)`` int template per dimension (per-joint alignment), or
+        ``(1,)`` with joint alignment.
+    """
+
+    trajectory: jax.Array
+    unfiltered: jax.Array
+    aligned: jax.Array
+    template_index: jax.Array
+
+
+def template_paths(xs, band):
+    """Template (least summed DTW distance) and the DTW of it to every series.
+
+    ``xs`` ``(N, T, k)`` finite; returns ``(template index, DTWResult batched over N)``.
+    """
+    T = xs.shape[1]
+    full = jnp.asarray(T)
+    row = jax.vmap(_distance_core.__wrapped__, (None, 0, None, None, None, None))
+    dist = jax.vmap(row, (0, None, None, None, None, None))(xs, xs, band, full, full, "euclidean")
+    template = jnp.argmin(dist.sum(axis=1))
+    res = jax.vmap(_dtw_core.__wrapped__, (None, 0, None, None, None, None))(
+        xs[template], xs, band, full, full, "euclidean"
+    )
+    return template, res
+
+
+def _align_block(xs, band):
+    """Template selection and warp for one block of dims: ``(N, T, k)`` -> aligned."""
+    template, res = template_paths(xs, band)
+    aligned = jax.vmap(warp_to, (None, 0, 0))(xs[template], xs, res.path)
+    return aligned, template
+
+
+@partial(jax.jit, static_argnames=("per_dim", "smooth_window"))
+def _generalize_core(xs, band, eps, per_dim, smooth_window):
+    if per_dim:
+        blocks = jnp.moveaxis(xs, 2, 0)[..., None]  # (d, N, T, 1)
+        aligned, template = jax.vmap(_align_block, (0, None))(blocks, band)
+        aligned = jnp.moveaxis(aligned[..., 0], 0, 2)  # (N, T, d)
+    else:
+        aligned, template = _align_block(xs, band)
+        template = template[None]
+    mean = _weighted_average(aligned, eps)
+    return GeneralizeResult(_moving_average(mean, smooth_window), mean, aligned, template)
+
+
+def generalize(
+    demos,
+    *,
+    per_dim: bool = True,
+    band=None,
+    eps: float = DEFAULT_EPS,
+    smooth_window: int = 5,
+) -> GeneralizeResult:
+    """Generalize demonstrations: template -> DTW warp -> eq. 2.8 -> low-pass filter.
+
+    Per-joint alignment (``per_dim=True``, the thesis' choice) runs one DTW per
+    dimension with its own template; ``per_dim=False`` aligns the d-dimensional
+    series jointly. Demos must share one length: use :func:`time_normalize` first
+    for recordings of different lengths.
+
+    Args:
+      demos: ``(N, T, d)`` (or ``(N, T)``) finite demos, N >= 2 (e.g. joint angles, rad).
+      per_dim: align each dimension separately (default) or jointly.
+      band: optional Sakoe-Chiba half-width (slope constraint) for the DTW.
+      eps: eq. 2.8 variance floor (units of the data squared).
+      smooth_window: odd moving-average window of the final filter (1 = none).
+
+    Returns:
+      :class:`GeneralizeResult`.
+    """
+    demos = as_batch(demos, "demos", min_series=2)
+    check_positive(eps, "eps")
+    smooth_window = check_int(smooth_window, "smooth_window", minimum=1)
+    if smooth_window % 2 == 0:
+        raise ValueError(f"smooth_window must be odd, got {smooth_window}")
+    T = demos.shape[1]
+    b = _engine.band_value(band, T, T)
+    return _generalize_core(demos, b, jnp.asarray(eps, demos.dtype), per_dim, smooth_window)

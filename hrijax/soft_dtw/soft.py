@@ -1,0 +1,122 @@
+"""Soft-DTW (Cuturi & Blondel 2017): a differentiable relaxation of eq. 2.7.
+
+``R(i, j) = D(i, j) + softmin_gamma(R(i-1, j), R(i, j-1), R(i-1, j-1))`` with
+``softmin_gamma(a) = -gamma log sum exp(-a / gamma)``; ``gamma -> 0`` recovers DTW.
+The gradient with respect to the cost matrix is the expected alignment, computed
+by the backward recursion of Cuturi & Blondel (Alg. 2) as a custom VJP: memory
+``O(n m)`` and finite everywhere (no ``inf - inf``).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+
+from hrijax._checks import as_series, check_positive
+from hrijax.soft_dtw import _engine
+
+__all__ = ["soft_dtw", "soft_dtw_divergence", "soft_dtw_from_cost"]
+
+
+@partial(jax.custom_vjp, nondiff_argnums=())
+def _soft_value(D, valid, gamma, ne, me):
+    S, _ = _engine.skew(D, valid)
+    R = _engine.soft_accumulate(S, gamma)
+    return R[ne + me - 2, ne - 1]
+
+
+def _soft_fwd(D, valid, gamma, ne, me):
+    S, ok = _engine.skew(D, valid)
+    R = _engine.soft_accumulate(S, gamma)
+    value = R[ne + me - 2, ne - 1]
+    return value, (S, R, ok, gamma, ne, me, D.shape)
+
+
+def _soft_bwd(res, g):
+    S, R, ok, gamma, ne, me, _shape = res
+    E = _engine.soft_backward(S, R, ok, gamma, ne + me - 2, ne - 1)
+    dD = g * _engine.unskew(E)
+    # gamma's gradient is not propagated (it is a hyperparameter here).
+    return dD, None, jnp.zeros_like(gamma), None, None
+
+
+_soft_value.defvjp(_soft_fwd, _soft_bwd)
+
+
+def soft_dtw_from_cost(D, gamma, *, band=None, lengths=None):
+    """Soft-DTW value of a precomputed ``(n, m)`` cost matrix (differentiable in ``D``).
+
+    Args:
+      D: ``(n, m)`` local costs, finite.
+      gamma: smoothing > 0 (same units as ``D``).
+      band, lengths: as :func:`hrijax.soft_dtw.dtw`.
+    """
+    D = jnp.asarray(D)
+    if D.ndim != 2:
+        raise ValueError(f"D must be a cost matrix of shape (n, m), got {D.shape}")
+    check_positive(gamma, "gamma")
+    n, m = D.shape
+    ne, me = _engine.cast_lengths(D, D.T, lengths)
+    b = _engine.band_value(band, n, m)
+    gamma = jnp.asarray(gamma, D.dtype)
+    return _soft_value(D, _engine.valid_mask(n, m, ne, me, b), gamma, ne, me)
+
+
+@partial(jax.jit, static_argnames="metric")
+def _soft_dtw_core(x, y, gamma, band, ne, me, metric):
+    n, m = x.shape[0], y.shape[0]
+    D = _engine.pair_cost(x, y, metric)
+    return _soft_value(D, _engine.valid_mask(n, m, ne, me, band), gamma, ne, me)
+
+
+def _prepare(x, y, gamma, band, lengths, metric):
+    x = as_series(x, "x")
+    y = as_series(y, "y")
+    if x.shape[1] != y.shape[1]:
+        raise ValueError(
+            f"x and y must have the same number of dimensions d, got {x.shape[1]} and {y.shape[1]}"
+        )
+    check_positive(gamma, "gamma")
+    if metric not in ("euclidean", "sqeuclidean"):
+        raise ValueError(f"metric must be 'euclidean' or 'sqeuclidean', got {metric!r}")
+    dtype = jnp.promote_types(x.dtype, y.dtype)
+    x, y = x.astype(dtype), y.astype(dtype)
+    ne, me = _engine.cast_lengths(x, y, lengths)
+    b = _engine.band_value(band, x.shape[0], y.shape[0])
+    return x, y, jnp.asarray(gamma, dtype), b, ne, me
+
+
+def soft_dtw(x, y, gamma, *, band=None, lengths=None, metric: str = "sqeuclidean"):
+    """Soft-DTW value of one pair, differentiable in ``x`` and ``y``.
+
+    Args:
+      x: ``(n, d)`` (or ``(n,)``) series, finite.
+      y: ``(m, d)`` (or ``(m,)``) series, finite.
+      gamma: smoothing, > 0, in the units of the local cost.
+      band, lengths: as :func:`hrijax.soft_dtw.dtw`.
+      metric: ``"sqeuclidean"`` (default: Cuturi & Blondel's and tslearn's cost) or
+        ``"euclidean"`` (eq. 2.5; its gradient is taken as 0 where two samples coincide).
+
+    Returns:
+      ``()`` soft-DTW value (it can be negative: soft-min <= min).
+    """
+    x, y, g, b, ne, me = _prepare(x, y, gamma, band, lengths, metric)
+    return _soft_dtw_core(x, y, g, b, ne, me, metric)
+
+
+def soft_dtw_divergence(x, y, gamma, *, band=None, metric: str = "sqeuclidean"):
+    """Soft-DTW divergence ``sdtw(x, y) - (sdtw(x, x) + sdtw(y, y)) / 2``.
+
+    Non-negative and zero iff ``x == y`` (Blondel, Mensch & Vert 2021), unlike the
+    soft-DTW value itself. Arguments as :func:`soft_dtw`.
+    """
+    x, y, g, bxy, _, _ = _prepare(x, y, gamma, band, None, metric)
+    n, m = x.shape[0], y.shape[0]
+    bxx = _engine.band_value(band, n, n)
+    byy = _engine.band_value(band, m, m)
+    xy = _soft_dtw_core(x, y, g, bxy, n, m, metric)
+    xx = _soft_dtw_core(x, x, g, bxx, n, n, metric)
+    yy = _soft_dtw_core(y, y, g, byy, m, m, metric)
+    return xy - 0.5 * (xx + yy)
