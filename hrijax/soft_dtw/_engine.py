@@ -234,4 +234,3 @@ def band_value(band, n, m):
     if is_concrete(b) and int(b) < 0:
         raise ValueError(f"band must be None or a non-negative integer, got {int(b)}")
     return b
-

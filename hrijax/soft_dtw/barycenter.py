@@ -84,8 +84,9 @@ def _dba_core(xs, weights, init, band, n_iter, tol):
         seg = jnp.where(ok, res.path[..., 0], L)
         vals = xs[jnp.arange(xs.shape[0])[:, None], jnp.clip(res.path[..., 1], 0, T - 1)]
         w = jnp.where(ok, weights[:, None], 0.0)
-        sums = jax.ops.segment_sum((w[..., None] * vals).reshape(-1, xs.shape[2]),
-                                   seg.reshape(-1), num_segments=L + 1)[:L]
+        sums = jax.ops.segment_sum(
+            (w[..., None] * vals).reshape(-1, xs.shape[2]), seg.reshape(-1), num_segments=L + 1
+        )[:L]
         counts = jax.ops.segment_sum(w.reshape(-1), seg.reshape(-1), num_segments=L + 1)[:L]
         new = sums / jnp.maximum(counts, 1e-30)[:, None]
         return new, jnp.sum(weights * res.distance)
@@ -169,6 +170,12 @@ def soft_dtw_barycenter(
         raise ValueError(f"metric must be 'euclidean' or 'sqeuclidean', got {metric!r}")
     b = _engine.band_value(band, init.shape[0], xs.shape[1])
     return _sdtw_bary_core(
-        xs, weights, init, jnp.asarray(gamma, xs.dtype), b, n_iter, jnp.asarray(tol, xs.dtype),
+        xs,
+        weights,
+        init,
+        jnp.asarray(gamma, xs.dtype),
+        b,
+        n_iter,
+        jnp.asarray(tol, xs.dtype),
         metric,
     )

@@ -226,7 +226,11 @@ def _mdtw_block(raw, band):
         j_of_i = jnp.where(cnt > 0, jsum / jnp.maximum(cnt, 1), jnp.nan)
         j_of_i = jnp.where(cnt.sum() > 0, _pchip_column(j_of_i), jnp.arange(T, dtype=x.dtype))
         jr = jnp.clip(jnp.round(j_of_i).astype(jnp.int32), 0, T - 1)
-        return x[jr]  # raw samples: NaN where the demo had no data
+        # indices the kept path covers average their samples (as warp_to); the rest
+        # take the raw sample at the re-interpolated j(i): NaN where the demo has none
+        xj = jnp.where(ok[:, None], x[jnp.clip(j, 0, T - 1)], 0.0)
+        kept = jax.ops.segment_sum(xj, seg, T + 1)[:T] / jnp.maximum(cnt, 1)[:, None]
+        return jnp.where((cnt > 0)[:, None], kept, x[jr])
 
     aligned = jax.vmap(warp_one)(res.path, missing, raw)
     return aligned, template
@@ -255,7 +259,9 @@ def generalize_mdtw(
     Per dimension (by default): PCHIP-fill the demos only to build the cost
     matrices; pick the template and run DTW; delete the path points that touch an
     interpolated sample of either series; re-interpolate the broken warping function
-    ``j(i)`` with PCHIP; warp the *raw* demo with it (missing samples stay missing);
+    ``j(i)`` with PCHIP; warp the *raw* demo with it (indices the kept path covers
+    average their samples as :func:`warp_to` does, so with no missing data this is
+    :func:`generalize`; elsewhere the raw sample at ``j(i)``, missing stays missing);
     weighted-average the available samples (eq. 2.8); PCHIP-fill what no demo
     covers; low-pass filter.
 

@@ -1,0 +1,66 @@
+"""DBA against tslearn's implementation; the soft-DTW barycenter."""
+
+import jax
+import numpy as np
+import pytest
+from tslearn.barycenters import dtw_barycenter_averaging, softdtw_barycenter
+
+from hrijax.soft_dtw import dba, soft_dtw, soft_dtw_barycenter
+
+from .test_pipeline import warped_demos
+
+
+def test_dba_matches_tslearn_from_same_init(x64, rng):
+    _, demos = warped_demos(rng, n=4, T=25)
+    init = demos[0]
+    ours = dba(demos, init=init, n_iter=5)
+    ref = dtw_barycenter_averaging(demos, init_barycenter=init, max_iter=5, tol=0.0)
+    np.testing.assert_allclose(np.asarray(ours.barycenter), ref, atol=1e-10)
+
+
+def test_dba_objective_never_increases(x64, rng):
+    _, demos = warped_demos(rng, n=5, T=40)
+    losses = np.asarray(dba(demos, n_iter=8).losses)
+    assert np.all(np.diff(losses) <= 1e-12)
+
+
+def test_dba_weights_pull_towards_heavy_series(x64, rng):
+    xs = rng.normal(size=(3, 15, 1))
+    heavy = dba(xs, weights=[100.0, 1.0, 1.0], init=xs[0], n_iter=5).barycenter
+    even = dba(xs, init=xs[0], n_iter=5).barycenter
+    assert float(np.abs(heavy - xs[0]).mean()) < float(np.abs(even - xs[0]).mean())
+
+
+def test_soft_dtw_barycenter_objective_vs_tslearn(x64, rng):
+    _, demos = warped_demos(rng, n=4, T=30)
+    gamma = 0.1
+    ours = soft_dtw_barycenter(demos, gamma, init=demos[0], n_iter=30)
+    ref = softdtw_barycenter(demos, gamma=gamma, init=demos[0], max_iter=30)
+
+    def objective(z):
+        return np.mean([float(soft_dtw(z, x, gamma)) for x in demos])
+
+    losses = np.asarray(ours.losses)
+    assert losses[-1] < losses[0]
+    # reaches tslearn's (scipy L-BFGS-B) objective within 1 %
+    assert objective(ours.barycenter) <= objective(ref) + 0.01 * abs(objective(ref))
+
+
+def test_soft_dtw_barycenter_jit_vmap(rng):
+    sets = rng.normal(size=(3, 4, 12, 1)).astype(np.float32)
+    f = jax.jit(jax.vmap(lambda s: soft_dtw_barycenter(s, 0.5, n_iter=5).barycenter))
+    assert f(sets).shape == (3, 12, 1)
+
+
+def test_bad_inputs():
+    xs = np.zeros((3, 5, 1))
+    with pytest.raises(ValueError, match="weights must have shape"):
+        dba(xs, weights=[1.0, 2.0])
+    with pytest.raises(ValueError, match="weights must be >= 0"):
+        dba(xs, weights=[1.0, -2.0, 1.0])
+    with pytest.raises(ValueError, match="gamma must be > 0"):
+        soft_dtw_barycenter(xs, 0.0)
+    with pytest.raises(ValueError, match="init must have d"):
+        dba(xs, init=np.zeros((5, 2)))
+    with pytest.raises(ValueError, match="n_iter must be >= 1"):
+        dba(xs, n_iter=0)

@@ -1,0 +1,138 @@
+"""Missing data (section 2.5): removal, PCHIP vs scipy, both approaches."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.interpolate import PchipInterpolator
+
+from hrijax.soft_dtw import (
+    dtw_distance,
+    generalize,
+    generalize_interpolated,
+    generalize_mdtw,
+    missing_mask,
+    pchip_fill,
+    remove_segments,
+)
+
+from .test_pipeline import warped_demos
+
+
+def runs(mask):
+    m = np.r_[0, np.asarray(mask).astype(int), 0]
+    d = np.diff(m)
+    return np.flatnonzero(d == -1) - np.flatnonzero(d == 1)
+
+
+@pytest.mark.parametrize(
+    "T,gap,frac", [(100, 10, 0.2), (100, 20, 0.6), (200, 50, 0.4), (97, 7, 0.33)]
+)
+def test_missing_mask_exact_fraction_and_largest_gap(T, gap, frac):
+    for seed in range(10):
+        m = missing_mask(jax.random.PRNGKey(seed), T, gap, frac)
+        assert int(m.sum()) == round(frac * T)
+        r = runs(m)
+        assert r.max() == gap and (r == gap).sum() >= len(r) - 1
+
+
+def test_missing_mask_deterministic_and_varies_with_key():
+    a = missing_mask(jax.random.PRNGKey(1), 100, 10, 0.4)
+    b = missing_mask(jax.random.PRNGKey(1), 100, 10, 0.4)
+    c = missing_mask(jax.random.PRNGKey(2), 100, 10, 0.4)
+    assert bool((a == b).all()) and not bool((a == c).all())
+
+
+def test_remove_segments_blanks_whole_frames(rng):
+    x = rng.normal(size=(60, 3)).astype(np.float32)
+    y = np.asarray(remove_segments(jax.random.PRNGKey(0), x, 10, 0.5))
+    rows = np.isnan(y).any(1)
+    assert rows.sum() == 30 and (np.isnan(y).all(1) == rows).all()
+    np.testing.assert_array_equal(y[~rows], x[~rows])
+
+
+def test_pchip_fill_matches_scipy(x64, rng):
+    t = np.arange(120)
+    for trial in range(5):
+        y = np.cumsum(rng.normal(size=120)) + np.sin(t / 7.0)
+        y = np.where(np.asarray(missing_mask(jax.random.PRNGKey(trial), 120, 9, 0.4)), np.nan, y)
+        known = ~np.isnan(y)
+        filled = np.asarray(pchip_fill(y))
+        ref = PchipInterpolator(t[known], y[known])(t)
+        inner = (t >= t[known][0]) & (t <= t[known][-1])
+        np.testing.assert_allclose(filled[inner], ref[inner], atol=1e-10)
+        # leading / trailing gaps are held at the nearest known value
+        assert np.all(filled[t < t[known][0]] == y[known][0])
+        assert np.all(filled[t > t[known][-1]] == y[known][-1])
+
+
+def test_pchip_fill_small_cases(x64):
+    y = np.array([np.nan, 2.0, np.nan, np.nan])
+    np.testing.assert_array_equal(np.asarray(pchip_fill(y)), [2.0, 2.0, 2.0, 2.0])
+    y = np.array([1.0, np.nan, np.nan, 4.0])
+    np.testing.assert_allclose(np.asarray(pchip_fill(y)), [1.0, 2.0, 3.0, 4.0])
+    full = np.arange(5.0)
+    np.testing.assert_array_equal(np.asarray(pchip_fill(full)), full)
+    with pytest.raises(ValueError, match="no known sample"):
+        pchip_fill(np.array([[np.nan, 1.0], [np.nan, 2.0]]))
+
+
+def test_both_approaches_reduce_to_generalize_without_gaps(rng):
+    _, demos = warped_demos(rng, n=4, T=40)
+    demos = demos.astype(np.float32)
+    ref = generalize(demos).trajectory
+    np.testing.assert_allclose(generalize_interpolated(demos).trajectory, ref, atol=1e-6)
+    np.testing.assert_allclose(generalize_mdtw(demos).trajectory, ref, atol=1e-6)
+
+
+def holey(demos, gap, frac, seed=0):
+    keys = jax.random.split(jax.random.PRNGKey(seed), len(demos))
+    return jnp.stack([remove_segments(k, d, gap, frac) for k, d in zip(keys, demos)])
+
+
+def test_error_grows_with_missing_fraction(rng):
+    # one draw is noisy (a gap at an end, a changed template); the median of 16 is not
+    _, demos = warped_demos(rng, n=5, T=100)
+    demos = jnp.asarray(demos.astype(np.float32))
+    truth = generalize(demos).trajectory
+
+    def median_error(frac):
+        keys = jax.random.split(jax.random.PRNGKey(0), 16 * 5).reshape(16, 5, -1)
+        remove = jax.vmap(jax.vmap(lambda k, d: remove_segments(k, d, 10, frac)), (0, None))
+        err = jax.jit(
+            jax.vmap(lambda h: dtw_distance(generalize_interpolated(h).trajectory, truth))
+        )
+        return float(jnp.median(err(remove(keys, demos))))
+
+    assert median_error(0.1) < median_error(0.5)
+
+
+def test_mdtw_output_is_complete_and_aligned_keeps_gaps(rng):
+    _, demos = warped_demos(rng, n=4, T=60)
+    h = holey(demos.astype(np.float32), 10, 0.4)
+    res = generalize_mdtw(h)
+    assert np.isfinite(np.asarray(res.trajectory)).all()
+    assert np.isnan(np.asarray(res.aligned)).any()
+    truth = generalize(demos.astype(np.float32)).trajectory
+    assert float(dtw_distance(res.trajectory, truth)) < float(
+        dtw_distance(jnp.zeros_like(truth), truth)
+    )
+
+
+def test_jit_vmap_over_trials(rng):
+    _, demos = warped_demos(rng, n=3, T=30)
+    batch = jnp.stack([holey(demos.astype(np.float32), 5, 0.3, s) for s in range(3)])
+    for f in (generalize_interpolated, generalize_mdtw):
+        out = jax.jit(jax.vmap(lambda d, f=f: f(d).trajectory))(batch)
+        assert out.shape == (3, 30, 2) and np.isfinite(np.asarray(out)).all()
+
+
+def test_bad_inputs():
+    with pytest.raises(ValueError, match="fraction must lie in"):
+        missing_mask(jax.random.PRNGKey(0), 10, 2, 1.0)
+    with pytest.raises(ValueError, match="cannot remove"):
+        missing_mask(jax.random.PRNGKey(0), 10, 1, 0.9)
+    with pytest.raises(ValueError, match="gap_length must be >= 1"):
+        remove_segments(jax.random.PRNGKey(0), np.zeros(10), 0, 0.2)
+    with pytest.raises(ValueError, match="no known sample"):
+        generalize_interpolated(np.full((3, 5, 1), np.nan))

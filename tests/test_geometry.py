@@ -1,0 +1,136 @@
+"""hrijax.geometry against scipy.spatial.transform and known transforms."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from hrijax import geometry as geo
+
+
+def random_rotations(rng, n):
+    return Rotation.random(n, random_state=rng.integers(1 << 31)).as_matrix()
+
+
+def test_fixed_xyz_matches_scipy_extrinsic(x64, rng):
+    R = random_rotations(rng, 200)
+    ours = np.asarray(geo.fixed_xyz_angles(R))
+    ref = Rotation.from_matrix(R).as_euler("xyz")  # extrinsic x, y, z: [gamma, beta, alpha]
+    np.testing.assert_allclose(ours, ref, atol=1e-10)
+
+
+def test_fixed_xyz_roundtrip(x64, rng):
+    R = random_rotations(rng, 50)
+    back = geo.rotation_from_fixed_xyz(geo.fixed_xyz_angles(R))
+    np.testing.assert_allclose(np.asarray(back), R, atol=1e-10)
+
+
+@pytest.mark.parametrize("beta", [np.pi / 2, -np.pi / 2])
+def test_fixed_xyz_gimbal_branches(x64, beta):
+    # With alpha = 0 the decomposition is unique up to the gimbal: R = Ry(beta) Rx(gamma).
+    for gamma in (-2.0, -0.3, 0.0, 0.7, 2.5):
+        R = Rotation.from_euler("xyz", [gamma, beta, 0.0]).as_matrix()
+        g, b, a = np.asarray(geo.fixed_xyz_angles(R))
+        assert b == pytest.approx(beta)
+        assert a == 0.0
+        # the thesis' branches: gamma = +-atan2(r12, r22)
+        expect = np.sign(beta) * np.arctan2(R[0, 1], R[1, 1])
+        assert g == pytest.approx(expect, abs=1e-9)
+        np.testing.assert_allclose(
+            np.asarray(geo.rotation_from_fixed_xyz(jnp.array([g, b, a]))), R, atol=1e-9
+        )
+
+
+def test_fixed_xyz_gimbal_matches_scipy_rotation(x64):
+    # scipy warns and picks another split of the same rotation; the matrices agree.
+    R = Rotation.from_euler("xyz", [0.4, np.pi / 2, 0.9]).as_matrix()
+    ours = geo.rotation_from_fixed_xyz(geo.fixed_xyz_angles(R))
+    np.testing.assert_allclose(np.asarray(ours), R, atol=1e-9)
+
+
+def test_relative_rotation_matches_scipy(x64, rng):
+    Rp, Rc = random_rotations(rng, 20), random_rotations(rng, 20)
+    ours = np.asarray(geo.relative_rotation(Rp, Rc))
+    ref = (Rotation.from_matrix(Rp).inv() * Rotation.from_matrix(Rc)).as_matrix()
+    np.testing.assert_allclose(ours, ref, atol=1e-12)
+    # a child rigidly attached to the parent has a constant relative rotation
+    offset = random_rotations(rng, 1)[0]
+    rel = np.asarray(geo.relative_rotation(Rp, Rp @ offset))
+    np.testing.assert_allclose(rel, np.broadcast_to(offset, rel.shape), atol=1e-12)
+
+
+def test_arm_joint_angles_recovers_generated_angles(x64, rng):
+    # Build plates from known joint angles: upper = torso * Rz(yaw) Ry(pitch),
+    # lower = upper * Rz(elbow_yaw) Rx(elbow_roll).
+    T = 30
+    sy, sp = rng.uniform(-1.2, 1.2, T), rng.uniform(-1.2, 1.2, T)
+    ey, er = rng.uniform(-1.2, 1.2, T), rng.uniform(-1.2, 1.2, T)
+    torso = random_rotations(rng, T)
+    upper = torso @ Rotation.from_euler("xyz", np.stack([0 * sy, sp, sy], -1)).as_matrix()
+    lower = upper @ Rotation.from_euler("xyz", np.stack([er, 0 * ey, ey], -1)).as_matrix()
+    angles = geo.arm_joint_angles(torso, upper, lower)
+    np.testing.assert_allclose(
+        np.asarray(angles.stack()), np.stack([sy, sp, ey, er], -1), atol=1e-9
+    )
+
+
+def test_frames_roundtrip_and_eq_3_2(x64, rng):
+    R = random_rotations(rng, 1)[0]
+    origin = rng.normal(size=3)
+    p = rng.normal(size=(25, 3))
+    local = geo.to_frame(p, R, origin)
+    np.testing.assert_allclose(np.asarray(local), (p - origin) @ R, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(geo.from_frame(local, R, origin)), p, atol=1e-12)
+
+
+def test_fit_homogeneous_recovers_affine(x64, rng):
+    M = np.diag([1.02, 0.97, 1.0]) @ random_rotations(rng, 1)[0]
+    t = np.array([0.05, -0.1, 0.2])
+    A = rng.uniform(-0.3, 0.3, size=(60, 3))
+    B = A @ M + t
+    H = geo.fit_homogeneous(A, B)
+    np.testing.assert_allclose(np.asarray(H[:3, :3]), M, atol=1e-10)
+    np.testing.assert_allclose(np.asarray(H[3, :3]), t, atol=1e-10)
+    np.testing.assert_allclose(np.asarray(geo.apply_homogeneous(H, A)), B, atol=1e-10)
+    # matches scipy's least squares on noisy data
+    from scipy.linalg import lstsq
+
+    Bn = B + rng.normal(scale=1e-3, size=B.shape)
+    Ah = np.c_[A, np.ones(len(A))]
+    ref = lstsq(Ah, np.c_[Bn, np.ones(len(A))])[0]
+    np.testing.assert_allclose(np.asarray(geo.fit_homogeneous(A, Bn)), ref, atol=1e-10)
+
+
+def test_mirror_twice_is_identity(rng):
+    p = rng.normal(size=(10, 3)).astype(np.float32)
+    m = geo.mirror(p, axis=1)
+    np.testing.assert_array_equal(np.asarray(m[:, 1]), -p[:, 1])
+    np.testing.assert_array_equal(np.asarray(geo.mirror(m, axis=1)), p)
+
+
+def test_jit_vmap(rng):
+    R = random_rotations(rng, 12).reshape(3, 4, 3, 3).astype(np.float32)
+    f = jax.jit(jax.vmap(geo.fixed_xyz_angles))
+    np.testing.assert_allclose(np.asarray(f(R)), np.asarray(geo.fixed_xyz_angles(R)), atol=1e-6)
+    arm = jax.jit(jax.vmap(lambda a, b, c: geo.arm_joint_angles(a, b, c).stack()))
+    assert arm(R, R, R).shape == (3, 4, 4)
+    tf = jax.jit(jax.vmap(geo.to_frame, in_axes=(0, None, None)))
+    assert tf(np.zeros((5, 7, 3), np.float32), R[0, 0], np.zeros(3, np.float32)).shape == (5, 7, 3)
+
+
+def test_bad_inputs_raise():
+    with pytest.raises(ValueError, match="not orthonormal"):
+        geo.fixed_xyz_angles(np.eye(3) * 2)
+    with pytest.raises(ValueError, match=r"shape \(\.\.\., 3, 3\)"):
+        geo.fixed_xyz_angles(np.eye(4))
+    with pytest.raises(ValueError, match="NaN"):
+        geo.relative_rotation(np.full((3, 3), np.nan), np.eye(3))
+    with pytest.raises(ValueError, match="reflection"):
+        geo.fixed_xyz_angles(np.diag([1.0, 1.0, -1.0]))
+    with pytest.raises(ValueError, match="at least 4"):
+        geo.fit_homogeneous(np.zeros((3, 3)), np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="degenerate"):
+        geo.fit_homogeneous(np.c_[np.random.rand(10, 2), np.zeros(10)], np.zeros((10, 3)))
+    with pytest.raises(ValueError, match="axis"):
+        geo.mirror(np.zeros(3), axis=3)
