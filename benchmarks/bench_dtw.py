@@ -53,10 +53,19 @@ def main(n_series: int = 20, T: int = 200, d: int = 4, gamma: float = 0.1):
     # --- all-pairs soft-DTW value and gradient
     iu_, ju_ = (jnp.asarray(a) for a in iu)
 
+    from hrijax.soft_dtw.soft import batched_soft_dtw
+
+    full = jnp.full((len(iu[0]),), T)
+
+    def pair_values(a, b):
+        return batched_soft_dtw(a, b, gamma, full, full, jnp.asarray(2 * T))
+
     @jax.jit
     def sdtw_all(xs):
-        f = jax.vmap(jax.value_and_grad(sd.soft_dtw), (0, 0, None))
-        return f(xs[iu_], xs[ju_], gamma)
+        # pairs are independent: the gradient of the sum is every pair's gradient
+        a, b = xs[iu_], xs[ju_]
+        vals, vjp = jax.vjp(pair_values, a, b)
+        return vals, vjp(jnp.ones_like(vals))
 
     first, ours = time_call(sdtw_all, X32)
 
@@ -78,8 +87,7 @@ def main(n_series: int = 20, T: int = 200, d: int = 4, gamma: float = 0.1):
     peer_value = time.perf_counter() - t0
     ratios["soft_dtw_value_grad"] = report("all-pairs soft-DTW value+grad", ours, peer,
                                            "tslearn", first, target=10.0)
-    first_v, ours_v = time_call(jax.jit(lambda xs: jax.vmap(sd.soft_dtw, (0, 0, None))(
-        xs[iu_], xs[ju_], gamma)), X32)
+    first_v, ours_v = time_call(jax.jit(lambda xs: pair_values(xs[iu_], xs[ju_])), X32)
     ratios["soft_dtw_value"] = report("all-pairs soft-DTW value only", ours_v, peer_value,
                                       "tslearn", first_v)
 

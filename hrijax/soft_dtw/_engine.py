@@ -20,6 +20,13 @@ from jax import lax
 BIG = 1e30  # stands for +inf: finite, so sums and where() stay NaN-free
 
 
+def _allowed(i, j, n_eff, m_eff, band):
+    inside = (i < n_eff) & (j < m_eff)
+    up = jnp.maximum(0, n_eff - m_eff) + band
+    right = jnp.maximum(0, m_eff - n_eff) + band
+    return inside & (i - j <= up) & (j - i <= right)
+
+
 def valid_mask(n: int, m: int, n_eff, m_eff, band):
     """``(n, m)`` cells allowed by the lengths and the Sakoe-Chiba band.
 
@@ -28,12 +35,7 @@ def valid_mask(n: int, m: int, n_eff, m_eff, band):
     (the band widened by the length difference so a path always exists; the
     convention of dtaidistance's ``window = band + 1``). ``band`` may be traced.
     """
-    i = jnp.arange(n)[:, None]
-    j = jnp.arange(m)[None, :]
-    inside = (i < n_eff) & (j < m_eff)
-    up = jnp.maximum(0, n_eff - m_eff) + band
-    right = jnp.maximum(0, m_eff - n_eff) + band
-    return inside & (i - j <= up) & (j - i <= right)
+    return _allowed(jnp.arange(n)[:, None], jnp.arange(m)[None, :], n_eff, m_eff, band)
 
 
 def skew(D, valid):
@@ -57,27 +59,27 @@ def unskew(A):
     return A[i + j, i]
 
 
-def _initial(n, dtype):
-    prev1 = jnp.full((n + 1,), BIG, dtype)
-    prev2 = prev1.at[0].set(0.0)  # the virtual cell (-1, -1) that starts every path
+def _initial(n, dtype, batch=()):
+    prev1 = jnp.full((*batch, n + 1), BIG, dtype)
+    prev2 = prev1.at[..., 0].set(0.0)  # the virtual cell (-1, -1) that starts every path
     return prev1, prev2
 
 
 def _hard_step(s_k, prev1, prev2):
-    best = jnp.minimum(jnp.minimum(prev1[:-1], prev1[1:]), prev2[:-1])
+    best = jnp.minimum(jnp.minimum(prev1[..., :-1], prev1[..., 1:]), prev2[..., :-1])
     new = jnp.minimum(s_k + best, BIG)
-    return prev1.at[1:].set(new)
+    return prev1.at[..., 1:].set(new)
 
 
 def hard_accumulate(S):
-    """Accumulated DTW cost for every skewed cell, ``(K, n)`` (eq. 2.7)."""
-    K, n = S.shape
-    prev1, prev2 = _initial(n, S.dtype)
+    """Accumulated DTW cost for every skewed cell, ``(K, *b, n)`` (eq. 2.7)."""
+    n = S.shape[-1]
+    prev1, prev2 = _initial(n, S.dtype, S.shape[1:-1])
 
     def body(carry, s_k):
         p1, p2 = carry
         new = _hard_step(s_k, p1, p2)
-        return (new, p1), new[1:]
+        return (new, p1), new[..., 1:]
 
     _, acc = lax.scan(body, (prev1, prev2), S)
     return acc
@@ -99,21 +101,30 @@ def hard_value(S, k_target, i_target):
 
 
 def _softmin3(a, b, c, gamma):
-    lo = jnp.minimum(jnp.minimum(a, b), c)
-    z = jnp.exp(-(a - lo) / gamma) + jnp.exp(-(b - lo) / gamma) + jnp.exp(-(c - lo) / gamma)
-    return lo - gamma * jnp.log(z)
+    """``-gamma log(e^{-a/gamma} + e^{-b/gamma} + e^{-c/gamma})`` with two exps.
+
+    Sorted so the smallest term is ``exp(0) = 1``: ``lo - gamma log1p(e1 + e2)``.
+    """
+    ab_lo, ab_hi = jnp.minimum(a, b), jnp.maximum(a, b)
+    lo = jnp.minimum(ab_lo, c)
+    hi = jnp.maximum(ab_hi, c)
+    mid = jnp.maximum(ab_lo, jnp.minimum(ab_hi, c))  # median of three, no cancellation
+    return lo - gamma * jnp.log1p(jnp.exp((lo - mid) / gamma) + jnp.exp((lo - hi) / gamma))
 
 
 def soft_accumulate(S, gamma):
-    """Soft-DTW accumulated costs ``R`` (Cuturi & Blondel 2017, Alg. 1), ``(K, n)``."""
-    K, n = S.shape
-    prev1, prev2 = _initial(n, S.dtype)
+    """Soft-DTW accumulated costs ``R`` (Cuturi & Blondel 2017, Alg. 1), ``(K, *b, n)``.
+
+    ``S`` is ``(K, n)`` for one pair or ``(K, B, n)`` for B pairs (``gamma`` scalar).
+    """
+    n = S.shape[-1]
+    prev1, prev2 = _initial(n, S.dtype, S.shape[1:-1])
 
     def body(carry, s_k):
         p1, p2 = carry
-        best = _softmin3(p1[:-1], p1[1:], p2[:-1], gamma)
-        new = p1.at[1:].set(jnp.where(s_k >= BIG, BIG, jnp.minimum(s_k + best, BIG)))
-        return (new, p1), new[1:]
+        best = _softmin3(p1[..., :-1], p1[..., 1:], p2[..., :-1], gamma)
+        new = p1.at[..., 1:].set(jnp.minimum(s_k + best, BIG))
+        return (new, p1), new[..., 1:]
 
     _, R = lax.scan(body, (prev1, prev2), S)
     return R
@@ -125,32 +136,57 @@ def soft_backward(S, R, valid, gamma, k_target, i_target):
     ``E[i, j] = sum_s E[s] exp((R[s] - D[s] - R[i, j]) / gamma)`` over the successors
     ``s`` in ``{(i+1, j), (i, j+1), (i+1, j+1)}``; the exponent is the weight of
     ``(i, j)`` in ``s``'s soft minimum, so it is <= 0 and the recursion is stable.
+    Excluded cells carry ``G = -BIG`` (successor side) and ``R = BIG`` (own side), so
+    their weights underflow to exactly 0 without masks in the loop.
+    Arrays are ``(K, *b, n)``; ``k_target``, ``i_target`` have shape ``b``.
     """
-    K, n = S.shape
+    K, n = S.shape[0], S.shape[-1]
+    batch = S.shape[1:-1]
     G = jnp.where(valid, R - S, -BIG)  # soft minimum of each cell's predecessors
-    zeros = jnp.zeros((n + 1,), S.dtype)
-    fill = jnp.full((n + 1,), -BIG, S.dtype)
-    no = jnp.zeros((n + 1,), bool)
+    R = jnp.where(valid, R, BIG)
+    e0 = jnp.zeros((*batch, n + 1), S.dtype)  # padded at the end: the last entry stays the pad
+    g0 = jnp.full((*batch, n + 1), -BIG, S.dtype)
+    is_target_row = jnp.arange(n).reshape((1,) * len(batch) + (n,)) == jnp.reshape(
+        i_target, (*batch, 1)
+    )
+    k_target = jnp.reshape(k_target, (*batch, 1))
+
+    def weight(e, g, r):
+        return e * jnp.exp(jnp.minimum((g - r) / gamma, 0.0))
 
     def body(carry, xs):
-        e1, g1, v1, e2, g2, v2 = carry  # diagonals k+1 and k+2, padded at the end
-        k, r_k, g_k, v_k = xs
-
-        def w(e, g, v):
-            expo = jnp.where(v, (g - r_k) / gamma, -jnp.inf)
-            return e * jnp.exp(jnp.minimum(expo, 0.0))
-
-        e_k = w(e1[1:], g1[1:], v1[1:]) + w(e1[:-1], g1[:-1], v1[:-1]) + w(e2[1:], g2[1:], v2[1:])
-        rows = jnp.arange(n)
-        e_k = jnp.where((k == k_target) & (rows == i_target), 1.0, e_k)
-        e_k = jnp.where(v_k, e_k, 0.0)
-        pad = lambda a, c: jnp.concatenate([a, jnp.asarray([c], a.dtype)])  # noqa: E731
-        new = (pad(e_k, 0.0), pad(g_k, -BIG), pad(v_k, False))
-        return (*new, e1, g1, v1), e_k
+        e1, g1, e2, g2 = carry  # diagonals k+1 and k+2
+        k, r_k, g_k = xs
+        e_k = (
+            weight(e1[..., 1:], g1[..., 1:], r_k)
+            + weight(e1[..., :-1], g1[..., :-1], r_k)
+            + weight(e2[..., 1:], g2[..., 1:], r_k)
+        )
+        e_k = jnp.where((k == k_target) & is_target_row, 1.0, e_k)
+        return (e1.at[..., :-1].set(e_k), g1.at[..., :-1].set(g_k), e1, g1), e_k
 
     ks = jnp.arange(K)
-    _, E = lax.scan(body, (zeros, fill, no, zeros, fill, no), (ks, R, G, valid), reverse=True)
+    _, E = lax.scan(body, (e0, g0, e0, g0), (ks, R, G), reverse=True)
     return E
+
+
+def skew_batched(D):
+    """``(B, n, m)`` costs (``BIG`` outside) -> ``(K, B, n)`` skewed, by a gather."""
+    B, n, m = D.shape
+    k = jnp.arange(n + m - 1)[:, None]
+    i = jnp.arange(n)[None, :]
+    j = k - i
+    inside = (j >= 0) & (j < m)
+    S = D[:, i, jnp.clip(j, 0, m - 1)]  # (B, K, n)
+    return jnp.where(inside[:, None, :], jnp.swapaxes(S, 0, 1), BIG)
+
+
+def unskew_batched(A, m: int):
+    """``(K, B, n)`` skewed -> ``(B, n, m)``."""
+    n = A.shape[2]
+    i = jnp.arange(n)[:, None]
+    j = jnp.arange(m)[None, :]
+    return jnp.moveaxis(A[i + j, :, i], 2, 0)
 
 
 def backtrack(acc, n_eff, m_eff):
@@ -188,6 +224,16 @@ def backtrack(acc, n_eff, m_eff):
     return path.astype(jnp.int32), length.astype(jnp.int32)
 
 
+def _from_squared(sq, metric: str):
+    """Squared distances -> the local cost; the sqrt has gradient 0 at coincidence."""
+    if metric == "sqeuclidean":
+        return sq
+    if metric == "euclidean":
+        pos = sq > 0
+        return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
+    raise ValueError(f"metric must be 'euclidean' or 'sqeuclidean', got {metric!r}")
+
+
 def pair_cost(x, y, metric: str):
     """Local costs ``(n, m)`` between the samples of ``x (n, d)`` and ``y (m, d)``.
 
@@ -195,13 +241,7 @@ def pair_cost(x, y, metric: str):
     ``"sqeuclidean"`` its square (the soft-DTW literature's and tslearn's choice).
     """
     diff = x[:, None, :] - y[None, :, :]
-    sq = jnp.sum(diff * diff, axis=-1)
-    if metric == "sqeuclidean":
-        return sq
-    if metric == "euclidean":
-        pos = sq > 0
-        return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
-    raise ValueError(f"metric must be 'euclidean' or 'sqeuclidean', got {metric!r}")
+    return _from_squared(jnp.sum(diff * diff, axis=-1), metric)
 
 
 def cast_lengths(x, y, lengths):
@@ -234,3 +274,61 @@ def band_value(band, n, m):
     if is_concrete(b) and int(b) < 0:
         raise ValueError(f"band must be None or a non-negative integer, got {int(b)}")
     return b
+
+
+def batched_costs(xs, ys, n_eff, m_eff, band, metric: str = "euclidean", layout: str = "nmb"):
+    """Local costs (``metric`` as :func:`pair_cost`) of B pairs, ``BIG`` outside.
+
+    ``xs (B, n, d)``, ``ys (B, m, d)``; ``n_eff``, ``m_eff`` ``(B,)``; ``band`` scalar.
+    ``layout="nmb"`` gives ``(n, m, B)`` (pairs minor: every anti-diagonal cell of all
+    pairs is one contiguous ``B``-vector, for :func:`batched_hard_values`);
+    ``"bnm"`` gives ``(B, n, m)`` (for :func:`skew_batched`). Differences are taken
+    with d leading, so the reduction over d vectorizes along the minor axis.
+    """
+    if layout == "nmb":
+        xt, yt = jnp.transpose(xs, (2, 1, 0)), jnp.transpose(ys, (2, 1, 0))  # (d, n, B)
+        sq = jnp.sum((xt[:, :, None, :] - yt[:, None, :, :]) ** 2, axis=0)
+        i, j = jnp.arange(sq.shape[0])[:, None, None], jnp.arange(sq.shape[1])[None, :, None]
+        ne, me = n_eff[None, None, :], m_eff[None, None, :]
+    elif layout == "bnm":
+        xt, yt = jnp.transpose(xs, (2, 0, 1)), jnp.transpose(ys, (2, 0, 1))  # (d, B, n)
+        sq = jnp.sum((xt[:, :, :, None] - yt[:, :, None, :]) ** 2, axis=0)
+        i, j = jnp.arange(sq.shape[1])[None, :, None], jnp.arange(sq.shape[2])[None, None, :]
+        ne, me = n_eff[:, None, None], m_eff[:, None, None]
+    else:
+        raise ValueError(f"layout must be 'nmb' or 'bnm', got {layout!r}")
+    return jnp.where(_allowed(i, j, ne, me, band), _from_squared(sq, metric), BIG)
+
+
+def batched_hard_values(D, n_eff, m_eff):
+    """DTW values of B pairs from ``(n, m, B)`` costs (eq. 2.7), ``(B,)``.
+
+    Anti-diagonal DP over all pairs at once; each step gathers the diagonal's ``n``
+    contiguous ``B``-vectors from the flat ``(n m, B)`` costs (flat index
+    ``k + i (m - 1)``), so no skewed copy of the costs is ever made.
+    """
+    n, m, B = D.shape
+    # materialize the costs once: without the barrier XLA may fuse their computation
+    # into the loop's gather and recompute them at every step
+    flat = lax.optimization_barrier(D).reshape(n * m, B)
+    rows = jnp.arange(n)
+    k_target = n_eff + m_eff - 2
+    i_target = n_eff - 1
+    p1 = jnp.full((n + 1, B), BIG, D.dtype)
+    p2 = p1.at[0].set(0.0)
+
+    def body(k, carry):
+        p1, p2, out = carry
+        j = k - rows
+        inside = (j >= 0) & (j < m)
+        s = flat[jnp.clip(k + rows * (m - 1), 0, n * m - 1)]
+        s = jnp.where(inside[:, None], s, BIG)
+        best = jnp.minimum(jnp.minimum(p1[:-1], p1[1:]), p2[:-1])
+        new = jnp.minimum(s + best, BIG)
+        got = jnp.take_along_axis(new, i_target[None, :], axis=0)[0]
+        out = jnp.where(k == k_target, got, out)
+        return p1.at[1:].set(new), p1, out
+
+    out0 = jnp.full((B,), BIG, D.dtype)
+    _, _, out = lax.fori_loop(0, n + m - 1, body, (p1, p2, out0))
+    return out

@@ -20,7 +20,7 @@ import optax
 from hrijax._checks import as_batch, as_series, check_int, check_positive
 from hrijax.soft_dtw import _engine
 from hrijax.soft_dtw.dtw import _dtw_core
-from hrijax.soft_dtw.soft import _soft_dtw_core
+from hrijax.soft_dtw.soft import batched_soft_dtw
 
 __all__ = ["BarycenterResult", "dba", "soft_dtw_barycenter"]
 
@@ -122,10 +122,12 @@ def dba(xs, *, weights=None, init=None, n_iter: int = 10, band=None, tol: float 
 def _sdtw_bary_core(xs, weights, init, gamma, band, n_iter, tol, metric):
     L, T = init.shape[0], xs.shape[1]
 
+    N = xs.shape[0]
+    n_eff, m_eff = jnp.full((N,), L), jnp.full((N,), T)
+
     def objective(z):
-        vals = jax.vmap(_soft_dtw_core.__wrapped__, (None, 0, None, None, None, None, None))(
-            z, xs, gamma, band, jnp.asarray(L), jnp.asarray(T), metric
-        )
+        zs = jnp.broadcast_to(z, (N, *z.shape))
+        vals = batched_soft_dtw(zs, xs, gamma, n_eff, m_eff, band, metric)
         return jnp.sum(weights * vals)
 
     opt = optax.lbfgs()

@@ -103,10 +103,20 @@ def dtw_distance(x, y, *, band=None, lengths=None, metric: str = "euclidean"):
     return _distance_core(x, y, b, ne, me, metric)
 
 
+def batched_distances(xs, ys, n_eff, m_eff, band, metric: str = "euclidean"):
+    """DTW distances of ``B`` pairs ``xs[b]``, ``ys[b]`` at once, ``(B,)``.
+
+    The batched fast path behind :func:`pairwise_dtw` (pairs in the vector
+    dimension, see ``_engine.batched_hard_values``). ``xs (B, n, d)``, ``ys (B, m, d)``,
+    ``n_eff``/``m_eff`` ``(B,)`` int, ``band`` int scalar. Unvalidated: a building block.
+    """
+    D = _engine.batched_costs(xs, ys, n_eff, m_eff, band, metric)
+    return _engine.batched_hard_values(D, n_eff, m_eff)
+
+
 @partial(jax.jit, static_argnames="metric")
 def _pairwise_core(xs, iu, ju, band, lengths, metric):
-    f = jax.vmap(_distance_core.__wrapped__, in_axes=(0, 0, None, 0, 0, None))
-    d = f(xs[iu], xs[ju], band, lengths[iu], lengths[ju], metric)
+    d = batched_distances(xs[iu], xs[ju], lengths[iu], lengths[ju], band, metric)
     n = xs.shape[0]
     out = jnp.zeros((n, n), d.dtype).at[iu, ju].set(d)
     return out + out.T
@@ -115,8 +125,8 @@ def _pairwise_core(xs, iu, ju, band, lengths, metric):
 def pairwise_dtw(xs, *, band=None, lengths=None, metric: str = "euclidean"):
     """All-pairs DTW distances of a batch, ``(N, N)`` symmetric with a zero diagonal.
 
-    The ``N (N - 1) / 2`` pairs run as one vmapped, jitted computation; calls with
-    the same shapes reuse one compilation.
+    The ``N (N - 1) / 2`` pairs run as one jitted anti-diagonal DP with the pairs in
+    the vector dimension; calls with the same shapes reuse one compilation.
 
     Args:
       xs: ``(N, T, d)`` (or ``(N, T)``) series, finite.

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 from hrijax._checks import as_series, check_positive
 from hrijax.soft_dtw import _engine
 
-__all__ = ["soft_dtw", "soft_dtw_divergence", "soft_dtw_from_cost"]
+__all__ = ["batched_soft_dtw", "soft_dtw", "soft_dtw_divergence", "soft_dtw_from_cost"]
 
 
 @partial(jax.custom_vjp, nondiff_argnums=())
@@ -43,6 +43,41 @@ def _soft_bwd(res, g):
 
 
 _soft_value.defvjp(_soft_fwd, _soft_bwd)
+
+
+@jax.custom_vjp
+def _batched_values(D, gamma, n_eff, m_eff):
+    return _batched_fwd(D, gamma, n_eff, m_eff)[0]
+
+
+def _batched_fwd(D, gamma, n_eff, m_eff):
+    S = _engine.skew_batched(D)
+    R = _engine.soft_accumulate(S, gamma)
+    k_t, i_t = n_eff + m_eff - 2, n_eff - 1
+    values = R[k_t, jnp.arange(D.shape[0]), i_t]
+    return values, (S, R, gamma, k_t, i_t, D.shape[2])
+
+
+def _batched_bwd(res, g):
+    S, R, gamma, k_t, i_t, m = res
+    E = _engine.soft_backward(S, R, S < _engine.BIG, gamma, k_t, i_t)
+    dD = _engine.unskew_batched(E, m) * g[:, None, None]
+    return dD, jnp.zeros_like(gamma), None, None
+
+
+_batched_values.defvjp(_batched_fwd, _batched_bwd)
+
+
+def batched_soft_dtw(xs, ys, gamma, n_eff, m_eff, band, metric: str = "sqeuclidean"):
+    """Soft-DTW values of ``B`` pairs at once, ``(B,)``, differentiable in xs and ys.
+
+    The batched fast path (pairs in the vector dimension) behind the barycenter and
+    the all-pairs benchmark. ``xs (B, n, d)``, ``ys (B, m, d)``, ``n_eff``/``m_eff``
+    ``(B,)`` int, ``band`` int scalar, ``gamma`` scalar. Unvalidated: a building block;
+    for one pair use :func:`soft_dtw`.
+    """
+    D = _engine.batched_costs(xs, ys, n_eff, m_eff, band, metric, layout="bnm")
+    return _batched_values(D, gamma, n_eff, m_eff)
 
 
 def soft_dtw_from_cost(D, gamma, *, band=None, lengths=None):

@@ -104,3 +104,22 @@ def test_bad_inputs():
         soft_dtw(np.full((4, 2), np.nan), ok, 0.1)
     with pytest.raises(ValueError, match="D must be a cost matrix"):
         soft_dtw_from_cost(np.zeros(3), 0.1)
+
+
+def test_batched_matches_single_pairs(x64, rng):
+    from hrijax.soft_dtw.soft import batched_soft_dtw
+
+    xs, ys = rng.normal(size=(5, 9, 2)), rng.normal(size=(5, 7, 2))
+    n_eff, m_eff = np.array([9, 5, 9, 1, 8]), np.array([7, 7, 3, 2, 6])
+    for metric in ("sqeuclidean", "euclidean"):
+        f = lambda a, b: batched_soft_dtw(a, b, 0.3, n_eff, m_eff, 2, metric).sum()  # noqa: E731
+        gx, gy = jax.grad(f, argnums=(0, 1))(xs, ys)
+        vals = batched_soft_dtw(xs, ys, 0.3, n_eff, m_eff, 2, metric)
+        for b in range(5):
+            one = lambda a, c, b=b: soft_dtw(  # noqa: E731
+                a, c, 0.3, band=2, lengths=(n_eff[b], m_eff[b]), metric=metric
+            )
+            assert float(vals[b]) == pytest.approx(float(one(xs[b], ys[b])), rel=1e-10)
+            ex, ey = jax.grad(one, argnums=(0, 1))(xs[b], ys[b])
+            np.testing.assert_allclose(gx[b], ex, atol=1e-10)
+            np.testing.assert_allclose(gy[b], ey, atol=1e-10)
