@@ -12,27 +12,32 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from common import report, time_call  # noqa: I001
 
 from hrijax import soft_dtw as sd
-
-from common import report, time_call  # noqa: I001
 
 
 def main(n_series: int = 20, T: int = 200, d: int = 4, gamma: float = 0.1):
     from dtaidistance import dtw_ndim
     from tslearn.barycenters import softdtw_barycenter
-    from tslearn.metrics import cdist_soft_dtw, SoftDTW
+    from tslearn.metrics import SoftDTW, cdist_soft_dtw
     from tslearn.metrics.softdtw_variants import SquaredEuclidean
 
     rng = np.random.default_rng(0)
     t = np.linspace(0, 1, T)
-    X = np.stack([np.stack([np.sin((k + 1) * np.pi * t ** rng.uniform(0.7, 1.4))
-                            for k in range(d)], -1) for _ in range(n_series)])
+    X = np.stack(
+        [
+            np.stack([np.sin((k + 1) * np.pi * t ** rng.uniform(0.7, 1.4)) for k in range(d)], -1)
+            for _ in range(n_series)
+        ]
+    )
     X += rng.normal(scale=0.01, size=X.shape)
     X64 = X.astype(np.float64)
     X32 = jnp.asarray(X, jnp.float32)
-    print(f"workload: {n_series} series x {T} steps x {d} dims; {jax.devices()[0].platform}, "
-          f"{os.cpu_count()} cpus, float32 for hrijax")
+    print(
+        f"workload: {n_series} series x {T} steps x {d} dims; {jax.devices()[0].platform}, "
+        f"{os.cpu_count()} cpus, float32 for hrijax"
+    )
     ratios = {}
 
     # --- all-pairs DTW (eq. 2.7, L2 local cost on both sides)
@@ -46,8 +51,9 @@ def main(n_series: int = 20, T: int = 200, d: int = 4, gamma: float = 0.1):
     P = np.asarray(sd.pairwise_dtw(X32))
     iu = np.triu_indices(n_series, 1)
     err = np.abs(P[iu] - ref[iu]).max() / np.abs(ref[iu]).max()
-    ratios["pairwise_dtw"] = report("all-pairs DTW (190 pairs)", ours, peer,
-                                    "dtaidistance", first, target=2.0)
+    ratios["pairwise_dtw"] = report(
+        "all-pairs DTW (190 pairs)", ours, peer, "dtaidistance", first, target=2.0
+    )
     print(f"{'':<36} max relative difference {err:.1e}")
 
     # --- all-pairs soft-DTW value and gradient
@@ -85,22 +91,31 @@ def main(n_series: int = 20, T: int = 200, d: int = 4, gamma: float = 0.1):
     t0 = time.perf_counter()
     cdist_soft_dtw(X64, gamma=gamma)
     peer_value = time.perf_counter() - t0
-    ratios["soft_dtw_value_grad"] = report("all-pairs soft-DTW value+grad", ours, peer,
-                                           "tslearn", first, target=10.0)
+    ratios["soft_dtw_value_grad"] = report(
+        "all-pairs soft-DTW value+grad", ours, peer, "tslearn", first, target=10.0
+    )
     first_v, ours_v = time_call(jax.jit(lambda xs: pair_values(xs[iu_], xs[ju_])), X32)
-    ratios["soft_dtw_value"] = report("all-pairs soft-DTW value only", ours_v, peer_value,
-                                      "tslearn", first_v)
+    ratios["soft_dtw_value"] = report(
+        "all-pairs soft-DTW value only", ours_v, peer_value, "tslearn", first_v
+    )
 
     # --- soft-DTW barycenter, 30 iterations
     init = X64.mean(0)
     first, ours = time_call(
-        lambda xs: sd.soft_dtw_barycenter(xs, gamma, init=jnp.asarray(init, jnp.float32),
-                                          n_iter=30).barycenter, X32, repeats=3)
+        lambda xs: (
+            sd.soft_dtw_barycenter(
+                xs, gamma, init=jnp.asarray(init, jnp.float32), n_iter=30
+            ).barycenter
+        ),
+        X32,
+        repeats=3,
+    )
     t0 = time.perf_counter()
     softdtw_barycenter(X64, gamma=gamma, init=init, max_iter=30)
     peer = time.perf_counter() - t0
-    ratios["soft_dtw_barycenter"] = report("soft-DTW barycenter (30 iters)", ours, peer,
-                                           "tslearn", first, target=10.0)
+    ratios["soft_dtw_barycenter"] = report(
+        "soft-DTW barycenter (30 iters)", ours, peer, "tslearn", first, target=10.0
+    )
     return ratios
 
 

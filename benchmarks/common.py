@@ -23,7 +23,10 @@ def time_call(fn, *args, repeats: int = 7):
 
 def report(name: str, ours: float, peer: float, peer_name: str, compile_s: float, target=None):
     ratio = peer / ours
-    tgt = "" if target is None else f"  (target {target:g}x: {'met' if ratio >= target else 'SHORT'})"
-    print(f"{name:<36} hrijax {ours * 1e3:9.2f} ms   {peer_name} {peer * 1e3:9.2f} ms   "
-          f"speed-up {ratio:6.2f}x{tgt}   [compile {compile_s:.1f} s]")
+    verdict = "met" if target is not None and ratio >= target else "SHORT"
+    tgt = "" if target is None else f"  (target {target:g}x: {verdict})"
+    print(
+        f"{name:<36} hrijax {ours * 1e3:9.2f} ms   {peer_name} {peer * 1e3:9.2f} ms   "
+        f"speed-up {ratio:6.2f}x{tgt}   [compile {compile_s:.1f} s]"
+    )
     return ratio

@@ -2,9 +2,10 @@
 
 Five demonstrations of a sweep-like arm gesture, each under its own smooth monotone
 time warp, pace and tremor, are turned into torso / upper-arm / lower-arm plate
-rotations (with a random heading of the subject); the pipeline recovers the joint angles (eqs. 2.1-2.3),
-generalizes them (DTW + eq. 2.8 + low-pass filter) and, with data removed, compares
-the interpolation and M-DTW approaches (section 2.5) over several random draws.
+rotations (with a random heading of the subject); the pipeline recovers the joint
+angles (eqs. 2.1-2.3), generalizes them (DTW + eq. 2.8 + low-pass filter) and, with
+data removed, compares the interpolation and M-DTW approaches (section 2.5) over
+several random draws.
 This stands in for the thesis reproduction until the simulated Nao lands.
 """
 
@@ -41,9 +42,7 @@ def synthetic_gesture(key, n_demos: int = 5, n_steps: int = 120):
     angles = angles + tremor
     zeros = jnp.zeros_like(yaw)
     heading = jax.random.uniform(k_torso, (n_demos, 1), minval=-np.pi, maxval=np.pi)
-    R_torso = geometry.rotation_from_fixed_xyz(
-        jnp.stack([zeros, zeros, heading + zeros], -1)
-    )
+    R_torso = geometry.rotation_from_fixed_xyz(jnp.stack([zeros, zeros, heading + zeros], -1))
     R_shoulder = geometry.rotation_from_fixed_xyz(
         jnp.stack([zeros, angles[..., 1], angles[..., 0]], -1)
     )
@@ -69,19 +68,28 @@ def run(seed: int = 0, draws: int = 10) -> dict:
     names = ["shoulder_yaw", "shoulder_pitch", "elbow_yaw", "elbow_roll"]
     raw_spread = float(jnp.var(angles, axis=0).mean())
     aligned_spread = float(jnp.var(res.aligned, axis=0).mean())
-    print(f"generalized 5 demos x {angles.shape[1]} steps x 4 joints; templates "
-          f"{dict(zip(names, np.asarray(res.template_index).tolist(), strict=True))}")
+    print(
+        f"generalized 5 demos x {angles.shape[1]} steps x 4 joints; templates "
+        f"{dict(zip(names, np.asarray(res.template_index).tolist(), strict=True))}"
+    )
     print(f"variance across demos: raw {raw_spread:.2e} rad^2 -> aligned {aligned_spread:.2e}")
 
     truth = res.trajectory
-    print(f"\nmissing data (gap 10 steps), DTW distance to the complete-data result, "
-          f"rad, mean over {draws} draws:")
+    print(
+        f"\nmissing data (gap 10 steps), DTW distance to the complete-data result, "
+        f"rad, mean over {draws} draws:"
+    )
     print(f"{'missing %':>10} {'interpolation':>14} {'M-DTW':>10}")
     remove = jax.vmap(jax.vmap(sd.remove_segments, (0, 0, None, None)), (0, None, None, None))
 
     def error(fn):
-        return jax.jit(jax.vmap(lambda d: jax.vmap(
-            lambda j: sd.dtw_distance(fn(d).trajectory[:, j], truth[:, j]))(jnp.arange(4)).sum()))
+        return jax.jit(
+            jax.vmap(
+                lambda d: jax.vmap(lambda j: sd.dtw_distance(fn(d).trajectory[:, j], truth[:, j]))(
+                    jnp.arange(4)
+                ).sum()
+            )
+        )
 
     err_interp = error(sd.generalize_interpolated)
     err_mdtw = error(sd.generalize_mdtw)

@@ -131,6 +131,7 @@ def test_bad_inputs_raise():
     with pytest.raises(ValueError, match="at least 4"):
         geo.fit_homogeneous(np.zeros((3, 3)), np.zeros((3, 3)))
     with pytest.raises(ValueError, match="degenerate"):
-        geo.fit_homogeneous(np.c_[np.random.rand(10, 2), np.zeros(10)], np.zeros((10, 3)))
+        flat = np.c_[np.random.default_rng(1).random((10, 2)), np.zeros(10)]
+        geo.fit_homogeneous(flat, np.zeros((10, 3)))
     with pytest.raises(ValueError, match="axis"):
         geo.mirror(np.zeros(3), axis=3)

@@ -87,7 +87,7 @@ def test_both_approaches_reduce_to_generalize_without_gaps(rng):
 
 def holey(demos, gap, frac, seed=0):
     keys = jax.random.split(jax.random.PRNGKey(seed), len(demos))
-    return jnp.stack([remove_segments(k, d, gap, frac) for k, d in zip(keys, demos)])
+    return jnp.stack([remove_segments(k, d, gap, frac) for k, d in zip(keys, demos, strict=True)])
 
 
 def test_error_grows_with_missing_fraction(rng):

@@ -4,7 +4,8 @@ import jax
 import numpy as np
 import pytest
 from jax.test_util import check_grads
-from tslearn.metrics import SoftDTW, soft_dtw as ts_soft_dtw
+from tslearn.metrics import SoftDTW
+from tslearn.metrics import soft_dtw as ts_soft_dtw
 from tslearn.metrics.softdtw_variants import SquaredEuclidean
 
 from hrijax.soft_dtw import dtw_distance, soft_dtw, soft_dtw_divergence, soft_dtw_from_cost
@@ -62,7 +63,7 @@ def test_gradients_finite_differences(x64, rng, metric):
 def test_gradient_finite_where_samples_coincide(rng):
     x = rng.normal(size=(10, 2)).astype(np.float32)
     for metric in ("sqeuclidean", "euclidean"):
-        g = jax.grad(lambda a: soft_dtw_divergence(a, x, 0.1, metric=metric))(x)
+        g = jax.grad(lambda a, m=metric: soft_dtw_divergence(a, x, 0.1, metric=m))(x)
         assert np.isfinite(np.asarray(g)).all()
     g = jax.grad(lambda a: soft_dtw(a, x, 1e-3, metric="euclidean"))(x)
     assert np.isfinite(np.asarray(g)).all()
@@ -112,12 +113,12 @@ def test_batched_matches_single_pairs(x64, rng):
     xs, ys = rng.normal(size=(5, 9, 2)), rng.normal(size=(5, 7, 2))
     n_eff, m_eff = np.array([9, 5, 9, 1, 8]), np.array([7, 7, 3, 2, 6])
     for metric in ("sqeuclidean", "euclidean"):
-        f = lambda a, b: batched_soft_dtw(a, b, 0.3, n_eff, m_eff, 2, metric).sum()  # noqa: E731
+        f = lambda a, b, m=metric: batched_soft_dtw(a, b, 0.3, n_eff, m_eff, 2, m).sum()  # noqa: E731
         gx, gy = jax.grad(f, argnums=(0, 1))(xs, ys)
         vals = batched_soft_dtw(xs, ys, 0.3, n_eff, m_eff, 2, metric)
         for b in range(5):
-            one = lambda a, c, b=b: soft_dtw(  # noqa: E731
-                a, c, 0.3, band=2, lengths=(n_eff[b], m_eff[b]), metric=metric
+            one = lambda a, c, b=b, m=metric: soft_dtw(  # noqa: E731
+                a, c, 0.3, band=2, lengths=(n_eff[b], m_eff[b]), metric=m
             )
             assert float(vals[b]) == pytest.approx(float(one(xs[b], ys[b])), rel=1e-10)
             ex, ey = jax.grad(one, argnums=(0, 1))(xs[b], ys[b])
