@@ -17,44 +17,35 @@ def is_concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
-def as_series(x, name: str, *, allow_nan: bool = False, min_length: int = 1):
-    """Validate a time series and return it as a ``(T, d)`` array.
-
-    A ``(T,)`` input is promoted to ``(T, 1)``. Raises ``ValueError`` naming
-    ``name`` on a wrong rank, an empty series, or NaN/inf (NaN allowed only when
-    ``allow_nan``; inf is never allowed).
-    """
+def _as_float_array(x, name, ndim, form, allow_nan, minimum, what):
     x = jax.numpy.asarray(x)
-    if x.ndim == 1:
-        x = x[:, None]
-    if x.ndim != 2:
-        raise ValueError(
-            f"{name} must be a time series of shape (T, d) or (T,), got shape {x.shape}"
-        )
-    if x.shape[0] < min_length:
-        raise ValueError(f"{name} must have at least {min_length} samples, got {x.shape[0]}")
+    if x.ndim == ndim - 1:
+        x = x[..., None]
+    if x.ndim != ndim:
+        raise ValueError(f"{name} must be {form}, got shape {x.shape}")
+    if x.shape[0] < minimum:
+        raise ValueError(f"{name} must hold at least {minimum} {what}, got {x.shape[0]}")
     if not jax.numpy.issubdtype(x.dtype, jax.numpy.floating):
         x = x.astype(jax.numpy.result_type(float))
     check_finite(x, name, allow_nan=allow_nan)
     return x
 
 
+def as_series(x, name: str, *, allow_nan: bool = False, min_length: int = 1):
+    """Validate a time series and return it as a ``(T, d)`` float array.
+
+    A ``(T,)`` input is promoted to ``(T, 1)``. Raises ``ValueError`` naming
+    ``name`` on a wrong rank, an empty series, or NaN/inf (NaN allowed only when
+    ``allow_nan``; inf is never allowed).
+    """
+    form = "a time series of shape (T, d) or (T,)"
+    return _as_float_array(x, name, 2, form, allow_nan, min_length, "samples")
+
+
 def as_batch(xs, name: str, *, allow_nan: bool = False, min_series: int = 1):
     """Validate a batch of equal-length series ``(N, T, d)`` (``(N, T)`` promoted)."""
-    xs = jax.numpy.asarray(xs)
-    if xs.ndim == 2:
-        xs = xs[..., None]
-    if xs.ndim != 3:
-        raise ValueError(
-            f"{name} must be a batch of time series of shape (N, T, d) or (N, T), "
-            f"got shape {xs.shape}"
-        )
-    if xs.shape[0] < min_series:
-        raise ValueError(f"{name} must hold at least {min_series} series, got {xs.shape[0]}")
-    if not jax.numpy.issubdtype(xs.dtype, jax.numpy.floating):
-        xs = xs.astype(jax.numpy.result_type(float))
-    check_finite(xs, name, allow_nan=allow_nan)
-    return xs
+    form = "a batch of time series of shape (N, T, d) or (N, T)"
+    return _as_float_array(xs, name, 3, form, allow_nan, min_series, "series")
 
 
 def check_finite(x, name: str, *, allow_nan: bool = False) -> None:

@@ -35,7 +35,8 @@ class DTWResult(NamedTuple):
     cost: jax.Array
 
 
-def _prepare(x, y, band, lengths, metric):
+def prepare_pair(x, y, band, lengths, metric):
+    """Validate one pair and its options; returns ``(x, y, band, n_eff, m_eff)``."""
     x = as_series(x, "x")
     y = as_series(y, "y")
     if x.shape[1] != y.shape[1]:
@@ -93,13 +94,13 @@ def dtw(x, y, *, band=None, lengths=None, metric: str = "euclidean") -> DTWResul
     Raises:
       ValueError: on a wrong rank, mismatched ``d``, NaN/inf, a bad band or lengths.
     """
-    x, y, b, ne, me = _prepare(x, y, band, lengths, metric)
+    x, y, b, ne, me = prepare_pair(x, y, band, lengths, metric)
     return _dtw_core(x, y, b, ne, me, metric)
 
 
 def dtw_distance(x, y, *, band=None, lengths=None, metric: str = "euclidean"):
     """DTW distance only (:func:`dtw` without the path; faster, less memory)."""
-    x, y, b, ne, me = _prepare(x, y, band, lengths, metric)
+    x, y, b, ne, me = prepare_pair(x, y, band, lengths, metric)
     return _distance_core(x, y, b, ne, me, metric)
 
 

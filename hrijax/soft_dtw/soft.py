@@ -14,8 +14,9 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
-from hrijax._checks import as_series, check_positive
+from hrijax._checks import check_positive
 from hrijax.soft_dtw import _engine
+from hrijax.soft_dtw.dtw import prepare_pair
 
 __all__ = ["batched_soft_dtw", "soft_dtw", "soft_dtw_divergence", "soft_dtw_from_cost"]
 
@@ -107,20 +108,9 @@ def _soft_dtw_core(x, y, gamma, band, ne, me, metric):
 
 
 def _prepare(x, y, gamma, band, lengths, metric):
-    x = as_series(x, "x")
-    y = as_series(y, "y")
-    if x.shape[1] != y.shape[1]:
-        raise ValueError(
-            f"x and y must have the same number of dimensions d, got {x.shape[1]} and {y.shape[1]}"
-        )
     check_positive(gamma, "gamma")
-    if metric not in ("euclidean", "sqeuclidean"):
-        raise ValueError(f"metric must be 'euclidean' or 'sqeuclidean', got {metric!r}")
-    dtype = jnp.promote_types(x.dtype, y.dtype)
-    x, y = x.astype(dtype), y.astype(dtype)
-    ne, me = _engine.cast_lengths(x, y, lengths)
-    b = _engine.band_value(band, x.shape[0], y.shape[0])
-    return x, y, jnp.asarray(gamma, dtype), b, ne, me
+    x, y, b, ne, me = prepare_pair(x, y, band, lengths, metric)
+    return x, y, jnp.asarray(gamma, x.dtype), b, ne, me
 
 
 def soft_dtw(x, y, gamma, *, band=None, lengths=None, metric: str = "sqeuclidean"):
