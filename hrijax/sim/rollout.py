@@ -1,0 +1,120 @@
+"""Rollouts of joint-target sequences on the Nao in MJX (one trial; vmap for many).
+
+The robot is commanded once per control period (100 ms in the thesis); between
+commands the physics runs ``substeps`` MuJoCo steps. The servo setpoint moves towards
+the command no faster than each joint's velocity limit (a rate limiter, as the
+Nao's motion controller does), so commanded jumps respect the limits.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+from mujoco import mjx
+
+__all__ = ["RolloutResult", "default_substeps", "rollout", "servo_setpoints"]
+
+
+class RolloutResult(NamedTuple):
+    """Samples at the end of every control period.
+
+    Attributes:
+      qpos: ``(T, nq)`` joint angles, rad.
+      qvel: ``(T, nq)`` joint velocities, rad/s.
+      site_pos: ``(T, n_sites, 3)`` world positions of the requested sites, metres.
+      site_rot: ``(T, n_sites, 3, 3)`` world rotations of the requested sites.
+    """
+
+    qpos: jax.Array
+    qvel: jax.Array
+    site_pos: jax.Array
+    site_rot: jax.Array
+
+
+def default_substeps(nao, control_dt: float) -> int:
+    """Physics steps per control period: ``round(control_dt / timestep)``."""
+    n = int(round(control_dt / float(nao.mj.opt.timestep)))
+    if n < 1 or abs(n * nao.mj.opt.timestep - control_dt) > 1e-9:
+        raise ValueError(
+            f"control_dt={control_dt} must be a positive multiple of the physics timestep "
+            f"{nao.mj.opt.timestep}"
+        )
+    return n
+
+
+def servo_setpoints(nao, q_targets, ctrl0, substeps: int):
+    """Rate-limited servo setpoints for every physics step, ``(T * substeps, nu)``.
+
+    Each step the setpoint moves towards the current command by at most
+    ``velocity_limit * timestep``. Depends only on the commands, so MJX and C MuJoCo
+    can be driven by the very same setpoints.
+    """
+    dt = float(nao.mj.opt.timestep)
+    vmax = jnp.asarray(nao.velocity_limit * dt, q_targets.dtype)
+    cmd = jnp.repeat(q_targets, substeps, axis=0)
+
+    def step(u, c):
+        u = u + jnp.clip(c - u, -vmax, vmax)
+        return u, u
+
+    _, u = lax.scan(step, ctrl0.astype(q_targets.dtype), cmd)
+    return u
+
+
+def rollout(
+    nao,
+    q_targets,
+    *,
+    q0=None,
+    control_dt: float = 0.1,
+    substeps: int | None = None,
+    sites=("RHand",),
+) -> RolloutResult:
+    """Play a ``(T, nu)`` sequence of joint commands (one per control period) in MJX.
+
+    Args:
+      nao: :class:`~hrijax.sim.nao.Nao`.
+      q_targets: ``(T, nu)`` commanded joint angles, rad (actuators are in qpos order).
+      q0: ``(nq,)`` initial configuration (default: the first command), at rest.
+      control_dt: control period, seconds (thesis: 0.1).
+      substeps: physics steps per period (default ``control_dt / timestep``).
+      sites: names of the sites whose poses are recorded.
+
+    Returns:
+      :class:`RolloutResult` sampled at the end of each period.
+    """
+    q_targets = jnp.asarray(q_targets)
+    nu = nao.mj.nu
+    if q_targets.ndim != 2 or q_targets.shape[1] != nu:
+        raise ValueError(f"q_targets must have shape (T, {nu}), got {q_targets.shape}")
+    substeps = default_substeps(nao, control_dt) if substeps is None else int(substeps)
+    if substeps < 1:
+        raise ValueError(f"substeps must be >= 1, got {substeps}")
+    dtype = jnp.result_type(float)
+    q_targets = q_targets.astype(dtype)
+    q0 = q_targets[0] if q0 is None else jnp.asarray(q0, dtype)
+    if q0.shape != (nao.mj.nq,):
+        raise ValueError(f"q0 must have shape ({nao.mj.nq},), got {q0.shape}")
+    site_ids = np.array([nao.site_id(s) for s in sites])
+    T = q_targets.shape[0]
+    u = servo_setpoints(nao, q_targets, q0, substeps).reshape(T, substeps, nu)
+
+    def period(d, u_period):
+        def physics(dd, u_step):
+            return mjx.step(nao.mjx, dd.replace(ctrl=u_step)), None
+
+        d, _ = lax.scan(physics, d, u_period)
+        out = (d.qpos, d.qvel, d.site_xpos[site_ids], d.site_xmat[site_ids].reshape(-1, 3, 3))
+        return d, out
+
+    # MJX broadcasts implicitly; keep it working under a user's strict promotion setting
+    with jax.numpy_rank_promotion("allow"):
+        data = mjx.make_data(nao.mjx).replace(qpos=q0, ctrl=q0)
+        data = mjx.forward(nao.mjx, data)
+        _, (qpos, qvel, pos, rot) = lax.scan(period, data, u)
+    return RolloutResult(qpos, qvel, pos, rot)
+

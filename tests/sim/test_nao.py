@@ -1,0 +1,156 @@
+"""The MJX Nao against SoftBank's URDF and C MuJoCo; IK; servo tracking."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from hrijax.sim import kinematics as kin
+from hrijax.sim.nao import load_nao
+from hrijax.sim.rollout import rollout, servo_setpoints
+
+from .urdf_reference import URDF, urdf_path
+
+
+@pytest.fixture(scope="module")
+def nao():
+    return load_nao("v5")
+
+
+def test_joint_ranges_and_velocity_limits_equal_urdf(nao):
+    urdf = URDF(urdf_path())
+    for i, name in enumerate(nao.joint_names):
+        j = urdf.joints[name]
+        assert nao.lower[i] == pytest.approx(j["lower"], abs=1e-9), name
+        assert nao.upper[i] == pytest.approx(j["upper"], abs=1e-9), name
+        assert nao.velocity_limit[i] == pytest.approx(j["velocity"], abs=1e-9), name
+
+
+def test_hand_positions_match_urdf_over_random_configurations(nao, x64):
+    urdf = URDF(urdf_path())
+    rng = np.random.default_rng(0)
+    torso = np.asarray(nao.mj.body("torso").pos)
+    Q = rng.uniform(nao.lower, nao.upper, size=(200, nao.mj.nq))
+    fk = jax.jit(jax.vmap(lambda q: jnp.stack([kin.forward_kinematics(nao, q, "LHand"),
+                                               kin.forward_kinematics(nao, q, "RHand")])))
+    ours = np.asarray(fk(jnp.asarray(Q))) - torso
+    worst = 0.0
+    for q, hands in zip(Q, ours, strict=True):
+        qd = dict(zip(nao.joint_names, q, strict=True))
+        for k, link in enumerate(("l_gripper", "r_gripper")):
+            ref, _ = urdf.link_pose(link, qd)
+            worst = max(worst, float(np.linalg.norm(hands[k] - ref)))
+    # the brief asks for 1 mm; the model agrees to ~1e-8 m (float32 model arrays)
+    assert worst < 1e-6
+
+
+def test_jacobian_matches_finite_differences(nao, x64):
+    q = jnp.asarray(np.random.default_rng(1).uniform(nao.lower, nao.upper))
+    J = np.asarray(kin.site_jacobian(nao, q, "RHand"))
+    eps = 1e-6
+    for i in range(nao.mj.nq):
+        dq = jnp.zeros_like(q).at[i].set(eps)
+        fd = (kin.forward_kinematics(nao, q + dq) - kin.forward_kinematics(nao, q - dq)) / (2 * eps)
+        np.testing.assert_allclose(J[:, i], np.asarray(fd), atol=1e-8)
+
+
+def test_ik_reaches_reachable_targets_and_flags_unreachable(nao, x64):
+    rng = np.random.default_rng(2)
+    arm = nao.arm_indices("R")
+    solve = jax.jit(lambda t, q0: kin.inverse_kinematics(nao, t, q0, tol=1e-4, max_iter=200))
+    hits = 0
+    for _ in range(10):
+        q_true = np.zeros(nao.mj.nq)
+        q_true[arm] = rng.uniform(nao.lower[arm] * 0.7, nao.upper[arm] * 0.7)
+        target = kin.forward_kinematics(nao, jnp.asarray(q_true))
+        res = solve(target, jnp.zeros(nao.mj.nq))
+        q = np.asarray(res.q)[arm]
+        assert np.all(q >= nao.lower[arm] - 1e-12) and np.all(q <= nao.upper[arm] + 1e-12)
+        if bool(res.converged):
+            hits += 1
+            assert float(res.residual) < 1e-3
+            err = np.linalg.norm(np.asarray(kin.forward_kinematics(nao, res.q) - target))
+            assert err < 1e-3
+    assert hits >= 9
+    far = solve(jnp.array([1.0, -1.0, 1.0]), jnp.zeros(nao.mj.nq))
+    assert not bool(far.converged) and float(far.residual) > 0.5
+
+
+def c_rollout(nao, setpoints, q0, substeps):
+    m = nao.mj
+    d = mujoco.MjData(m)
+    d.qpos[:] = q0
+    d.ctrl[:] = q0
+    mujoco.mj_forward(m, d)
+    out = []
+    for k, u in enumerate(np.asarray(setpoints)):
+        d.ctrl[:] = u
+        mujoco.mj_step(m, d)
+        if (k + 1) % substeps == 0:
+            out.append(d.qpos.copy())
+    return np.stack(out)
+
+
+def test_mjx_rollout_matches_c_mujoco(x64):
+    nao = load_nao("v5")  # model arrays in float64 under x64
+    rng = np.random.default_rng(3)
+    T, substeps = 8, 20
+    arm = nao.arm_indices("R")
+    q0 = np.zeros(nao.mj.nq)
+    targets = np.zeros((T, nao.mj.nu))
+    targets[:, arm] = rng.uniform(nao.lower[arm] * 0.5, nao.upper[arm] * 0.5, size=(T, 5))
+    res = rollout(nao, jnp.asarray(targets), q0=jnp.asarray(q0), substeps=substeps)
+    u = servo_setpoints(nao, jnp.asarray(targets), jnp.asarray(q0), substeps)
+    ref = c_rollout(nao, u, q0, substeps)
+    np.testing.assert_allclose(np.asarray(res.qpos), ref, atol=1e-9)
+
+
+def test_servo_respects_velocity_limits_and_settles_a_2cm_step(nao):
+    arm = nao.arm_indices("R")
+    q0 = np.zeros(nao.mj.nq, np.float32)
+    q0[arm] = [0.3, -0.3, 1.0, 0.8, 0.0]
+    p0 = kin.forward_kinematics(nao, jnp.asarray(q0))
+    # the joint step that moves the hand 2 cm down
+    ik = kin.inverse_kinematics(nao, p0 - jnp.array([0.0, 0.0, 0.02]), jnp.asarray(q0))
+    assert bool(ik.converged)
+    targets = jnp.stack([jnp.asarray(q0)] + [ik.q] * 3)
+    res = rollout(nao, targets, q0=jnp.asarray(q0), sites=("RHand",))
+    hand_err = np.linalg.norm(np.asarray(res.site_pos[1, 0] - (p0 - jnp.array([0, 0, 0.02]))))
+    assert hand_err < 2e-3  # within 10 % of the step after one 100 ms period
+    # a large commanded jump is executed no faster than the velocity limits
+    big = jnp.stack([jnp.asarray(q0), jnp.asarray(q0).at[arm[0]].add(1.5)])
+    r = rollout(nao, big, q0=jnp.asarray(q0), substeps=20)
+    assert float(r.qpos[1, arm[0]] - q0[arm[0]]) <= nao.velocity_limit[arm[0]] * 0.1 + 1e-3
+
+
+def test_v32_shoulder_roll_and_upper_arm():
+    old = load_nao("v3.2")
+    i = old.joint_index("RShoulderRoll")
+    assert old.lower[i] == pytest.approx(-np.pi / 2) and old.upper[i] == 0.0
+    assert np.asarray(old.mj.body("RElbow").pos)[0] == pytest.approx(0.090)
+    q = jnp.zeros(old.mj.nq)
+    new = load_nao("v5")
+    assert float(kin.forward_kinematics(old, q)[0]) < float(kin.forward_kinematics(new, q)[0])
+
+
+def test_rollout_vmaps_over_trials(nao):
+    targets = jnp.zeros((3, 4, nao.mj.nu)).at[:, :, nao.joint_index("RShoulderPitch")].set(
+        jnp.linspace(0.0, 0.5, 3)[:, None]
+    )
+    out = jax.jit(jax.vmap(lambda t: rollout(nao, t, q0=jnp.zeros(nao.mj.nq)).site_pos))(targets)
+    assert out.shape == (3, 4, 1, 3)
+    assert float(out[2, -1, 0, 2]) < float(out[0, -1, 0, 2])  # pitching down lowers the hand
+
+
+def test_bad_inputs(nao):
+    with pytest.raises(ValueError, match="version"):
+        load_nao("v9")
+    with pytest.raises(ValueError, match="unknown site"):
+        kin.forward_kinematics(nao, jnp.zeros(nao.mj.nq), "nose")
+    with pytest.raises(ValueError, match="q must have shape"):
+        kin.forward_kinematics(nao, jnp.zeros(3))
+    with pytest.raises(ValueError, match="q_targets must have shape"):
+        rollout(nao, jnp.zeros((4, 3)))
+    with pytest.raises(ValueError, match="control_dt"):
+        rollout(nao, jnp.zeros((4, nao.mj.nu)), control_dt=0.0123)
