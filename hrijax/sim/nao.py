@@ -53,6 +53,15 @@ VELOCITY_LIMITS = {
 
 VERSIONS = ("v5", "v4", "v6", "v3.2")
 
+# rest pose (left, right), rad: close to SoftBank's "StandInit" arm posture
+HOME = {
+    "ShoulderPitch": (1.4, 1.4),
+    "ShoulderRoll": (0.3, -0.3),
+    "ElbowYaw": (-1.4, 1.4),
+    "ElbowRoll": (-1.0, 1.0),
+    "WristYaw": (0.0, 0.0),
+}
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Nao:
@@ -65,6 +74,7 @@ class Nao:
       joint_names: ``(nq,)`` joint names in qpos order (hinges: qpos index = joint index).
       lower, upper: ``(nq,)`` joint ranges, rad.
       velocity_limit: ``(nq,)`` rad/s.
+      home: ``(nq,)`` an in-range rest pose (arms hanging, elbows bent, head level).
     """
 
     version: str
@@ -74,6 +84,7 @@ class Nao:
     lower: np.ndarray
     upper: np.ndarray
     velocity_limit: np.ndarray
+    home: np.ndarray
 
     def joint_index(self, name: str) -> int:
         """qpos index of a joint by name (``"RShoulderRoll"``)."""
@@ -128,6 +139,13 @@ def load_nao(version: str = "v5") -> Nao:
     model = spec.compile()
     names = tuple(model.joint(i).name for i in range(model.njnt))
     vel = np.array([VELOCITY_LIMITS[n[1:] if n[0] in "LR" else n] for n in names])
+    home = np.array(
+        [
+            HOME.get(n[1:], (0.0, 0.0))[0 if n[0] == "L" else 1] if n[0] in "LR" else 0.0
+            for n in names
+        ]
+    )
+    home = np.clip(home, model.jnt_range[:, 0], model.jnt_range[:, 1])
     return Nao(
         version=version,
         mj=model,
@@ -136,4 +154,5 @@ def load_nao(version: str = "v5") -> Nao:
         lower=model.jnt_range[:, 0].copy(),
         upper=model.jnt_range[:, 1].copy(),
         velocity_limit=vel,
+        home=home,
     )

@@ -49,13 +49,16 @@ def default_substeps(nao, control_dt: float) -> int:
 def servo_setpoints(nao, q_targets, ctrl0, substeps: int):
     """Rate-limited servo setpoints for every physics step, ``(T * substeps, nu)``.
 
-    Each step the setpoint moves towards the current command by at most
-    ``velocity_limit * timestep``. Depends only on the commands, so MJX and C MuJoCo
-    can be driven by the very same setpoints.
+    Commands are clipped to the joint ranges (the model enforces the ranges this way,
+    not by limit constraints); each step the setpoint moves towards the current command
+    by at most ``velocity_limit * timestep``. Depends only on the commands, so MJX and
+    C MuJoCo can be driven by the very same setpoints.
     """
     dt = float(nao.mj.opt.timestep)
     vmax = jnp.asarray(nao.velocity_limit * dt, q_targets.dtype)
-    cmd = jnp.repeat(q_targets, substeps, axis=0)
+    lo = jnp.asarray(nao.lower, q_targets.dtype)
+    hi = jnp.asarray(nao.upper, q_targets.dtype)
+    cmd = jnp.repeat(jnp.clip(q_targets, lo[None], hi[None]), substeps, axis=0)
 
     def step(u, c):
         u = u + jnp.clip(c - u, -vmax, vmax)
@@ -79,7 +82,7 @@ def rollout(
     Args:
       nao: :class:`~hrijax.sim.nao.Nao`.
       q_targets: ``(T, nu)`` commanded joint angles, rad (actuators are in qpos order).
-      q0: ``(nq,)`` initial configuration (default: the first command), at rest.
+      q0: ``(nq,)`` initial configuration at rest (default: ``nao.home``).
       control_dt: control period, seconds (thesis: 0.1).
       substeps: physics steps per period (default ``control_dt / timestep``).
       sites: names of the sites whose poses are recorded.
@@ -96,7 +99,7 @@ def rollout(
         raise ValueError(f"substeps must be >= 1, got {substeps}")
     dtype = jnp.result_type(float)
     q_targets = q_targets.astype(dtype)
-    q0 = q_targets[0] if q0 is None else jnp.asarray(q0, dtype)
+    q0 = jnp.asarray(nao.home if q0 is None else q0, dtype)
     if q0.shape != (nao.mj.nq,):
         raise ValueError(f"q0 must have shape ({nao.mj.nq},), got {q0.shape}")
     site_ids = np.array([nao.site_id(s) for s in sites])
@@ -117,4 +120,3 @@ def rollout(
         data = mjx.forward(nao.mjx, data)
         _, (qpos, qvel, pos, rot) = lax.scan(period, data, u)
     return RolloutResult(qpos, qvel, pos, rot)
-

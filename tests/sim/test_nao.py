@@ -32,8 +32,13 @@ def test_hand_positions_match_urdf_over_random_configurations(nao, x64):
     rng = np.random.default_rng(0)
     torso = np.asarray(nao.mj.body("torso").pos)
     Q = rng.uniform(nao.lower, nao.upper, size=(200, nao.mj.nq))
-    fk = jax.jit(jax.vmap(lambda q: jnp.stack([kin.forward_kinematics(nao, q, "LHand"),
-                                               kin.forward_kinematics(nao, q, "RHand")])))
+    fk = jax.jit(
+        jax.vmap(
+            lambda q: jnp.stack(
+                [kin.forward_kinematics(nao, q, "LHand"), kin.forward_kinematics(nao, q, "RHand")]
+            )
+        )
+    )
     ours = np.asarray(fk(jnp.asarray(Q))) - torso
     worst = 0.0
     for q, hands in zip(Q, ours, strict=True):
@@ -135,8 +140,10 @@ def test_v32_shoulder_roll_and_upper_arm():
 
 
 def test_rollout_vmaps_over_trials(nao):
-    targets = jnp.zeros((3, 4, nao.mj.nu)).at[:, :, nao.joint_index("RShoulderPitch")].set(
-        jnp.linspace(0.0, 0.5, 3)[:, None]
+    targets = (
+        jnp.zeros((3, 4, nao.mj.nu))
+        .at[:, :, nao.joint_index("RShoulderPitch")]
+        .set(jnp.linspace(0.0, 0.5, 3)[:, None])
     )
     out = jax.jit(jax.vmap(lambda t: rollout(nao, t, q0=jnp.zeros(nao.mj.nq)).site_pos))(targets)
     assert out.shape == (3, 4, 1, 3)
@@ -154,3 +161,16 @@ def test_bad_inputs(nao):
         rollout(nao, jnp.zeros((4, 3)))
     with pytest.raises(ValueError, match="control_dt"):
         rollout(nao, jnp.zeros((4, nao.mj.nu)), control_dt=0.0123)
+
+
+def test_joints_stay_in_range_under_in_range_commands(nao):
+    # ranges are enforced on the commands (no MuJoCo limit constraints): check they hold
+    rng = np.random.default_rng(4)
+    T = 12
+    targets = rng.uniform(nao.lower, nao.upper, size=(T, nao.mj.nu)).astype(np.float32)
+    targets[::2] = np.where(rng.random((T // 2, nao.mj.nu)) < 0.5, nao.lower, nao.upper)
+    q = np.asarray(rollout(nao, jnp.asarray(targets)).qpos)
+    tol = 0.01  # rad: the (near critically damped) servo's overshoot at a range end
+    assert np.all(q >= nao.lower - tol) and np.all(q <= nao.upper + tol)
+    out_of_range = rollout(nao, jnp.asarray(targets) + 5.0).qpos  # commands are clipped
+    assert np.all(np.asarray(out_of_range) <= nao.upper + tol)

@@ -18,12 +18,17 @@
 -->
 <mujoco model="nao_v5">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.005" integrator="Euler" gravity="0 0 -9.81"/>
+  <!-- Joint ranges are enforced on the servo commands (hrijax.sim.rollout clips them), not
+       as MuJoCo limit constraints: with the servos tracking in-range setpoints the joints
+       stay in range, and MJX steps about 3x faster without the constraint solver. -->
+  <option timestep="0.005" integrator="Euler" gravity="0 0 -9.81">
+    <flag limit="disable"/>
+  </option>
 
   <default>
     <joint damping="0.05" armature="0.005" limited="true"/>
     <geom contype="0" conaffinity="0" rgba="0.85 0.85 0.9 1" density="0"/>
-    <position kp="32" kv="0.8" forcelimited="true"/>
+    <position kp="32" kv="1.2" forcelimited="true"/>
     <site size="0.006" rgba="1 0.3 0.2 1"/>
   </default>
 
