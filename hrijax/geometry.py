@@ -36,12 +36,15 @@ __all__ = [
 _GIMBAL_TOL = 1e-6  # |cos(beta)| below this is treated as beta = +-90 deg
 
 
-def _check_rotation(R, name: str, atol: float = 1e-4):
+def _check_rotation(R, name: str, atol: float = 1e-4, allow_nan: bool = False):
     R = jnp.asarray(R)
     if R.ndim < 2 or R.shape[-2:] != (3, 3):
         raise ValueError(f"{name} must have shape (..., 3, 3), got {R.shape}")
     if is_concrete(R):
         a = np.asarray(R, dtype=np.float64)
+        if allow_nan:  # missing frames (all NaN) are skipped; the others are checked
+            a = a.reshape(-1, 3, 3)
+            a = a[~np.isnan(a).all(axis=(1, 2))]
         if not np.isfinite(a).all():
             raise ValueError(f"{name} contains NaN or inf; expected a rotation matrix")
         eye = np.einsum("...ji,...jk->...ik", a, a)
@@ -63,7 +66,7 @@ def _check_points(p, name: str):
     return p
 
 
-def fixed_xyz_angles(R):
+def fixed_xyz_angles(R, *, allow_missing: bool = False):
     """X-Y-Z fixed angles ``(gamma, beta, alpha)`` of a rotation matrix (eq. 2.3).
 
     ``R = Rz(alpha) @ Ry(beta) @ Rx(gamma)``: rotations gamma, beta, alpha about the
@@ -80,12 +83,13 @@ def fixed_xyz_angles(R):
 
     Args:
       R: ``(..., 3, 3)`` rotation matrices.
+      allow_missing: accept all-NaN matrices (dropped mocap frames); they give NaN.
 
     Returns:
       ``(..., 3)`` angles ``[gamma, beta, alpha]`` (roll about X, pitch about Y, yaw
       about Z) in radians.
     """
-    R = _check_rotation(R, "R")
+    R = _check_rotation(R, "R", allow_nan=allow_missing)
     r11, r21, r31 = R[..., 0, 0], R[..., 1, 0], R[..., 2, 0]
     r12, r22 = R[..., 0, 1], R[..., 1, 1]
     r32, r33 = R[..., 2, 1], R[..., 2, 2]
@@ -125,7 +129,7 @@ def rotation_from_fixed_xyz(angles):
     return jnp.stack([row0, row1, row2], axis=-2)
 
 
-def relative_rotation(R_parent, R_child):
+def relative_rotation(R_parent, R_child, *, allow_missing: bool = False):
     """Rotation of ``child`` with respect to ``parent``: ``R_parent^T @ R_child``.
 
     Corrects eqs. 2.1/2.2 of the thesis (which write ``R_U^W (R_T^W)^-1`` and
@@ -135,12 +139,13 @@ def relative_rotation(R_parent, R_child):
 
     Args:
       R_parent, R_child: ``(..., 3, 3)`` world rotations of the two plates.
+      allow_missing: accept all-NaN matrices (dropped frames); they give NaN.
 
     Returns:
       ``(..., 3, 3)`` rotation of the child in the parent's frame.
     """
-    R_parent = _check_rotation(R_parent, "R_parent")
-    R_child = _check_rotation(R_child, "R_child")
+    R_parent = _check_rotation(R_parent, "R_parent", allow_nan=allow_missing)
+    R_child = _check_rotation(R_child, "R_child", allow_nan=allow_missing)
     return jnp.swapaxes(R_parent, -1, -2) @ R_child
 
 
@@ -157,7 +162,7 @@ class ArmAngles(NamedTuple):
         return jnp.stack(list(self), axis=-1)
 
 
-def arm_joint_angles(R_torso, R_upper, R_lower) -> ArmAngles:
+def arm_joint_angles(R_torso, R_upper, R_lower, *, allow_missing: bool = False) -> ArmAngles:
     """Arm joint angles from three marker-plate rotations (section 2.3.2).
 
     Shoulder yaw and pitch are the yaw (alpha, about Z) and pitch (beta, about Y)
@@ -168,12 +173,15 @@ def arm_joint_angles(R_torso, R_upper, R_lower) -> ArmAngles:
     Args:
       R_torso, R_upper, R_lower: ``(..., 3, 3)`` world rotations of the torso,
         upper-arm and lower-arm plates (for example ``(T, 3, 3)`` over time).
+      allow_missing: accept dropped (all-NaN) frames; their angles are NaN, ready for
+        the missing-data functions of :mod:`hrijax.soft_dtw`.
 
     Returns:
       :class:`ArmAngles`; ``.stack()`` gives ``(..., 4)`` radians.
     """
-    upper = fixed_xyz_angles(relative_rotation(R_torso, R_upper))
-    lower = fixed_xyz_angles(relative_rotation(R_upper, R_lower))
+    kw = {"allow_missing": allow_missing}
+    upper = fixed_xyz_angles(relative_rotation(R_torso, R_upper, **kw), **kw)
+    lower = fixed_xyz_angles(relative_rotation(R_upper, R_lower, **kw), **kw)
     return ArmAngles(
         shoulder_yaw=upper[..., 2],
         shoulder_pitch=upper[..., 1],

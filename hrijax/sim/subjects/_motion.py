@@ -1,0 +1,51 @@
+"""Motion primitives shared by the simulated subjects: minimum jerk, keyframes, warps."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+
+def minimum_jerk(s):
+    """Minimum-jerk profile ``10 s^3 - 15 s^4 + 6 s^5`` on ``s`` in [0, 1] (Flash & Hogan)."""
+    s = jnp.clip(s, 0.0, 1.0)
+    return s**3 * (10 - 15 * s + 6 * s**2)
+
+
+def keyframe_path(keys, s):
+    """Piecewise minimum-jerk interpolation through keyframes at equal phase spacing.
+
+    Args:
+      keys: ``(K, d)`` keyframes (K >= 2). s: ``(T,)`` phase in [0, 1].
+
+    Returns:
+      ``(T, d)``: rests at every keyframe, moves between them with minimum jerk.
+    """
+    K = keys.shape[0]
+    x = jnp.clip(s, 0.0, 1.0) * (K - 1)
+    seg = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, K - 2)
+    frac = minimum_jerk(x - seg)[:, None]
+    return keys[seg] * (1 - frac) + keys[seg + 1] * frac
+
+
+def monotone_warp(key, T: int, strength, n_modes: int = 3):
+    """A smooth random monotone map of [0, 1] onto itself, sampled at ``T`` points.
+
+    ``w(t) = t + sum_k a_k sin(pi k t) / (pi k)`` with ``sum |a_k| <= strength < 1``,
+    so ``w' = 1 + sum_k a_k cos(pi k t) > 0`` and ``w(0) = 0``, ``w(1) = 1``.
+    """
+    t = jnp.linspace(0.0, 1.0, T)
+    a = jax.random.uniform(key, (n_modes,), minval=-1.0, maxval=1.0)
+    a = strength * a / jnp.maximum(jnp.sum(jnp.abs(a)), 1e-9)
+    k = jnp.arange(1, n_modes + 1)
+    return t + jnp.sum(
+        a[None, :] * jnp.sin(jnp.pi * k[None, :] * t[:, None]) / (jnp.pi * k[None, :]), -1
+    )
+
+
+def smooth_noise(key, T: int, d: int, std, window: int = 9):
+    """Band-limited noise ``(T, d)`` (white noise under a moving average), std ``std``."""
+    white = jax.random.normal(key, (T + window - 1, d))
+    kernel = jnp.ones(window) / jnp.sqrt(window)
+    smooth = jax.vmap(lambda c: jnp.convolve(c, kernel, mode="valid"), 1, 1)(white)
+    return std * smooth

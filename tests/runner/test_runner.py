@@ -1,0 +1,101 @@
+"""Configs, the results store and the command line."""
+
+import dataclasses
+import json
+
+import pytest
+
+from hrijax import cli
+from hrijax.runner import ResultStore, apply_overrides, load_config, parse_set, write_atomic
+
+
+@dataclasses.dataclass(frozen=True)
+class Toy:
+    seed: int = 0
+    phi: float = 0.45
+    names: tuple[str, ...] = ("a", "b")
+    flag: bool = False
+
+    def validate(self):
+        if not 0 < self.phi <= 1:
+            raise ValueError(f"config key 'phi' must lie in (0, 1], got {self.phi}")
+
+
+def test_load_config_layers(tmp_path):
+    path = tmp_path / "toy.toml"
+    path.write_text('seed = 3\nnames = ["x"]\n[quick]\nphi = 0.5\n')
+    assert load_config(Toy, path) == Toy(seed=3, names=("x",))
+    assert load_config(Toy, path, quick=True) == Toy(seed=3, phi=0.5, names=("x",))
+    over = load_config(Toy, path, overrides=parse_set(["phi=0.9", "flag=true"]))
+    assert over.phi == 0.9 and over.flag is True
+
+
+def test_config_errors_name_the_key(tmp_path):
+    path = tmp_path / "toy.toml"
+    path.write_text("sede = 3\n")
+    with pytest.raises(ValueError, match="unknown config key 'sede'"):
+        load_config(Toy, path)
+    with pytest.raises(ValueError, match="'seed' must be an integer"):
+        apply_overrides(Toy(), {"seed": 1.5})
+    with pytest.raises(ValueError, match="'names' must be a list"):
+        apply_overrides(Toy(), {"names": "x"})
+    with pytest.raises(ValueError, match="'phi' must lie in"):
+        apply_overrides(Toy(), {"phi": 1.5})
+    with pytest.raises(ValueError, match="key=value"):
+        parse_set(["phi"])
+
+
+def test_store_resumes_and_invalidates(tmp_path):
+    calls = []
+
+    def compute():
+        calls.append(1)
+        return {"x": 1}
+
+    s = ResultStore(tmp_path, "exp", {"seed": 0})
+    assert s.cell("c", compute) == {"x": 1}
+    assert ResultStore(tmp_path, "exp", {"seed": 0}).cell("c", compute) == {"x": 1}
+    assert len(calls) == 1  # resumed
+    ResultStore(tmp_path, "exp", {"seed": 1}).cell("c", compute)
+    ResultStore(tmp_path, "exp", {"seed": 1}, force=True).cell("c", compute)
+    assert len(calls) == 3  # changed config and --force recompute
+    stored = json.loads((tmp_path / "exp" / "cells" / "c.json").read_text())
+    assert stored["config"] == {"seed": 1}
+    p = s.write_table("t", ["a", "b"], [[1, 0.5]], title="T")
+    assert "| 1 | 0.5000 |" in p.read_text() and (tmp_path / "exp" / "t.csv").exists()
+    write_atomic(tmp_path / "f.txt", "hi")
+    assert (tmp_path / "f.txt").read_text() == "hi"
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_cli_list_and_errors(capsys, tmp_path):
+    assert cli.main(["list"]) == 0
+    assert "gestures" in capsys.readouterr().out
+    assert cli.main(["reproduce", "nope", "--out", str(tmp_path)]) == 2
+    assert "unknown experiment" in capsys.readouterr().err
+    assert cli.main(["reproduce", "gestures", "--set", "sede=1", "--out", str(tmp_path)]) == 2
+    assert "unknown config key 'sede'" in capsys.readouterr().err
+
+
+def test_gestures_quick_run_and_resume(tmp_path, capsys):
+    args = [
+        "reproduce",
+        "gestures",
+        "--quick",
+        "--out",
+        str(tmp_path),
+        "--set",
+        "n_steps=40",
+        "--set",
+        'gestures=["sweep", "knock"]',
+    ]
+    assert cli.main(args) == 0
+    table = tmp_path / "gestures" / "table_2_1_v5.md"
+    first = table.read_text()
+    assert "shoulder_yaw" in first and "0.0189" in first  # ours beside the thesis
+    cells = sorted(p.name for p in (tmp_path / "gestures" / "cells").iterdir())
+    mtimes = [p.stat().st_mtime_ns for p in sorted((tmp_path / "gestures" / "cells").iterdir())]
+    assert cli.main(args) == 0  # resumed: same files, cells not rewritten
+    assert table.read_text() == first
+    again = [p.stat().st_mtime_ns for p in sorted((tmp_path / "gestures" / "cells").iterdir())]
+    assert again == mtimes and cells == ["human_knock.json", "human_sweep.json", "robot_v5.json"]
