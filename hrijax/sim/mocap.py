@@ -63,7 +63,10 @@ def small_rotation(w):
     return eye + s * K + c * (K @ K)
 
 
-def capture_plate(key, rotation, position, noise: MocapNoise = MocapNoise()) -> PlateTrack:
+DEFAULT_NOISE = MocapNoise()
+
+
+def capture_plate(key, rotation, position, noise: MocapNoise = DEFAULT_NOISE) -> PlateTrack:
     """Capture one plate over ``T`` frames.
 
     Args:

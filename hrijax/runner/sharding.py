@@ -1,0 +1,48 @@
+"""Sweeps split over ``jax.devices()`` (several GPUs, hosts, or CPU host devices).
+
+``sharded_map(fn, *args)`` runs a batched function with the leading (sweep) axis of
+its arguments laid out across all devices via ``jax.sharding``; XLA partitions the
+computation, so each device works on its share of cells. On one device it is plain
+``jit``. On a CPU, ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` (set before
+importing jax) makes N host devices.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import NamedSharding
+from jax.sharding import PartitionSpec as P
+
+__all__ = ["sharded_map"]
+
+
+def sharded_map(fn, *args, devices=None):
+    """``jit(fn)(*args)`` with every arg's leading axis sharded across ``devices``.
+
+    ``fn`` must treat the leading axis as a batch (e.g. a ``jax.vmap``-ed function) and
+    return arrays with that leading axis. The batch is padded (by repeating its last
+    element) to a multiple of the device count and the padding is dropped again.
+    """
+    devices = list(jax.devices() if devices is None else devices)
+    leaves = jax.tree.leaves(args)
+    if not leaves:
+        raise ValueError("sharded_map needs at least one array argument")
+    n = leaves[0].shape[0]
+    if any(leaf.shape[0] != n for leaf in leaves):
+        raise ValueError("every argument of sharded_map needs the same leading (batch) size")
+    k = len(devices)
+    if k == 1:
+        return jax.jit(fn)(*args)
+    pad = -n % k
+
+    def padded(a):
+        a = jnp.asarray(a)
+        return jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]) if pad else a
+
+    mesh = jax.sharding.Mesh(np.array(devices), ("sweep",))
+    spec = NamedSharding(mesh, P("sweep"))
+    args = jax.tree.map(lambda a: jax.device_put(padded(a), spec), args)
+    out = jax.jit(fn)(*args)
+    return jax.tree.map(lambda a: a[:n], out)

@@ -1,0 +1,127 @@
+"""Simulated cooks moving ingredients to bowls (thesis chapter 5, Fig. 5.6).
+
+The kitchen: ingredient spots and bowls on a table (metres, table frame, z up).
+Setup 1 spreads the bowls in different directions from the ingredients; setup 2 puts
+them in similar directions (harder to tell apart early). A transfer is a hold of
+``hold`` seconds at the ingredient (the pick), a curved minimum-jerk path to the bowl
+with a subject-specific curvature and speed, and a hold at the bowl (the drop).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from hrijax.sim.subjects._motion import minimum_jerk, smooth_noise
+
+__all__ = [
+    "INGREDIENTS",
+    "SETUPS",
+    "CookSubject",
+    "Transfer",
+    "default_cook_subjects",
+    "random_cook_subjects",
+    "transfer",
+]
+
+INGREDIENTS = ("rice", "veg", "eggs", "noodles")
+
+# bowl positions (3 bowls) and ingredient spots, metres in the table frame
+SETUPS = {
+    1: {
+        "bowls": np.array([[0.45, -0.35, 0.05], [0.55, 0.0, 0.05], [0.45, 0.35, 0.05]]),
+        "ingredients": np.array(
+            [[0.0, -0.15, 0.05], [0.0, -0.05, 0.05], [0.0, 0.05, 0.05], [0.0, 0.15, 0.05]]
+        ),
+    },
+    2: {
+        "bowls": np.array([[0.35, 0.20, 0.05], [0.65, 0.25, 0.05], [0.50, -0.05, 0.05]]),
+        "ingredients": np.array(
+            [[0.0, -0.15, 0.05], [0.0, -0.05, 0.05], [0.0, 0.05, 0.05], [0.0, 0.15, 0.05]]
+        ),
+    },
+}
+
+
+class CookSubject(NamedTuple):
+    """Attributes:
+    speed: average hand speed of a transfer, m/s.
+    curvature: peak sideways bow as a fraction of the transfer length.
+    lift: peak height of the hand above the straight line, metres.
+    tremor: std, metres.
+    """
+
+    speed: float
+    curvature: float
+    lift: float
+    tremor: float
+
+
+class Transfer(NamedTuple):
+    """``path (T, 3)`` hand positions; ``moving (T,)`` bool; the ``pick``/``drop`` ends."""
+
+    path: jax.Array
+    moving: jax.Array
+
+
+def default_cook_subjects() -> CookSubject:
+    """Five default subjects (stacked): neat, quick, curvy, high-arcing, shaky."""
+    return CookSubject(
+        speed=jnp.array([0.35, 0.55, 0.4, 0.35, 0.3]),
+        curvature=jnp.array([0.05, 0.08, 0.2, 0.1, 0.1]),
+        lift=jnp.array([0.08, 0.06, 0.08, 0.18, 0.1]),
+        tremor=jnp.array([0.001, 0.0015, 0.001, 0.001, 0.004]),
+    )
+
+
+def random_cook_subjects(key, n: int) -> CookSubject:
+    ks = jax.random.split(key, 4)
+    u = lambda k, lo, hi: jax.random.uniform(k, (n,), minval=lo, maxval=hi)  # noqa: E731
+    return CookSubject(
+        speed=u(ks[0], 0.25, 0.6),
+        curvature=u(ks[1], 0.0, 0.2),
+        lift=u(ks[2], 0.04, 0.2),
+        tremor=u(ks[3], 0.0005, 0.004),
+    )
+
+
+def transfer(
+    key,
+    subject: CookSubject,
+    start,
+    goal,
+    *,
+    n_steps: int = 120,
+    dt: float = 0.05,
+    hold: float = 1.0,
+) -> Transfer:
+    """One pick-move-drop of an ingredient from ``start`` to a bowl at ``goal``.
+
+    The hand holds ``hold`` s at the start (the pick), moves for ``distance / speed``
+    seconds (times a random factor in [0.85, 1.15]) and then holds at the goal (the
+    drop) until ``n_steps`` samples at ``dt`` s are filled.
+    """
+    start, goal = jnp.asarray(start, float), jnp.asarray(goal, float)
+    k_side, k_time, k_tremor = jax.random.split(key, 3)
+    dist = jnp.linalg.norm(goal - start)
+    duration = dist / subject.speed * jax.random.uniform(k_time, (), minval=0.85, maxval=1.15)
+    t = jnp.arange(n_steps) * dt
+    s = jnp.clip((t - hold) / duration, 0.0, 1.0)
+    m = minimum_jerk(s)
+    direction = goal - start
+    side = jnp.cross(direction, jnp.array([0.0, 0.0, 1.0]))
+    side = side / jnp.maximum(jnp.linalg.norm(side), 1e-9)
+    sign = jnp.where(jax.random.bernoulli(k_side), 1.0, -1.0)
+    bump = jnp.sin(jnp.pi * m)
+    path = (
+        start[None]
+        + m[:, None] * direction[None]
+        + (sign * subject.curvature * dist * bump)[:, None] * side[None]
+        + (subject.lift * bump)[:, None] * jnp.array([0.0, 0.0, 1.0])[None]
+    )
+    path = path + smooth_noise(k_tremor, n_steps, 3, subject.tremor, window=5)
+    moving = (s > 0) & (s < 1)
+    return Transfer(path, moving)

@@ -1,0 +1,34 @@
+"""Sweeps over several devices: run in a subprocess with two CPU host devices."""
+
+import os
+import subprocess
+import sys
+import textwrap
+
+
+def test_sharded_map_on_two_host_devices():
+    code = textwrap.dedent(
+        """
+        import jax, jax.numpy as jnp, numpy as np
+        from hrijax.runner.sharding import sharded_map
+        from hrijax.soft_dtw import dtw_distance
+        assert jax.device_count() == 2, jax.devices()
+        xs = jnp.asarray(np.random.default_rng(0).normal(size=(7, 12, 2)), jnp.float32)
+        f = jax.vmap(lambda x: dtw_distance(x, xs[0]))
+        out = sharded_map(f, xs)
+        assert out.shape == (7,)
+        np.testing.assert_allclose(np.asarray(out), np.asarray(jax.jit(f)(xs)), rtol=1e-6)
+        inner = jax.jit(f)(jax.device_put(
+            jnp.concatenate([xs, xs[-1:]]),
+            jax.sharding.NamedSharding(jax.sharding.Mesh(np.array(jax.devices()), ("s",)),
+                                       jax.sharding.PartitionSpec("s"))))
+        assert len(inner.sharding.device_set) == 2
+        print("ok")
+        """
+    )
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    res = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.strip().endswith("ok")
