@@ -19,6 +19,7 @@ import numpy as np
 
 from hrijax import geometry
 from hrijax import soft_dtw as sd
+from hrijax.runner.sharding import sharded_map
 from hrijax.sim import THESIS_TO_NAO, load_nao, rollout
 from hrijax.sim.mocap import MocapNoise, capture_plate
 from hrijax.sim.subjects import GESTURES, default_gesture_subjects, perform_gesture
@@ -110,10 +111,8 @@ def robot_part(config, version: str, generalized: dict):
     commands = np.stack([robot_commands(nao, g) for g in gens])
     sites = ("torso_plate", "RUpperArm_plate", "RLowerArm_plate")
     q0 = jnp.asarray(commands[:, 0])
-    play = jax.jit(
-        jax.vmap(lambda c, q: rollout(nao, c, q0=q, control_dt=config.control_dt, sites=sites))
-    )
-    res = play(jnp.asarray(commands, jnp.float32), q0)
+    play = jax.vmap(lambda c, q: rollout(nao, c, q0=q, control_dt=config.control_dt, sites=sites))
+    res = sharded_map(play, jnp.asarray(commands, jnp.float32), q0)  # trials over devices
     key = jax.random.fold_in(jax.random.PRNGKey(config.seed), 1000 + len(version))
     noise = _noise(config)
     executed = []
