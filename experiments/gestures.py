@@ -29,18 +29,24 @@ JOINTS = ("shoulder_yaw", "shoulder_pitch", "elbow_yaw", "elbow_roll")
 
 
 @dataclasses.dataclass(frozen=True)
-class Config:
+class DemoSettings:
+    """How the demonstrations are made and generalized (shared by chapter 2 experiments)."""
+
     seed: int = 0
-    gestures: tuple[str, ...] = ("sweep", "letter_D", "letter_N", "knock")
     subject: int = 0
     n_demos: int = 5
     n_steps: int = 100
-    control_dt: float = 0.1
     prefilter_window: int = 5
     smooth_window: int = 5
     eps: float = 1e-6
     position_noise: float = 0.001
     angle_noise_deg: float = 0.5
+
+
+@dataclasses.dataclass(frozen=True)
+class Config(DemoSettings):
+    gestures: tuple[str, ...] = ("sweep", "letter_D", "letter_N", "knock")
+    control_dt: float = 0.1
     versions: tuple[str, ...] = ("v5", "v3.2")
 
     def validate(self):
@@ -67,8 +73,13 @@ def _captured_angles(key, rotations, positions, noise):
     return geometry.arm_joint_angles(*(t.rotation for t in tracks)).stack()
 
 
-def human_part(config, gesture: str):
-    """Demos of one gesture -> captured angles -> generalized trajectory (as lists)."""
+def captured_demos(config, gesture: str):
+    """``(n_demos, T, 4)`` filtered joint angles of a default subject's demonstrations.
+
+    Demos -> captured torso / upper / lower plates -> eqs. 2.1-2.3 -> moving average.
+    ``config`` needs seed, subject, n_demos, n_steps, prefilter_window and the noise.
+    Returns ``(raw, filtered)``.
+    """
     subjects = default_gesture_subjects()
     subject = jax.tree.map(lambda a: a[config.subject], subjects)
     g_index = sorted(GESTURES).index(gesture)
@@ -85,6 +96,12 @@ def human_part(config, gesture: str):
         ]
     )
     filtered = jax.vmap(lambda a: sd.moving_average(a, config.prefilter_window))(angles)
+    return angles, filtered
+
+
+def human_part(config, gesture: str):
+    """Demos of one gesture -> captured angles -> generalized trajectory (as lists)."""
+    angles, filtered = captured_demos(config, gesture)
     gen = sd.generalize(filtered, smooth_window=config.smooth_window, eps=config.eps)
     return {
         "raw": np.asarray(angles).tolist(),

@@ -17,6 +17,7 @@ __all__ = ["EXPERIMENTS", "checkout_root", "load_experiment"]
 # name -> one-line description (order = the order `reproduce` runs them in)
 EXPERIMENTS = {
     "gestures": "Table 2.1: gesture imitation on the simulated Nao (v5 and v3.2)",
+    "missing_data": "Tables 2.2/2.3: learning with missing data (gestures and LASA handwriting)",
 }
 
 

@@ -276,7 +276,9 @@ def band_value(band, n, m):
     return b
 
 
-def batched_costs(xs, ys, n_eff, m_eff, band, metric: str = "euclidean", layout: str = "nmb"):
+def batched_costs(
+    xs, ys, n_eff, m_eff, band, metric: str = "euclidean", layout: str = "nmb", y_weight=None
+):
     """Local costs (``metric`` as :func:`pair_cost`) of B pairs, ``BIG`` outside.
 
     ``xs (B, n, d)``, ``ys (B, m, d)``; ``n_eff``, ``m_eff`` ``(B,)``; ``band`` scalar.
@@ -284,6 +286,8 @@ def batched_costs(xs, ys, n_eff, m_eff, band, metric: str = "euclidean", layout:
     pairs is one contiguous ``B``-vector, for :func:`batched_hard_values`);
     ``"bnm"`` gives ``(B, n, m)`` (for :func:`skew_batched`). Differences are taken
     with d leading, so the reduction over d vectorizes along the minor axis.
+    ``y_weight`` ``(B, m)`` optionally scales each sample's cost (0: the sample is
+    missing and costs nothing).
     """
     if layout == "nmb":
         xt, yt = jnp.transpose(xs, (2, 1, 0)), jnp.transpose(ys, (2, 1, 0))  # (d, n, B)
@@ -297,7 +301,10 @@ def batched_costs(xs, ys, n_eff, m_eff, band, metric: str = "euclidean", layout:
         ne, me = n_eff[:, None, None], m_eff[:, None, None]
     else:
         raise ValueError(f"layout must be 'nmb' or 'bnm', got {layout!r}")
-    return jnp.where(_allowed(i, j, ne, me, band), _from_squared(sq, metric), BIG)
+    cost = _from_squared(sq, metric)
+    if y_weight is not None:
+        cost = cost * (y_weight.T[None] if layout == "nmb" else y_weight[:, None, :])
+    return jnp.where(_allowed(i, j, ne, me, band), cost, BIG)
 
 
 def batched_hard_values(D, n_eff, m_eff):

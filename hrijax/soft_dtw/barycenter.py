@@ -37,8 +37,8 @@ class BarycenterResult(NamedTuple):
     converged: jax.Array
 
 
-def _prepare(xs, weights, init, n_iter):
-    xs = as_batch(xs, "xs")
+def _prepare(xs, weights, init, n_iter, allow_missing=False):
+    xs = as_batch(xs, "xs", allow_nan=allow_missing)
     N, T, d = xs.shape
     if weights is None:
         weights = jnp.full((N,), 1.0 / N, xs.dtype)
@@ -49,6 +49,8 @@ def _prepare(xs, weights, init, n_iter):
         check_positive(weights, "weights", allow_zero=True)
         check_positive(weights.sum(), "weights.sum()")
         weights = weights / weights.sum()
+    if init is None and allow_missing:
+        raise ValueError("init is required when xs has missing samples (allow_missing=True)")
     if init is None:
         init = xs[0] if N == 1 else _medoid(xs)
     else:
@@ -118,26 +120,39 @@ def dba(xs, *, weights=None, init=None, n_iter: int = 10, band=None, tol: float 
     return _dba_core(xs, weights, init, b, n_iter, jnp.asarray(tol, xs.dtype))
 
 
-@partial(jax.jit, static_argnames=("n_iter", "metric"))
-def _sdtw_bary_core(xs, weights, init, gamma, band, n_iter, tol, metric):
+@partial(jax.jit, static_argnames=("n_iter", "metric", "optimizer"))
+def _sdtw_bary_core(xs, weights, init, gamma, band, n_iter, tol, metric, optimizer, lr):
     L, T = init.shape[0], xs.shape[1]
 
     N = xs.shape[0]
     n_eff, m_eff = jnp.full((N,), L), jnp.full((N,), T)
+    present = ~jnp.isnan(xs).any(axis=2)  # (N, T): missing samples cost nothing
+    xs = jnp.where(present[..., None], xs, 0.0)
 
     def objective(z):
         zs = jnp.broadcast_to(z, (N, *z.shape))
-        vals = batched_soft_dtw(zs, xs, gamma, n_eff, m_eff, band, metric)
+        vals = batched_soft_dtw(
+            zs, xs, gamma, n_eff, m_eff, band, metric, y_weight=present.astype(xs.dtype)
+        )
         return jnp.sum(weights * vals)
 
-    opt = optax.lbfgs()
-    value_and_grad = optax.value_and_grad_from_state(objective)
+    if optimizer == "lbfgs":
+        opt = optax.lbfgs()
+        value_and_grad = optax.value_and_grad_from_state(objective)
 
-    def step(carry, _):
-        z, state = carry
-        value, grad = value_and_grad(z, state=state)
-        updates, state = opt.update(grad, state, z, value=value, grad=grad, value_fn=objective)
-        return (optax.apply_updates(z, updates), state), value
+        def step(carry, _):
+            z, state = carry
+            value, grad = value_and_grad(z, state=state)
+            updates, state = opt.update(grad, state, z, value=value, grad=grad, value_fn=objective)
+            return (optax.apply_updates(z, updates), state), value
+    else:  # adam: one value+grad per iteration, no line search (cheap under vmap)
+        opt = optax.adam(lr)
+
+        def step(carry, _):
+            z, state = carry
+            value, grad = jax.value_and_grad(objective)(z)
+            updates, state = opt.update(grad, state, z)
+            return (optax.apply_updates(z, updates), state), value
 
     (z, _), losses = jax.lax.scan(step, (init, opt.init(init)), None, length=n_iter)
     return BarycenterResult(z, losses, _converged(losses, tol))
@@ -153,6 +168,9 @@ def soft_dtw_barycenter(
     band=None,
     tol: float = 1e-6,
     metric: str = "sqeuclidean",
+    allow_missing: bool = False,
+    optimizer: str = "lbfgs",
+    learning_rate: float = 0.01,
 ):
     """Soft-DTW barycenter: ``argmin_z sum_s w_s sdtw_gamma(z, x_s)`` by L-BFGS (optax).
 
@@ -162,22 +180,27 @@ def soft_dtw_barycenter(
       weights, init, band, tol: as :func:`dba`.
       n_iter: L-BFGS iterations (each with a zoom line search).
       metric: local cost, as :func:`soft_dtw`.
+      optimizer: ``"lbfgs"`` (optax L-BFGS with a zoom line search, default) or
+        ``"adam"`` (fixed ``learning_rate``, one gradient per iteration: much cheaper
+        under ``vmap``, where a line search runs as long as its slowest member).
+      learning_rate: Adam's step size (units of the data).
+      allow_missing: accept NaN samples in ``xs``: a missing sample costs nothing
+        wherever it is aligned, so only observed samples shape the barycenter (beyond
+        the thesis' 2.5; ``init`` is then required, e.g. the interpolation approach's
+        result).
 
     Returns:
       :class:`BarycenterResult`.
     """
-    xs, weights, init, n_iter = _prepare(xs, weights, init, n_iter)
+    xs, weights, init, n_iter = _prepare(xs, weights, init, n_iter, allow_missing)
     check_positive(gamma, "gamma")
     if metric not in ("euclidean", "sqeuclidean"):
         raise ValueError(f"metric must be 'euclidean' or 'sqeuclidean', got {metric!r}")
+    if optimizer not in ("lbfgs", "adam"):
+        raise ValueError(f"optimizer must be 'lbfgs' or 'adam', got {optimizer!r}")
+    check_positive(learning_rate, "learning_rate")
     b = _engine.band_value(band, init.shape[0], xs.shape[1])
-    return _sdtw_bary_core(
-        xs,
-        weights,
-        init,
-        jnp.asarray(gamma, xs.dtype),
-        b,
-        n_iter,
-        jnp.asarray(tol, xs.dtype),
-        metric,
-    )
+    gamma = jnp.asarray(gamma, xs.dtype)
+    tol = jnp.asarray(tol, xs.dtype)
+    lr = jnp.asarray(learning_rate, xs.dtype)
+    return _sdtw_bary_core(xs, weights, init, gamma, b, n_iter, tol, metric, optimizer, lr)

@@ -69,15 +69,16 @@ def _batched_bwd(res, g):
 _batched_values.defvjp(_batched_fwd, _batched_bwd)
 
 
-def batched_soft_dtw(xs, ys, gamma, n_eff, m_eff, band, metric: str = "sqeuclidean"):
+def batched_soft_dtw(xs, ys, gamma, n_eff, m_eff, band, metric: str = "sqeuclidean", y_weight=None):
     """Soft-DTW values of ``B`` pairs at once, ``(B,)``, differentiable in xs and ys.
 
     The batched fast path (pairs in the vector dimension) behind the barycenter and
     the all-pairs benchmark. ``xs (B, n, d)``, ``ys (B, m, d)``, ``n_eff``/``m_eff``
-    ``(B,)`` int, ``band`` int scalar, ``gamma`` scalar. Unvalidated: a building block;
+    ``(B,)`` int, ``band`` int scalar, ``gamma`` scalar; ``y_weight`` ``(B, m)`` scales
+    the cost of each ``ys`` sample (0 for a missing one). Unvalidated: a building block;
     for one pair use :func:`soft_dtw`.
     """
-    D = _engine.batched_costs(xs, ys, n_eff, m_eff, band, metric, layout="bnm")
+    D = _engine.batched_costs(xs, ys, n_eff, m_eff, band, metric, layout="bnm", y_weight=y_weight)
     return _batched_values(D, gamma, n_eff, m_eff)
 
 

@@ -99,3 +99,42 @@ def test_gestures_quick_run_and_resume(tmp_path, capsys):
     assert table.read_text() == first
     again = [p.stat().st_mtime_ns for p in sorted((tmp_path / "gestures" / "cells").iterdir())]
     assert again == mtimes and cells == ["human_knock.json", "human_sweep.json", "robot_v5.json"]
+
+
+def test_missing_data_grid_layout_matches_the_thesis():
+    from hrijax.runner import load_experiment
+    from hrijax.runner.thesis import thesis_tables
+
+    module, _ = load_experiment("missing_data")
+    cells = module.grid_cells(module.Config(), module.Config().gestures)
+    rows = thesis_tables()["tables_2_2_and_2_3"]["rows"]
+    assert len(cells) == 36
+    assert {(g, gap, round(100 * f)) for g, gap, f in cells} == {(r[0], r[1], r[2]) for r in rows}
+
+
+def test_missing_data_tiny_run(tmp_path):
+    args = [
+        "reproduce",
+        "missing_data",
+        "--out",
+        str(tmp_path),
+        "--set",
+        'gestures=["letter_N"]',
+        "--set",
+        "n_steps=40",
+        "--set",
+        "draws=2",
+        "--set",
+        "gap_lengths=[5]",
+        "--set",
+        "fractions=[0.2, 0.4]",
+        "--set",
+        "lasa_shapes=[]",
+        "--set",
+        "sdtw_iters=2",
+        "--set",
+        "dba_iters=2",
+    ]
+    assert cli.main(args) == 0
+    text = (tmp_path / "missing_data" / "tables_2_2_2_3.md").read_text()
+    assert "| letter_N | 5 | 20 |" in text and "interpolation beats M-DTW" in text

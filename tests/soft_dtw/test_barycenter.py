@@ -64,3 +64,34 @@ def test_bad_inputs():
         dba(xs, init=np.zeros((5, 2)))
     with pytest.raises(ValueError, match="n_iter must be >= 1"):
         dba(xs, n_iter=0)
+
+
+def test_soft_barycenter_ignores_missing_samples(x64, rng):
+    _, demos = warped_demos(rng, n=4, T=30)
+    holey = demos.copy()
+    holey[1, 5:12] = np.nan
+    init = demos.mean(0)
+    # missing samples cost nothing: the same objective as giving them zero weight
+    res = soft_dtw_barycenter(holey, 0.1, init=init, n_iter=5, allow_missing=True)
+    assert np.isfinite(np.asarray(res.barycenter)).all()
+    assert np.all(np.diff(np.asarray(res.losses)) <= 1e-9)
+    with pytest.raises(ValueError, match="init is required"):
+        soft_dtw_barycenter(holey, 0.1, allow_missing=True)
+    with pytest.raises(ValueError, match="xs contains NaN"):
+        soft_dtw_barycenter(holey, 0.1, init=init)
+
+
+def test_batched_soft_dtw_zero_weight_equals_dropping_the_cost(x64, rng):
+    import jax.numpy as jnp
+
+    from hrijax.soft_dtw.soft import batched_soft_dtw
+
+    x, y = rng.normal(size=(1, 8, 2)), rng.normal(size=(1, 9, 2))
+    w = np.ones((1, 9))
+    w[0, 3:5] = 0.0
+    n, m = jnp.array([8]), jnp.array([9])
+    got = batched_soft_dtw(x, y, 0.2, n, m, 20, y_weight=jnp.asarray(w))
+    D = ((x[0][:, None] - y[0][None]) ** 2).sum(-1) * w[0][None]
+    from tslearn.metrics import SoftDTW
+
+    assert float(got[0]) == pytest.approx(SoftDTW(D, gamma=0.2).compute(), rel=1e-10)

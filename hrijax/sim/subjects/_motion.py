@@ -49,3 +49,12 @@ def smooth_noise(key, T: int, d: int, std, window: int = 9):
     kernel = jnp.ones(window) / jnp.sqrt(window)
     smooth = jax.vmap(lambda c: jnp.convolve(c, kernel, mode="valid"), 1, 1)(white)
     return std * smooth
+
+
+def random_params(key, n: int, ranges: dict) -> dict:
+    """``{name: (n,) uniform in [lo, hi]}`` for ``ranges = {name: (lo, hi)}``."""
+    keys = jax.random.split(key, len(ranges))
+    return {
+        name: jax.random.uniform(k, (n,), minval=lo, maxval=hi)
+        for k, (name, (lo, hi)) in zip(keys, ranges.items(), strict=True)
+    }

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hrijax.sim.subjects._motion import minimum_jerk, smooth_noise
+from hrijax.sim.subjects._motion import minimum_jerk, random_params, smooth_noise
 
 __all__ = [
     "INGREDIENTS",
@@ -78,13 +78,18 @@ def default_cook_subjects() -> CookSubject:
 
 
 def random_cook_subjects(key, n: int) -> CookSubject:
-    ks = jax.random.split(key, 4)
-    u = lambda k, lo, hi: jax.random.uniform(k, (n,), minval=lo, maxval=hi)  # noqa: E731
+    """``n`` random subjects (stacked, leading axis ``n``)."""
     return CookSubject(
-        speed=u(ks[0], 0.25, 0.6),
-        curvature=u(ks[1], 0.0, 0.2),
-        lift=u(ks[2], 0.04, 0.2),
-        tremor=u(ks[3], 0.0005, 0.004),
+        **random_params(
+            key,
+            n,
+            {
+                "speed": (0.25, 0.6),
+                "curvature": (0.0, 0.2),
+                "lift": (0.04, 0.2),
+                "tremor": (0.0005, 0.004),
+            },
+        )
     )
 
 

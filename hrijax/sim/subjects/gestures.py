@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hrijax.geometry import rotation_from_fixed_xyz
-from hrijax.sim.subjects._motion import keyframe_path, monotone_warp, smooth_noise
+from hrijax.sim.subjects._motion import keyframe_path, monotone_warp, random_params, smooth_noise
 
 __all__ = [
     "GESTURES",
@@ -134,17 +134,21 @@ def default_gesture_subjects() -> GestureSubject:
 
 def random_gesture_subjects(key, n: int) -> GestureSubject:
     """``n`` random subjects (stacked, leading axis ``n``)."""
-    ks = jax.random.split(key, 8)
-    u = lambda k, lo, hi: jax.random.uniform(k, (n,), minval=lo, maxval=hi)  # noqa: E731
     return GestureSubject(
-        upper_arm=u(ks[0], 0.26, 0.35),
-        forearm=u(ks[1], 0.22, 0.30),
-        amplitude=u(ks[2], 0.8, 1.2),
-        warp=u(ks[3], 0.1, 0.5),
-        start=u(ks[4], 0.0, 0.15),
-        stop=u(ks[5], 0.85, 1.0),
-        tremor=u(ks[6], 0.001, 0.006),
-        heading=u(ks[7], -np.pi, np.pi),
+        **random_params(
+            key,
+            n,
+            {
+                "upper_arm": (0.26, 0.35),
+                "forearm": (0.22, 0.30),
+                "amplitude": (0.8, 1.2),
+                "warp": (0.1, 0.5),
+                "start": (0.0, 0.15),
+                "stop": (0.85, 1.0),
+                "tremor": (0.001, 0.006),
+                "heading": (-np.pi, np.pi),
+            },
+        )
     )
 
 

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hrijax.geometry import rotation_from_fixed_xyz, to_frame
-from hrijax.sim.subjects._motion import minimum_jerk, smooth_noise
+from hrijax.sim.subjects._motion import minimum_jerk, random_params, smooth_noise
 
 __all__ = [
     "GRASP_POINT",
@@ -64,13 +64,18 @@ def default_reach_subjects() -> ReachSubject:
 
 
 def random_reach_subjects(key, n: int) -> ReachSubject:
-    ks = jax.random.split(key, 4)
-    u = lambda k, lo, hi: jax.random.uniform(k, (n,), minval=lo, maxval=hi)  # noqa: E731
+    """``n`` random subjects (stacked, leading axis ``n``)."""
     return ReachSubject(
-        duration=u(ks[0], 0.55, 0.9),
-        curvature=u(ks[1], 0.0, 0.1),
-        start_spread=u(ks[2], 0.03, 0.12),
-        tremor=u(ks[3], 0.0003, 0.002),
+        **random_params(
+            key,
+            n,
+            {
+                "duration": (0.55, 0.9),
+                "curvature": (0.0, 0.1),
+                "start_spread": (0.03, 0.12),
+                "tremor": (0.0003, 0.002),
+            },
+        )
     )
 
 

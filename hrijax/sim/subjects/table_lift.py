@@ -15,7 +15,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from hrijax.sim.subjects._motion import minimum_jerk, smooth_noise
+from hrijax.sim.subjects._motion import minimum_jerk, random_params, smooth_noise
 
 __all__ = [
     "LiftSubject",
@@ -59,18 +59,22 @@ def default_lift_subjects() -> LiftSubject:
 
 
 def random_lift_subjects(key, n: int) -> LiftSubject:
-    ks = jax.random.split(key, 7)
-    u = lambda k, lo, hi: jax.random.uniform(k, (n,), minval=lo, maxval=hi)  # noqa: E731
-    lo = u(ks[0], 0.1, 0.2)
-    return LiftSubject(
-        height_min=lo,
-        height_max=lo + u(ks[1], 0.05, 0.15),
-        lift_time=u(ks[2], 1.5, 3.0),
-        smoothness=u(ks[3], 0.3, 1.0),
-        tremor=u(ks[4], 0.0005, 0.003),
-        compliance=u(ks[5], 0.0, 0.3),
-        hesitation=u(ks[6], 0.5, 2.0),
+    """``n`` random subjects (stacked, leading axis ``n``)."""
+    p = random_params(
+        key,
+        n,
+        {
+            "height_min": (0.1, 0.2),
+            "height_span": (0.05, 0.15),
+            "lift_time": (1.5, 3.0),
+            "smoothness": (0.3, 1.0),
+            "tremor": (0.0005, 0.003),
+            "compliance": (0.0, 0.3),
+            "hesitation": (0.5, 2.0),
+        },
     )
+    p["height_max"] = p["height_min"] + p.pop("height_span")
+    return LiftSubject(**p)
 
 
 def intended_lift(
