@@ -267,7 +267,7 @@ def _lasa_series(config):
     return out
 
 
-def _figure(config, store, series, name="sweep", gap=20, fraction=0.4):
+def _figure(config, store, series, gap=20, fraction=0.4):
     try:
         import matplotlib
 
@@ -275,7 +275,9 @@ def _figure(config, store, series, name="sweep", gap=20, fraction=0.4):
         import matplotlib.pyplot as plt
     except ImportError:
         return None
+    name = next(iter(series))
     demos = series[name]
+    gap = min(gap, config.n_steps // 5)
     key = jax.random.fold_in(jax.random.PRNGKey(config.seed), 7)
     holey = _damage(key, demos[None], gap, fraction, 1)[0, 0]
     fns = method_fns(config)
