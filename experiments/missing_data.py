@@ -55,7 +55,7 @@ class Config(DemoSettings):
         "Sshape",
         "WShape",
     )
-    lasa_steps: int = 200
+    lasa_steps: int = 100
     lasa_draws: int = 20
 
     def validate(self):
@@ -245,9 +245,11 @@ def _summarize(results, thesis=None, unit="rad^2"):
     if unit == "rad^2":
         lines.append(f"interpolation cells under the thesis' acceptable 5 rad^2: {under5} of {n}")
     for m in OURS:
+        lower = sum(int(e[m].mean() < e["interpolation"].mean()) for e in results.values())
         lines.append(
             f"{m} beats interpolation with non-overlapping spread (mean + std < "
-            f"mean - std) in {ours_beat[m]} of {n} cells ({100 * ours_beat[m] / n:.0f} %)"
+            f"mean - std) in {ours_beat[m]} of {n} cells ({100 * ours_beat[m] / n:.0f} %); "
+            f"lower mean error in {lower} of {n}"
         )
     return rows, lines
 
