@@ -224,10 +224,13 @@ def backtrack(acc, n_eff, m_eff):
     return path.astype(jnp.int32), length.astype(jnp.int32)
 
 
-def _from_squared(sq, metric: str):
-    """Squared distances -> the local cost; the sqrt has gradient 0 at coincidence."""
+def _from_squared(sq, metric: str, safe: bool = True):
+    """Squared distances -> the local cost; with ``safe`` the sqrt has gradient 0 at
+    coincidence (twice the cost: the hard-DTW kernel, never differentiated, skips it)."""
     if metric == "sqeuclidean":
         return sq
+    if metric == "euclidean" and not safe:
+        return jnp.sqrt(sq)
     if metric == "euclidean":
         pos = sq > 0
         return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
@@ -284,7 +287,8 @@ def batched_costs(
     ``xs (B, n, d)``, ``ys (B, m, d)``; ``n_eff``, ``m_eff`` ``(B,)``; ``band`` scalar.
     ``layout="nmb"`` gives ``(n, m, B)`` (pairs minor: every anti-diagonal cell of all
     pairs is one contiguous ``B``-vector, for :func:`batched_hard_values`);
-    ``"bnm"`` gives ``(B, n, m)`` (for :func:`skew_batched`). Differences are taken
+    ``"bnm"`` gives ``(B, n, m)`` (for :func:`skew_batched`, differentiable with a safe
+    sqrt; ``"nmb"`` uses the plain sqrt). Differences are taken
     with d leading, so the reduction over d vectorizes along the minor axis.
     ``y_weight`` ``(B, m)`` optionally scales each sample's cost (0: the sample is
     missing and costs nothing).
@@ -301,7 +305,7 @@ def batched_costs(
         ne, me = n_eff[:, None, None], m_eff[:, None, None]
     else:
         raise ValueError(f"layout must be 'nmb' or 'bnm', got {layout!r}")
-    cost = _from_squared(sq, metric)
+    cost = _from_squared(sq, metric, safe=layout == "bnm")
     if y_weight is not None:
         cost = cost * (y_weight.T[None] if layout == "nmb" else y_weight[:, None, :])
     return jnp.where(_allowed(i, j, ne, me, band), cost, BIG)
