@@ -20,6 +20,7 @@ import numpy as np
 from hrijax import geometry
 from hrijax import soft_dtw as sd
 from hrijax.runner.sharding import sharded_map
+from hrijax.runner.store import pyplot
 from hrijax.sim import THESIS_TO_NAO, load_nao, rollout
 from hrijax.sim.mocap import MocapNoise, capture_plate
 from hrijax.sim.subjects import GESTURES, default_gesture_subjects, perform_gesture
@@ -156,12 +157,8 @@ def _thesis_table():
 
 
 def _figures(config, store, human, robots):
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
+    plt = pyplot()
+    if plt is None:
         return "   (figures skipped: install the plot extra for matplotlib)"
     g = config.gestures[0]
     t = np.arange(config.n_steps) * config.control_dt
@@ -187,11 +184,7 @@ def _figures(config, store, human, robots):
     ax.set_title("generalized vs robot (Fig. 2.8)")
     ax.set_xlabel("time (s)")
     ax.legend()
-    fig.tight_layout()
-    path = store.figure_path(f"{g}_shoulder_yaw")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return f"   figure: {path}"
+    return f"   figure: {store.save_figure(fig, f'{g}_shoulder_yaw')}"
 
 
 def run(config: Config, store) -> str:

@@ -26,7 +26,7 @@ import numpy as np
 
 from experiments.gestures import DemoSettings, captured_demos
 from hrijax import soft_dtw as sd
-from hrijax.runner.store import progress
+from hrijax.runner.store import progress, pyplot
 
 DESCRIPTION = "Tables 2.2/2.3: learning with missing data (gestures and LASA handwriting)"
 METHODS = ("interpolation", "mdtw", "soft_barycenter", "dba", "banded")
@@ -207,8 +207,25 @@ def _fmt(e):
     return f"{e.mean():.4f} ± {e.std():.4f}"
 
 
+def _growth(results, vary: int):
+    """For each cell, does interpolation's error rise at the next larger key[vary]
+    (2: the missing fraction, 1: the gap length) with the other keys fixed?"""
+    keys = list(results)
+    out = []
+    for key in keys:
+        same = [
+            k
+            for k in keys
+            if k[vary] > key[vary] and all(k[i] == key[i] for i in range(3) if i != vary)
+        ]
+        if same:
+            nxt = min(same, key=lambda k: k[vary])
+            out.append(results[nxt]["interpolation"].mean() > results[key]["interpolation"].mean())
+    return out
+
+
 def _summarize(results, thesis=None, unit="rad^2"):
-    rows, beats, grow_f, grow_g, under5, ours_beat = [], 0, [], [], 0, {m: 0 for m in OURS}
+    rows, beats, under5, ours_beat = [], 0, 0, {m: 0 for m in OURS}
     for (name, gap, f), errs in results.items():
         th = thesis.get((name, gap, f), (None, None)) if thesis else (None, None)
         row = [name, gap, round(100 * f)]
@@ -224,23 +241,7 @@ def _summarize(results, thesis=None, unit="rad^2"):
             lo_i = errs["interpolation"].mean() - errs["interpolation"].std()
             if e.mean() + e.std() < lo_i:
                 ours_beat[m] += 1
-    # monotonicity: along fraction for a fixed (name, gap), along gap for a fixed (name, f)
-    keys = list(results)
-    for name, gap, f in keys:
-        nxt = [k for k in keys if k[0] == name and k[1] == gap and k[2] > f]
-        if nxt:
-            k2 = min(nxt, key=lambda k: k[2])
-            grow_f.append(
-                results[k2]["interpolation"].mean()
-                > results[(name, gap, f)]["interpolation"].mean()
-            )
-        nxt = [k for k in keys if k[0] == name and k[2] == f and k[1] > gap]
-        if nxt:
-            k2 = min(nxt, key=lambda k: k[1])
-            grow_g.append(
-                results[k2]["interpolation"].mean()
-                > results[(name, gap, f)]["interpolation"].mean()
-            )
+    grow_f, grow_g = _growth(results, vary=2), _growth(results, vary=1)
     n = len(results)
     lines = [
         f"interpolation beats M-DTW (mean error) in {beats} of {n} cells"
@@ -276,12 +277,8 @@ def _lasa_series(config):
 
 
 def _figure(config, store, series, gap=20, fraction=0.4):
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
+    plt = pyplot()
+    if plt is None:
         return None
     name = next(iter(series))
     demos = series[name]
@@ -300,11 +297,7 @@ def _figure(config, store, series, gap=20, fraction=0.4):
     ax.set_xlabel("time step")
     ax.set_ylabel("rad")
     ax.legend()
-    fig.tight_layout()
-    path = store.figure_path(f"fig_2_13_{name}")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return store.save_figure(fig, f"fig_2_13_{name}")
 
 
 def run(config: Config, store) -> str:

@@ -10,7 +10,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-__all__ = ["ResultStore", "markdown_table", "write_atomic"]
+__all__ = ["ResultStore", "markdown_table", "progress", "pyplot", "write_atomic"]
 
 
 def write_atomic(path: Path, data: str | bytes) -> None:
@@ -22,6 +22,9 @@ def write_atomic(path: Path, data: str | bytes) -> None:
     try:
         with os.fdopen(fd, mode) as f:
             f.write(data)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; results are ordinary files
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -88,6 +91,30 @@ class ResultStore:
 
     def figure_path(self, stem: str) -> Path:
         return self.dir / f"{stem}.png"
+
+    def save_figure(self, fig, stem: str) -> Path:
+        """Write a matplotlib figure as ``<stem>.png`` (atomically) and close it."""
+        buf = io.BytesIO()
+        fig.tight_layout()
+        fig.savefig(buf, format="png", dpi=110)
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+        path = self.figure_path(stem)
+        write_atomic(path, buf.getvalue())
+        return path
+
+
+def pyplot():
+    """``matplotlib.pyplot`` on the Agg backend, or None without the plot extra."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    return plt
 
 
 def progress(i: int, n: int, label: str = "") -> None:

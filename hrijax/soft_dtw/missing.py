@@ -21,6 +21,7 @@ from hrijax.soft_dtw.pipeline import (
     _generalize_core,
     _moving_average,
     _weighted_average,
+    align_blocks,
     template_paths,
 )
 
@@ -238,13 +239,7 @@ def _mdtw_block(raw, band):
 
 @partial(jax.jit, static_argnames=("per_dim", "smooth_window"))
 def _mdtw_core(raw, band, eps, per_dim, smooth_window):
-    if per_dim:
-        blocks = jnp.moveaxis(raw, 2, 0)[..., None]
-        aligned, template = jax.vmap(_mdtw_block, (0, None))(blocks, band)
-        aligned = jnp.moveaxis(aligned[..., 0], 0, 2)
-    else:
-        aligned, template = _mdtw_block(raw, band)
-        template = template[None]
+    aligned, template = align_blocks(_mdtw_block, raw, band, per_dim)
     mean = _weighted_average(aligned, eps)  # NaN where no demo has data
     mean = jnp.where(jnp.isnan(mean).all(axis=0, keepdims=True), 0.0, mean)
     mean = _pchip_fill(mean)

@@ -203,15 +203,22 @@ def _align_block(xs, band):
     return aligned, template
 
 
-@partial(jax.jit, static_argnames=("per_dim", "smooth_window"))
-def _generalize_core(xs, band, eps, per_dim, smooth_window):
+def align_blocks(block_fn, xs, band, per_dim: bool):
+    """Run ``block_fn((N, T, k), band) -> (aligned, template)`` per dimension or jointly.
+
+    Returns ``aligned (N, T, d)`` and ``template`` ``(d,)`` (per dimension) or ``(1,)``.
+    """
     if per_dim:
         blocks = jnp.moveaxis(xs, 2, 0)[..., None]  # (d, N, T, 1)
-        aligned, template = jax.vmap(_align_block, (0, None))(blocks, band)
-        aligned = jnp.moveaxis(aligned[..., 0], 0, 2)  # (N, T, d)
-    else:
-        aligned, template = _align_block(xs, band)
-        template = template[None]
+        aligned, template = jax.vmap(block_fn, (0, None))(blocks, band)
+        return jnp.moveaxis(aligned[..., 0], 0, 2), template  # (N, T, d)
+    aligned, template = block_fn(xs, band)
+    return aligned, template[None]
+
+
+@partial(jax.jit, static_argnames=("per_dim", "smooth_window"))
+def _generalize_core(xs, band, eps, per_dim, smooth_window):
+    aligned, template = align_blocks(_align_block, xs, band, per_dim)
     mean = _weighted_average(aligned, eps)
     return GeneralizeResult(_moving_average(mean, smooth_window), mean, aligned, template)
 

@@ -58,3 +58,17 @@ def random_params(key, n: int, ranges: dict) -> dict:
         name: jax.random.uniform(k, (n,), minval=lo, maxval=hi)
         for k, (name, (lo, hi)) in zip(keys, ranges.items(), strict=True)
     }
+
+
+def bowed_path(start, goal, m, bow, lift=0.0):
+    """``(T, 3)`` path from ``start`` to ``goal`` along progress ``m`` ``(T,)`` in [0, 1].
+
+    The straight line plus a sideways bow ``bow * sin(pi m)`` (horizontal, normal to the
+    line; negative bows to the other side) and a rise ``lift * sin(pi m)`` (metres).
+    """
+    direction = goal - start
+    up = jnp.array([0.0, 0.0, 1.0])
+    side = jnp.cross(direction, up)
+    side = side / jnp.maximum(jnp.linalg.norm(side), 1e-9)
+    bump = jnp.sin(jnp.pi * m)[:, None]
+    return start[None] + m[:, None] * direction[None] + bump * (bow * side + lift * up)[None]

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hrijax.sim.subjects._motion import minimum_jerk, random_params, smooth_noise
+from hrijax.sim.subjects._motion import bowed_path, minimum_jerk, random_params, smooth_noise
 
 __all__ = [
     "INGREDIENTS",
@@ -115,18 +115,9 @@ def transfer(
     duration = dist / subject.speed * jax.random.uniform(k_time, (), minval=0.85, maxval=1.15)
     t = jnp.arange(n_steps) * dt
     s = jnp.clip((t - hold) / duration, 0.0, 1.0)
-    m = minimum_jerk(s)
-    direction = goal - start
-    side = jnp.cross(direction, jnp.array([0.0, 0.0, 1.0]))
-    side = side / jnp.maximum(jnp.linalg.norm(side), 1e-9)
     sign = jnp.where(jax.random.bernoulli(k_side), 1.0, -1.0)
-    bump = jnp.sin(jnp.pi * m)
-    path = (
-        start[None]
-        + m[:, None] * direction[None]
-        + (sign * subject.curvature * dist * bump)[:, None] * side[None]
-        + (subject.lift * bump)[:, None] * jnp.array([0.0, 0.0, 1.0])[None]
-    )
+    bow = sign * subject.curvature * dist
+    path = bowed_path(start, goal, minimum_jerk(s), bow, subject.lift)
     path = path + smooth_noise(k_tremor, n_steps, 3, subject.tremor, window=5)
     moving = (s > 0) & (s < 1)
     return Transfer(path, moving)

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hrijax.geometry import rotation_from_fixed_xyz, to_frame
-from hrijax.sim.subjects._motion import minimum_jerk, random_params, smooth_noise
+from hrijax.sim.subjects._motion import bowed_path, minimum_jerk, random_params, smooth_noise
 
 __all__ = [
     "GRASP_POINT",
@@ -105,11 +105,7 @@ def reach(
     start = jnp.asarray(rest) + subject.start_spread * jax.random.normal(k_start, (3,))
     t = jnp.linspace(0.0, 1.0, n_steps)
     s = jnp.clip(t / subject.duration, 0.0, 1.0)
-    direction = goal - start
-    side = jnp.cross(direction, jnp.array([0.0, 0.0, 1.0]))
-    side = side / jnp.maximum(jnp.linalg.norm(side), 1e-9)
     bow = subject.curvature * jax.random.uniform(k_side, (), minval=0.5, maxval=1.5)
-    path = start[None] + minimum_jerk(s)[:, None] * direction[None]
-    path = path + (bow * jnp.sin(jnp.pi * minimum_jerk(s)))[:, None] * side[None]
+    path = bowed_path(start, goal, minimum_jerk(s), bow)
     path = path + smooth_noise(k_tremor, n_steps, 3, subject.tremor)
     return ReachTrial(path, to_frame(path, R_table, p_table), start)
