@@ -13,10 +13,11 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from hrijax._checks import as_batch, as_series, check_int, check_positive
 from hrijax.soft_dtw import _engine
-from hrijax.soft_dtw.dtw import _distance_core, _dtw_core, pairwise_dtw
+from hrijax.soft_dtw.dtw import _dtw_core, _pairwise_core, pairwise_dtw
 
 __all__ = [
     "GeneralizeResult",
@@ -185,10 +186,11 @@ def template_paths(xs, band):
 
     ``xs`` ``(N, T, k)`` finite; returns ``(template index, DTWResult batched over N)``.
     """
-    T = xs.shape[1]
+    N, T = xs.shape[:2]
     full = jnp.asarray(T)
-    row = jax.vmap(_distance_core.__wrapped__, (None, 0, None, None, None, None))
-    dist = jax.vmap(row, (0, None, None, None, None, None))(xs, xs, band, full, full, "euclidean")
+    # the N (N - 1) / 2 pairs through the batched kernel, as pairwise_dtw does
+    iu, ju = (jnp.asarray(a) for a in np.triu_indices(N, k=1))
+    dist = _pairwise_core.__wrapped__(xs, iu, ju, band, jnp.full((N,), T), "euclidean")
     template = jnp.argmin(dist.sum(axis=1))
     res = jax.vmap(_dtw_core.__wrapped__, (None, 0, None, None, None, None))(
         xs[template], xs, band, full, full, "euclidean"
