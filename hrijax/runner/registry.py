@@ -18,6 +18,7 @@ __all__ = ["EXPERIMENTS", "checkout_root", "load_experiment"]
 EXPERIMENTS = {
     "gestures": "Table 2.1: gesture imitation on the simulated Nao (v5 and v3.2)",
     "missing_data": "Tables 2.2/2.3: learning with missing data (gestures and LASA handwriting)",
+    "task_gmr": "Chapter 3: GMM/GMR reaching in the table frame, calibration, mirroring (+ LASA)",
 }
 
 

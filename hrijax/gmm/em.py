@@ -1,0 +1,268 @@
+"""Gaussian mixture models fitted by EM (thesis 3.3, eqs. 3.3-3.4), vmappable.
+
+A :class:`GMM` holds ``weights (K,)``, ``means (K, d)`` and full ``covariances
+(K, d, d)``. :func:`fit_gmm` runs EM inside one ``lax.while_loop`` (stops at
+convergence, a fixed-size log-likelihood history), with log-sum-exp
+responsibilities and ``reg`` added to every covariance diagonal (as scikit-learn's
+``reg_covar``). Per-sample ``sample_weight`` (0 for padding) lets one compiled fit
+vmap over data sets of different sizes.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from hrijax._checks import check_finite, check_int, check_positive, is_concrete
+
+__all__ = [
+    "GMM",
+    "EMInfo",
+    "fit_gmm",
+    "gaussian_log_pdf",
+    "initialize",
+    "log_likelihood",
+    "responsibilities",
+]
+
+INITS = ("kmeans++", "time", "random")
+
+
+class GMM(NamedTuple):
+    """A Gaussian mixture: ``weights (K,)`` (sum 1), ``means (K, d)``, ``covariances (K, d, d)``."""
+
+    weights: jax.Array
+    means: jax.Array
+    covariances: jax.Array
+
+    @property
+    def n_components(self) -> int:
+        return self.weights.shape[-1]
+
+
+class EMInfo(NamedTuple):
+    """Attributes:
+    log_likelihood: ``(max_iter,)`` mean log-likelihood per (weighted) sample after each
+      E-step; entries after the last iteration repeat the final value.
+    n_iter: iterations run. converged: the last change was below ``tol``.
+    """
+
+    log_likelihood: jax.Array
+    n_iter: jax.Array
+    converged: jax.Array
+
+
+def _precision_cholesky(cov):
+    """``(P, log det P)`` with ``P = L^-T`` for ``cov = L L^T`` (batched over leading axes)."""
+    d = cov.shape[-1]
+    L = jnp.linalg.cholesky(cov)
+    eye = jnp.broadcast_to(jnp.eye(d, dtype=cov.dtype), cov.shape)
+    P = jnp.swapaxes(jax.scipy.linalg.solve_triangular(L, eye, lower=True), -1, -2)
+    return P, -jnp.sum(jnp.log(jnp.diagonal(L, axis1=-2, axis2=-1)), -1)
+
+
+def gaussian_log_pdf(x, mean, cov):
+    """``log N(x | mean, cov)`` for ``x (N, d)``, one Gaussian: ``(N,)`` (Cholesky)."""
+    P, log_det_p = _precision_cholesky(cov)
+    z = (x - mean[None]) @ P
+    return -0.5 * (jnp.sum(z**2, axis=1) + mean.shape[-1] * jnp.log(2 * jnp.pi)) + log_det_p
+
+
+def _weighted_log_probs(gmm: GMM, x):
+    """``(N, K)``: ``log pi_k + log N(x_n | mu_k, Sigma_k)``: one matmul for all components."""
+    d = x.shape[1]
+    P, log_det_p = _precision_cholesky(gmm.covariances)  # (K, d, d), (K,)
+    z = jnp.einsum("nd,kde->nke", x, P) - jnp.einsum("kd,kde->ke", gmm.means, P)[None]
+    logp = -0.5 * (jnp.sum(z**2, -1) + d * jnp.log(2 * jnp.pi)) + log_det_p[None]
+    return logp + jnp.log(gmm.weights)[None]
+
+
+def responsibilities(gmm: GMM, x):
+    """E-step: ``(log_resp (N, K), log p(x_n) (N,))`` by log-sum-exp (eq. 3.4)."""
+    wlp = _weighted_log_probs(gmm, x)
+    norm = jax.nn.logsumexp(wlp, axis=1)
+    return wlp - norm[:, None], norm
+
+
+def log_likelihood(gmm: GMM, x, sample_weight=None):
+    """Mean log-likelihood per sample, ``sum_n w_n log p(x_n) / sum_n w_n``."""
+    x = jnp.asarray(x)
+    w = jnp.ones(x.shape[0], x.dtype) if sample_weight is None else jnp.asarray(sample_weight)
+    _, norm = responsibilities(gmm, x)
+    return jnp.sum(w * norm) / jnp.sum(w)
+
+
+def _m_step(x, w, resp, reg):
+    """M-step from responsibilities ``(N, K)`` and sample weights ``(N,)``."""
+    r = resp * w[:, None]
+    nk = jnp.sum(r, axis=0) + 10 * jnp.finfo(x.dtype).eps  # as scikit-learn
+    means = (r.T @ x) / nk[:, None]
+    diff = x[None] - means[:, None]  # (K, N, d)
+    covs = jnp.einsum("kn,kni,knj->kij", r.T, diff, diff) / nk[:, None, None]
+    covs = covs + reg * jnp.eye(x.shape[1], dtype=x.dtype)[None]
+    return GMM(nk / jnp.sum(nk), means, covs)
+
+
+def _kmeans_pp(key, x, w, K):
+    """k-means++ seeding (D^2 sampling, weighted): ``(K, d)`` centres."""
+    k0, key = jax.random.split(key)
+    first = jax.random.categorical(k0, jnp.log(w))
+    centres = jnp.zeros((K, x.shape[1]), x.dtype).at[0].set(x[first])
+
+    def pick(i, carry):
+        centres, key = carry
+        key, sub = jax.random.split(key)
+        d2 = jnp.sum((x[:, None] - centres[None]) ** 2, -1)  # (N, K)
+        d2 = jnp.where(jnp.arange(K)[None] < i, d2, jnp.inf).min(axis=1)
+        logits = jnp.log(jnp.maximum(w * d2, 1e-300))
+        return centres.at[i].set(x[jax.random.categorical(sub, logits)]), key
+
+    centres, _ = lax.fori_loop(1, K, pick, (centres, key))
+    return centres
+
+
+def _hard_resp(x, centres):
+    d2 = jnp.sum((x[:, None] - centres[None]) ** 2, -1)
+    return jax.nn.one_hot(jnp.argmin(d2, axis=1), centres.shape[0], dtype=x.dtype)
+
+
+def initialize(
+    key,
+    x,
+    n_components: int,
+    *,
+    sample_weight=None,
+    init="kmeans++",
+    reg=1e-6,
+    kmeans_iter: int = 10,
+    time_dim: int = 0,
+) -> GMM:
+    """Initial mixture from hard assignments.
+
+    ``"kmeans++"``: k-means++ seeding then ``kmeans_iter`` Lloyd steps (scikit-learn's
+    default initialization is k-means too). ``"time"``: the samples split into
+    ``K`` equal slices of ``x[:, time_dim]`` (the trajectory initialization of
+    Calinon et al. used by the thesis). ``"random"``: random responsibilities.
+    """
+    w = jnp.ones(x.shape[0], x.dtype) if sample_weight is None else sample_weight
+    K = n_components
+    if init == "kmeans++":
+        centres = _kmeans_pp(key, x, w, K)
+
+        def lloyd(_, c):
+            r = _hard_resp(x, c) * w[:, None]
+            n = jnp.sum(r, 0)
+            return jnp.where(n[:, None] > 0, (r.T @ x) / jnp.maximum(n, 1e-12)[:, None], c)
+
+        centres = lax.fori_loop(0, kmeans_iter, lloyd, centres)
+        resp = _hard_resp(x, centres)
+    elif init == "time":
+        t = x[:, time_dim]
+        big = jnp.finfo(x.dtype).max
+        lo = jnp.min(jnp.where(w > 0, t, big))
+        hi = jnp.max(jnp.where(w > 0, t, -big))
+        s = (t - lo) / jnp.maximum(hi - lo, 1e-12)
+        idx = jnp.clip(jnp.floor(s * K).astype(jnp.int32), 0, K - 1)
+        resp = jax.nn.one_hot(idx, K, dtype=x.dtype)
+    elif init == "random":
+        resp = jax.random.uniform(key, (x.shape[0], K), x.dtype)
+        resp = resp / jnp.sum(resp, 1, keepdims=True)
+    else:
+        raise ValueError(f"init must be one of {INITS}, got {init!r}")
+    return _m_step(x, w, resp, reg)
+
+
+def _validate(data, n_components, sample_weight, reg, tol):
+    x = jnp.asarray(data)
+    if x.ndim != 2 or x.shape[0] < 1:
+        raise ValueError(f"data must have shape (N, d) with N >= 1, got {x.shape}")
+    if not jnp.issubdtype(x.dtype, jnp.floating):
+        x = x.astype(jnp.result_type(float))
+    check_finite(x, "data")
+    K = check_int(n_components, "n_components", minimum=1)
+    w = None
+    if sample_weight is not None:
+        w = jnp.asarray(sample_weight, x.dtype)
+        if w.shape != (x.shape[0],):
+            raise ValueError(f"sample_weight must have shape ({x.shape[0]},), got {w.shape}")
+        check_finite(w, "sample_weight")
+        check_positive(w, "sample_weight", allow_zero=True)
+    n_valid = x.shape[0] if w is None else (jnp.sum(w > 0) if is_concrete(w) else None)
+    if n_valid is not None and K > int(n_valid):
+        raise ValueError(
+            f"n_components={K} is larger than the number of (non-zero-weight) samples "
+            f"{int(n_valid)}; use at most {int(n_valid)} components"
+        )
+    check_positive(reg, "reg", allow_zero=True)
+    check_positive(tol, "tol", allow_zero=True)
+    return x, K, w
+
+
+def fit_gmm(
+    key,
+    data,
+    n_components: int,
+    *,
+    sample_weight=None,
+    init: str | GMM = "kmeans++",
+    reg: float = 1e-6,
+    max_iter: int = 100,
+    tol: float = 1e-3,
+    time_dim: int = 0,
+) -> tuple[GMM, EMInfo]:
+    """Fit a full-covariance GMM by EM.
+
+    Args:
+      key: ``jax.random`` key (k-means++ / random initialization).
+      data: ``(N, d)`` samples (for trajectories, columns ``(t, x, y, z)``).
+      n_components: ``K`` (static), at most the number of samples.
+      sample_weight: optional ``(N,)`` non-negative weights; 0 marks padding, so
+        data sets of different sizes vmap when padded to one ``N``.
+      init: ``"kmeans++"``, ``"time"`` (equal slices of ``data[:, time_dim]``),
+        ``"random"``, or a :class:`GMM` to start from.
+      reg: added to covariance diagonals (data units squared) after every M-step.
+      max_iter: EM iterations at most (static). tol: stop when the mean
+        log-likelihood per sample changes by less than ``tol`` (scikit-learn's rule).
+
+    Returns:
+      ``(gmm, info)``: the mixture after the last M-step and :class:`EMInfo`.
+    """
+    x, K, w = _validate(data, n_components, sample_weight, reg, tol)
+    max_iter = check_int(max_iter, "max_iter", minimum=1)
+    w = jnp.ones(x.shape[0], x.dtype) if w is None else w
+    if isinstance(init, GMM):
+        gmm0 = GMM(*(jnp.asarray(a, x.dtype) for a in init))
+        if gmm0.means.shape != (K, x.shape[1]):
+            raise ValueError(
+                f"init means must have shape {(K, x.shape[1])}, got {gmm0.means.shape}"
+            )
+    else:
+        gmm0 = initialize(key, x, K, sample_weight=w, init=init, reg=reg, time_dim=time_dim)
+    return _em(x, w, gmm0, reg, tol, max_iter)
+
+
+def _em(x, w, gmm0, reg, tol, max_iter):
+    total = jnp.sum(w)
+
+    steps = jnp.arange(max_iter)
+
+    def cond(state):
+        _, _, it, _, change = state
+        return (it < max_iter) & (change >= tol)
+
+    def body(state):
+        gmm, hist, it, prev, _ = state
+        log_resp, norm = responsibilities(gmm, x)
+        ll = jnp.sum(w * norm) / total
+        gmm = _m_step(x, w, jnp.exp(log_resp), reg)
+        hist = jnp.where(steps >= it, ll, hist)
+        return gmm, hist, it + 1, ll, jnp.abs(ll - prev)
+
+    hist = jnp.full((max_iter,), -jnp.inf, x.dtype)
+    inf = jnp.asarray(jnp.inf, x.dtype)
+    init = (gmm0, hist, jnp.asarray(0), -inf, inf)
+    gmm, hist, it, _, change = lax.while_loop(cond, body, init)
+    return gmm, EMInfo(hist, it, change < tol)

@@ -1,0 +1,90 @@
+"""Choosing the number of components: BIC (Schwarz) with a cap, or held-out likelihood.
+
+The thesis picks K by BIC. On real demonstrations BIC keeps preferring more
+components than help reproduction (the samples of one trajectory are strongly
+correlated, so the effective sample size is far below N); :func:`select_n_components`
+therefore takes a cap and offers a held-out log-likelihood criterion.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from hrijax._checks import check_int
+from hrijax.gmm.em import GMM, fit_gmm, log_likelihood
+
+__all__ = ["Selection", "bic", "n_parameters", "select_n_components"]
+
+CRITERIA = ("bic", "held_out")
+
+
+def n_parameters(n_components: int, dim: int) -> int:
+    """Free parameters of a full-covariance GMM: ``K d (d+1)/2 + K d + K - 1``."""
+    return n_components * (dim * (dim + 1) // 2 + dim + 1) - 1
+
+
+def bic(gmm: GMM, data) -> jax.Array:
+    """``-2 log L + p log N`` (Schwarz), as scikit-learn's ``GaussianMixture.bic``."""
+    x = jnp.asarray(data, gmm.means.dtype)
+    if x.ndim != 2 or x.shape[1] != gmm.means.shape[1]:
+        raise ValueError(f"data must have shape (N, {gmm.means.shape[1]}), got {x.shape}")
+    n = x.shape[0]
+    p = n_parameters(gmm.n_components, x.shape[1])
+    return -2.0 * log_likelihood(gmm, x) * n + p * jnp.log(n)
+
+
+class Selection(NamedTuple):
+    """``n_components`` chosen; ``candidates`` tried; ``scores`` (lower is better)."""
+
+    n_components: int
+    candidates: tuple[int, ...]
+    scores: np.ndarray
+
+
+def select_n_components(
+    key,
+    data,
+    max_components: int,
+    *,
+    criterion: str = "bic",
+    held_out=None,
+    min_components: int = 1,
+    **fit_kwargs,
+) -> Selection:
+    """Fit ``K = min_components .. max_components`` and keep the best.
+
+    Args:
+      key: ``jax.random`` key (the same for every K).
+      data: ``(N, d)`` training samples.
+      max_components: the cap (also bounded by N).
+      criterion: ``"bic"`` (lowest BIC on ``data``) or ``"held_out"`` (highest mean
+        log-likelihood of ``held_out``, e.g. a left-out demonstration).
+      held_out: ``(M, d)`` samples for ``"held_out"``.
+      fit_kwargs: passed to :func:`fit_gmm` (init, reg, max_iter, tol).
+
+    Returns:
+      :class:`Selection`; ``scores`` are BIC, or minus the held-out log-likelihood.
+    """
+    if criterion not in CRITERIA:
+        raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
+    if criterion == "held_out" and held_out is None:
+        raise ValueError("criterion='held_out' needs held_out samples of shape (M, d)")
+    x = jnp.asarray(data)
+    hi = min(check_int(max_components, "max_components", minimum=1), x.shape[0])
+    lo = check_int(min_components, "min_components", minimum=1)
+    if lo > hi:
+        raise ValueError(f"min_components={lo} exceeds max_components={hi}")
+    candidates = tuple(range(lo, hi + 1))
+    scores = []
+    for K in candidates:
+        gmm, _ = fit_gmm(key, x, K, **fit_kwargs)
+        if criterion == "bic":
+            scores.append(float(bic(gmm, x)))
+        else:
+            scores.append(-float(log_likelihood(gmm, jnp.asarray(held_out, x.dtype))))
+    scores = np.asarray(scores)
+    return Selection(candidates[int(np.argmin(scores))], candidates, scores)
