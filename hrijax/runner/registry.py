@@ -19,6 +19,8 @@ EXPERIMENTS = {
     "gestures": "Table 2.1: gesture imitation on the simulated Nao (v5 and v3.2)",
     "missing_data": "Tables 2.2/2.3: learning with missing data (gestures and LASA handwriting)",
     "task_gmr": "Chapter 3: GMM/GMR reaching in the table frame, calibration, mirroring (+ LASA)",
+    "table_lift": "Chapter 4: table lift with Kalman prediction, confidence and guided Q-learning",
+    "cooking": "Chapter 5: cooperative cooking: bowl prediction from hand motion, plan inference",
 }
 
 

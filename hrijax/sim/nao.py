@@ -119,12 +119,35 @@ def _v32_edits(spec: mujoco.MjSpec) -> None:
         geom.fromto = [0.0, 0.0, 0.0, 0.08, 0.0, 0.0]
 
 
-def load_nao(version: str = "v5") -> Nao:
+CHAINS = {"head": "Neck", "left": "LShoulder", "right": "RShoulder"}
+
+
+def _drop_chains(spec: mujoco.MjSpec, keep) -> None:
+    """Delete the kinematic chains not in ``keep`` (bodies, their joints, actuators)."""
+    for chain, root in CHAINS.items():
+        if chain in keep:
+            continue
+        body = spec.body(root)
+        joints, stack = set(), [body]
+        while stack:
+            b = stack.pop()
+            joints.update(j.name for j in b.joints)
+            stack.extend(b.bodies)
+        for act in list(spec.actuators):
+            if act.target in joints:
+                spec.delete(act)
+        spec.delete(body)
+
+
+def load_nao(version: str = "v5", *, chains=("head", "left", "right")) -> Nao:
     """Load the simulated Nao (upper body, torso fixed at standing height).
 
     Args:
       version: ``"v5"`` (default), ``"v4"``/``"v6"`` (same arm kinematics as V5) or
         ``"v3.2"`` (the thesis' robot).
+      chains: which of ``"head"``, ``"left"``, ``"right"`` to keep; a task that only
+        moves one arm simulates faster without the others (MJX cost grows with the
+        number of joints).
 
     Returns:
       :class:`Nao`.
@@ -132,9 +155,14 @@ def load_nao(version: str = "v5") -> Nao:
     if version not in VERSIONS:
         raise ValueError(f"version must be one of {VERSIONS}, got {version!r}")
     path = resources.files("hrijax.sim") / "assets" / "nao_v5.xml"
+    chains = tuple(chains)
+    unknown = [c for c in chains if c not in CHAINS]
+    if unknown or not chains:
+        raise ValueError(f"chains must be a non-empty subset of {tuple(CHAINS)}, got {chains!r}")
     spec = mujoco.MjSpec.from_file(str(path))
     if version == "v3.2":
         _v32_edits(spec)
+    _drop_chains(spec, chains)
     spec.modelname = "nao_" + version.replace(".", "")
     model = spec.compile()
     names = tuple(model.joint(i).name for i in range(model.njnt))

@@ -1,0 +1,582 @@
+"""Cooperative cooking (thesis chapter 5): bowl prediction, plan inference, lead time.
+
+A trial: a subject picks an ingredient (holds ``hold`` s at its spot), carries it to
+one of the three bowls along a curved minimum-jerk path and drops it (Fig. 5.6,
+setups 1 and 2). The line-fit predictor (5.3.2) runs on the captured hand path from
+the pick on; a trial ends in a correct, a wrong or no prediction. Lead time
+``t_finish - t_predict`` (eq. 5.1) and lead ``100 (t_finish - t_predict) / t_finish``
+(eq. 5.2), with ``t = 0`` at the start of the trial (the pick) and ``t_finish`` the
+drop, over correct predictions only (as the thesis).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from hrijax import intent as I
+from hrijax.runner.store import pyplot
+from hrijax.sim.subjects import (
+    SETUPS,
+    default_cook_subjects,
+    random_cook_subjects,
+    transfer,
+)
+
+DESCRIPTION = "Chapter 5: cooperative cooking: bowl prediction from hand motion, plan inference"
+OUTCOMES = ("correct", "none", "wrong")
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    seed: int = 0
+    setups: tuple[int, ...] = (1, 2)
+    thresholds_mm: tuple[float, ...] = (10.0, 50.0, 100.0, 150.0, 200.0)
+    thesis_subjects: int = 2
+    thesis_trials: int = 15
+    many_subjects: int = 20
+    many_trials: int = 200
+    sweep_thresholds: int = 100
+    sweep_trials: int = 1000
+    sweep_max_mm: float = 400.0
+    n_steps: int = 120
+    dt: float = 0.05
+    hold: float = 1.0
+    capture_noise: float = 0.001  # m
+    drop_height: float = 0.10  # m: the hand releases above the bowl, not at its centre
+    drop_spread: float = 0.03  # m: and anywhere over its opening (std per axis)
+    min_motion: float = 0.01  # m over the 3-sample window
+    window: int = 3
+    beta: float = 50.0  # 1/m, Bayesian predictor's rationality
+    max_wrong: float = 5.0  # %, for the Bayesian comparison
+    time_to_act: float = 1.0  # s, the robot's imperative action
+    order: tuple[str, ...] = ("FR", "SP")
+
+    def validate(self):
+        for s in self.setups:
+            if s not in SETUPS:
+                raise ValueError(f"config key 'setups': unknown setup {s}; known {sorted(SETUPS)}")
+        if any(t <= 0 for t in self.thresholds_mm) or self.sweep_max_mm <= 0:
+            raise ValueError("config key 'thresholds_mm' (and sweep_max_mm) must be > 0")
+        if self.thesis_subjects > 5:
+            raise ValueError("config key 'thesis_subjects' must be <= 5 (default subjects)")
+        I.enumerate_plans(self.order, 3)  # an order that cannot be served is an error
+
+
+def drop_point(config, key, bowl):
+    """Where the hand releases: ``drop_height`` above the bowl, ``drop_spread`` around it."""
+    xy = config.drop_spread * jax.random.normal(key, (2,))
+    return bowl + jnp.concatenate([xy, jnp.array([config.drop_height])])
+
+
+def make_trials(config, key, setup: int, subjects, n_trials: int):
+    """Paths ``(S, N, T, 3)`` (captured), target bowls ``(S, N)``, pick/drop steps."""
+    st = SETUPS[setup]
+    bowls, spots = jnp.asarray(st["bowls"]), jnp.asarray(st["ingredients"])
+    S = subjects.speed.shape[0]
+    keys = jax.random.split(key, S * n_trials).reshape(S, n_trials, -1)
+
+    def one(k, s):
+        k_spot, k_bowl, k_move, k_cap, k_drop = jax.random.split(k, 5)
+        spot = jax.random.randint(k_spot, (), 0, spots.shape[0])
+        bowl = jax.random.randint(k_bowl, (), 0, bowls.shape[0])
+        tr = transfer(
+            k_move,
+            s,
+            spots[spot],
+            drop_point(config, k_drop, bowls[bowl]),
+            n_steps=config.n_steps,
+            dt=config.dt,
+            hold=config.hold,
+        )
+        path = tr.path + config.capture_noise * jax.random.normal(k_cap, tr.path.shape)
+        T = tr.moving.shape[0]
+        pick = jnp.argmax(tr.moving)
+        drop = T - jnp.argmax(tr.moving[::-1])
+        return path, bowl, pick, drop
+
+    return jax.vmap(lambda ks, s: jax.vmap(lambda k: one(k, s))(ks))(keys, subjects)
+
+
+def line_outcomes(config, setup, paths, picks, drops, thresholds_m):
+    """First predictions ``(step, bowl)``, each ``(S, N, K)``, for thresholds ``(K,)``."""
+    bowls = jnp.asarray(SETUPS[setup]["bowls"])
+
+    def one(path, pick, drop):
+        fp = I.first_prediction(
+            path,
+            bowls,
+            thresholds_m,
+            start=pick,
+            stop=drop,
+            min_motion=config.min_motion,
+            window=config.window,
+        )
+        return fp.step, fp.bowl
+
+    return jax.vmap(jax.vmap(one))(paths, picks, drops)
+
+
+def bayes_outcomes(config, setup, paths, picks, drops, thresholds, beta=None, dims=(0, 1, 2)):
+    """The Bayesian predictor's first confident ``(step, bowl)``, ``(S, N, K)``."""
+    bowls = jnp.asarray(SETUPS[setup]["bowls"])
+    beta = config.beta if beta is None else beta
+
+    def one(path, pick, drop):
+        post = I.bowl_posterior(path, bowls, beta=beta, start=pick, dims=dims)
+        return jax.vmap(lambda th: I.first_confident(post, th, stop=drop))(thresholds)
+
+    return jax.vmap(jax.vmap(one))(paths, picks, drops)
+
+
+def summarize(config, steps, bowls_pred, target, picks, drops):
+    """Per subject and threshold: correct/none/wrong %, lead time (s), lead (%).
+
+    Inputs ``(S, N, K)`` predictions, ``(S, N)`` targets/picks/drops. Returns
+    ``(S, K, 5)``; lead entries are NaN where a cell has no correct prediction.
+    """
+    steps, bowls_pred = np.asarray(steps), np.asarray(bowls_pred)
+    target, picks, drops = (np.asarray(a)[..., None] for a in (target, picks, drops))
+    made = steps >= 0
+    correct = made & (bowls_pred == target)
+    wrong = made & ~correct
+    # t = 0 at the trial start: the pick (the hold at the ingredient) begins it
+    t_finish = drops * config.dt
+    lead = np.where(correct, (drops - steps) * config.dt, np.nan)
+    lead_pct = 100 * lead / t_finish
+    with np.errstate(invalid="ignore"):
+        out = np.stack(
+            [
+                100 * correct.mean(1),
+                100 * (~made).mean(1),
+                100 * wrong.mean(1),
+                _nanmean(lead, 1),
+                _nanmean(lead_pct, 1),
+            ],
+            -1,
+        )
+    return out
+
+
+def _nanmean(a, axis):
+    n = np.sum(~np.isnan(a), axis)
+    s = np.nansum(a, axis)
+    return np.where(n > 0, s / np.maximum(n, 1), np.nan)
+
+
+def pooled(summary):
+    """Pool ``(S, K, 5)`` over subjects (equal trials each): mean and std across subjects."""
+    return np.nanmean(summary, 0), np.nanstd(summary, 0)
+
+
+BAYES_VARIANTS = tuple(
+    (beta, dims) for beta in (25.0, 50.0, 100.0, 200.0) for dims in ((0, 1, 2), (0, 1))
+)
+
+
+def compare_bayes(config, setup, key):
+    """Each predictor's settings chosen on half the subjects (longest lead with wrong <=
+    ``max_wrong`` %), then evaluated on the other half: lead (s), correct and wrong %.
+
+    The line fit chooses its threshold; the Bayesian predictor its posterior threshold,
+    rationality ``beta`` and whether it looks at 3-D or table-plane motion.
+    """
+    subjects = random_cook_subjects(key, config.many_subjects)
+    paths, target, picks, drops = make_trials(
+        config, jax.random.fold_in(key, 7), setup, subjects, config.many_trials // 2
+    )
+    half = config.many_subjects // 2
+    line_th = jnp.linspace(0.005, config.sweep_max_mm / 1e3, 50)
+    post_th = 1.0 - jnp.logspace(-4, np.log10(0.5), 50)
+
+    def summary(steps, bowls, sl, n):
+        flat = [np.asarray(a)[sl].reshape(1, -1) for a in (target, picks, drops)]
+        st = np.asarray(steps)[sl].reshape(1, -1, n)
+        bw = np.asarray(bowls)[sl].reshape(1, -1, n)
+        return summarize(config, st, bw, *flat)[0]  # (K, 5)
+
+    candidates = [("line fit", partial(line_outcomes, thresholds_m=line_th), line_th, "")]
+    candidates += [
+        (
+            "bayesian",
+            partial(bayes_outcomes, thresholds=post_th, beta=b, dims=d),
+            post_th,
+            f"beta {b:g}/m, {'xyz' if len(d) == 3 else 'xy'}",
+        )
+        for b, d in BAYES_VARIANTS
+    ]
+    res = {}
+    for name, fn, th, label in candidates:
+        steps, bowls = jax.jit(partial(fn, config, setup))(paths, picks, drops)
+        train = summary(steps, bowls, slice(0, half), len(th))
+        ok = (train[:, 2] <= config.max_wrong) & ~np.isnan(train[:, 3])
+        k = int(np.argmax(np.where(ok, train[:, 3], -np.inf)))
+        train_lead = float(train[k, 3]) if ok.any() else -np.inf
+        if name in res and train_lead <= res[name]["train_lead_s"]:
+            continue
+        test = summary(steps, bowls, slice(half, None), len(th))
+        res[name] = {
+            "threshold": float(th[k]),
+            "settings": label,
+            "train_lead_s": train_lead,
+            "lead_s": float(test[k, 3]) if ok.any() else float("nan"),
+            "correct": float(test[k, 0]),
+            "wrong": float(test[k, 2]),
+            "curve": test.tolist(),
+            "thresholds": np.asarray(th).tolist(),
+        }
+    return res
+
+
+def _plan_text(order, bowls) -> str:
+    return ", ".join(f"{d}->B{b + 1}" for d, b in zip(order, bowls, strict=True))
+
+
+def cooking_session(config, key, setup=1):
+    """A session printed step by step (Figs. 5.4/5.5): plans, prediction, pruning, action."""
+    st = SETUPS[setup]
+    bowls = jnp.asarray(st["bowls"])
+    plans = I.enumerate_plans(config.order, len(st["bowls"]))
+    ing = plans.ingredients
+    robot = np.array([i == "eggs" for i in ing])  # the robot handles the eggs
+    human_items = [i for d in config.order for i in I.MENU[d] if i != "eggs"]
+    rng = np.random.default_rng(config.seed)
+    true_plan = plans.assignment[rng.integers(len(plans.assignment))]
+    subject = jax.tree.map(lambda a: a[0], default_cook_subjects())
+    contents = np.zeros((len(st["bowls"]), len(ing)), bool)
+    valid = np.ones(len(plans.plans), bool)
+    lines = [
+        f"   order {list(config.order)}, {len(plans.plans)} plans; robot handles eggs; "
+        f"the human's hidden plan puts {_plan_text(config.order, true_plan)}"
+    ]
+
+    def show(valid):
+        return "; ".join(
+            " ".join(
+                f"{d}->B{b + 1}" for d, b in zip(plans.dishes, plans.assignment[p], strict=True)
+            )
+            for p in np.nonzero(valid)[0]
+        )
+
+    lines.append(f"   valid plans: {show(valid)}")
+    t_clock = 0.0
+    gained = []
+    for n, item in enumerate(human_items):
+        dish = next(
+            d
+            for d in config.order
+            if item in I.MENU[d]
+            and not all(
+                contents[true_plan[config.order.index(d)], ing.index(i)]
+                for i in I.MENU[d]
+                if i != "eggs"
+            )
+        )
+        b = int(true_plan[config.order.index(dish)])
+        spot = jnp.asarray(st["ingredients"][ing.index(item)])
+        goal = drop_point(config, jax.random.fold_in(key, 100 + n), bowls[b])
+        tr = transfer(
+            jax.random.fold_in(key, n),
+            subject,
+            spot,
+            goal,
+            n_steps=config.n_steps,
+            dt=config.dt,
+            hold=config.hold,
+        )
+        pick = int(np.argmax(np.asarray(tr.moving)))
+        drop = int(config.n_steps - np.argmax(np.asarray(tr.moving)[::-1]))
+        fp = I.first_prediction(
+            tr.path, bowls, 0.1, start=pick, stop=drop, min_motion=config.min_motion
+        )
+        step, pb = int(fp.step), int(fp.bowl)
+        lines.append(
+            f"   t={t_clock:5.2f} s  human picks {item} "
+            f"(drops it in B{b + 1} at t={t_clock + drop * config.dt:.2f} s)"
+        )
+        if step >= 0:
+            hyp = contents.copy()
+            hyp[pb, ing.index(item)] = True
+            v2 = np.asarray(I.prune_plans(plans.plans, hyp, valid))
+            lines.append(
+                f"   t={t_clock + step * config.dt:5.2f} s  predicted: {item} -> B{pb + 1}; "
+                f"plans left: {show(v2) or 'none (prediction ignored)'}"
+            )
+        else:
+            v2 = valid
+            lines.append("            no prediction; the robot waits for the drop")
+        contents[b, ing.index(item)] = True
+        acts = np.asarray(
+            I.imperative_actions(
+                plans.plans,
+                v2
+                if step >= 0 and v2.any()
+                else np.asarray(I.prune_plans(plans.plans, contents, valid)),
+                contents,
+                robot,
+            )
+        )
+        valid = np.asarray(I.prune_plans(plans.plans, contents, valid))
+        for bb, ii in zip(*np.nonzero(acts), strict=True):
+            start = t_clock + (step if step >= 0 else drop) * config.dt
+            lines.append(
+                f"   t={start:5.2f} s  robot: imperative action, {ing[ii]} -> B{bb + 1} "
+                f"(done at t={start + config.time_to_act:.2f} s)"
+            )
+            contents[bb, ii] = True
+            gained.append(((drop - step) * config.dt) if step >= 0 else 0.0)
+        lines.append(f"            after the drop, valid plans: {show(valid)}")
+        t_clock += drop * config.dt
+    lines.append(
+        "   robot actions started ahead of the drop by "
+        f"{', '.join(f'{g:.2f}' for g in gained) or '-'} s"
+    )
+    return "\n".join(lines)
+
+
+def run_all(config):
+    key = jax.random.PRNGKey(config.seed)
+    th = jnp.asarray(config.thresholds_mm) / 1e3
+    out = {}
+    for setup in config.setups:
+        ks = jax.random.fold_in(key, setup)
+        res = {}
+        subs = jax.tree.map(lambda a: a[: config.thesis_subjects], default_cook_subjects())
+        trials = make_trials(config, jax.random.fold_in(ks, 1), setup, subs, config.thesis_trials)
+        steps, bowls = line_outcomes(config, setup, trials[0], trials[2], trials[3], th)
+        res["thesis_protocol"] = summarize(
+            config, steps, bowls, trials[1], trials[2], trials[3]
+        ).tolist()
+        many = random_cook_subjects(jax.random.fold_in(ks, 2), config.many_subjects)
+        trials = make_trials(config, jax.random.fold_in(ks, 3), setup, many, config.many_trials)
+        steps, bowls = jax.jit(partial(line_outcomes, config, setup, thresholds_m=th))(
+            trials[0], trials[2], trials[3]
+        )
+        res["many"] = summarize(config, steps, bowls, trials[1], trials[2], trials[3]).tolist()
+        # the sweep: sweep_thresholds x sweep_trials in one jitted call
+        sweep_th = jnp.linspace(0.005, config.sweep_max_mm / 1e3, config.sweep_thresholds)
+        n_sub = 10
+        sw_subs = random_cook_subjects(jax.random.fold_in(ks, 4), n_sub)
+        sw = make_trials(
+            config, jax.random.fold_in(ks, 5), setup, sw_subs, config.sweep_trials // n_sub
+        )
+        f = jax.jit(partial(line_outcomes, config, setup, thresholds_m=sweep_th))
+        t0 = time.perf_counter()
+        compiled = f.lower(sw[0], sw[2], sw[3]).compile()
+        tc = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        steps, bowls = jax.block_until_ready(compiled(sw[0], sw[2], sw[3]))
+        tr = time.perf_counter() - t0
+        flat = [np.asarray(a).reshape(1, -1) for a in (sw[1], sw[2], sw[3])]
+        summ = summarize(
+            config,
+            np.asarray(steps).reshape(1, -1, len(sweep_th)),
+            np.asarray(bowls).reshape(1, -1, len(sweep_th)),
+            *flat,
+        )[0]
+        res["sweep"] = {
+            "thresholds_mm": (1e3 * np.asarray(sweep_th)).tolist(),
+            "summary": summ.tolist(),
+            "compile_s": tc,
+            "run_s": tr,
+            "trials": int(flat[0].size),
+        }
+        res["bayes"] = compare_bayes(config, setup, jax.random.fold_in(ks, 6))
+        res["example_paths"] = np.asarray(trials[0][0, :6]).tolist()
+        out[str(setup)] = res
+    return out
+
+
+def _figures(config, store, out):
+    plt = pyplot()
+    if plt is None:
+        return "   (figures skipped: install the plot extra for matplotlib)"
+    paths = []
+    fig, axes = plt.subplots(1, len(config.setups), figsize=(5 * len(config.setups), 4))
+    axes = np.atleast_1d(axes)
+    for ax, setup in zip(axes, config.setups, strict=True):
+        st = SETUPS[setup]
+        for p in out[str(setup)]["example_paths"]:
+            p = np.asarray(p)
+            ax.plot(p[:, 0], p[:, 1], lw=1)
+        ax.scatter(*st["bowls"][:, :2].T, s=200, marker="o", facecolors="none", edgecolors="k")
+        ax.scatter(*st["ingredients"][:, :2].T, marker="s", color="g")
+        for b, xy in enumerate(st["bowls"][:, :2]):
+            ax.annotate(f"B{b + 1}", xy, xytext=(6, 6), textcoords="offset points")
+        ax.set_aspect("equal")
+        ax.set_title(f"setup {setup} (Fig. 5.6), hand paths")
+    paths.append(store.save_figure(fig, "setups"))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.6))
+    for setup in config.setups:
+        sw = out[str(setup)]["sweep"]
+        th, s = np.asarray(sw["thresholds_mm"]), np.asarray(sw["summary"])
+        for j, ls in zip(range(3), ("-", ":", "--"), strict=True):
+            axes[0].plot(th, s[:, j], ls, label=f"setup {setup} {OUTCOMES[j]}")
+        axes[1].plot(th, s[:, 3], label=f"setup {setup}")
+    axes[0].set_xlabel("d_thresh (mm)")
+    axes[0].set_ylabel("% of trials")
+    axes[0].legend(fontsize=7)
+    axes[1].set_xlabel("d_thresh (mm)")
+    axes[1].set_ylabel("lead time (s), correct predictions")
+    axes[1].legend()
+    fig.suptitle(
+        f"threshold sweep, {out[str(config.setups[0])]['sweep']['trials']} trials per setup"
+    )
+    paths.append(store.save_figure(fig, "threshold_sweep"))
+    fig, axes = plt.subplots(1, len(config.setups), figsize=(5 * len(config.setups), 3.6))
+    axes = np.atleast_1d(axes)
+    for ax, setup in zip(axes, config.setups, strict=True):
+        for name, r in out[str(setup)]["bayes"].items():
+            c = np.asarray(r["curve"])
+            ax.plot(c[:, 2], c[:, 3], ".-", label=name)
+        ax.axvline(config.max_wrong, ls="--", color="k")
+        ax.set_xlabel("wrong predictions (%)")
+        ax.set_ylabel("lead time (s)")
+        ax.set_title(f"setup {setup}: lead vs wrong")
+        ax.legend()
+    paths.append(store.save_figure(fig, "bayes_vs_line"))
+    return "\n".join(f"   figure: {p}" for p in paths)
+
+
+def run(config: Config, store) -> str:
+    from hrijax.runner.thesis import thesis_tables
+
+    out = store.cell("cooking", lambda: run_all(config))
+    th = thesis_tables()
+    lines = []
+    header = [
+        "d_thresh (mm)",
+        "subject",
+        "correct %",
+        "none %",
+        "wrong %",
+        "lead (s)",
+        "lead %",
+        "thesis correct %",
+        "thesis none %",
+        "thesis wrong %",
+        "thesis lead (s)",
+        "thesis lead %",
+    ]
+    claims = []
+    for setup in config.setups:
+        tname = f"table_5_{setup}"
+        thesis = th.get(tname, {})
+        res = np.asarray(out[str(setup)]["thesis_protocol"])  # (S, K, 5)
+        rows = []
+        for k, t in enumerate(config.thresholds_mm):
+            for s in range(res.shape[0]):
+                ref = thesis.get(f"subject_{s + 1}")
+                ti = (
+                    thesis.get("thresholds_mm", []).index(t)
+                    if t in thesis.get("thresholds_mm", [])
+                    else None
+                )
+                ref_row = list(ref[ti]) if ref is not None and ti is not None else [""] * 5
+                rows.append([t, f"S{s + 1}", *[float(v) for v in res[s, k]], *ref_row])
+        path = store.write_table(
+            f"table_5_{setup}",
+            header,
+            rows,
+            title=f"Table 5.{setup}: setup {setup}, {config.thesis_trials} trials per subject",
+            note="Lead over correct predictions only (eqs. 5.1, 5.2; t = 0 at the pick). NaN: no "
+            "correct prediction in the cell.",
+        )
+        lines.append("   " + path.read_text().replace("\n", "\n   "))
+        many = np.asarray(out[str(setup)]["many"])
+        mean, std = pooled(many)
+        rows = [
+            [
+                t,
+                *[f"{mean[k, j]:.1f} +- {std[k, j]:.1f}" for j in range(3)],
+                f"{mean[k, 3]:.2f} +- {std[k, 3]:.2f}",
+                f"{mean[k, 4]:.1f} +- {std[k, 4]:.1f}",
+            ]
+            for k, t in enumerate(config.thresholds_mm)
+        ]
+        path = store.write_table(
+            f"table_5_{setup}_many",
+            ["d_thresh (mm)", "correct %", "none %", "wrong %", "lead (s)", "lead %"],
+            rows,
+            title=f"Setup {setup}: {config.many_subjects} random subjects x "
+            f"{config.many_trials} trials",
+            note="Mean +- standard deviation across subjects.",
+        )
+        lines.append("   " + path.read_text().replace("\n", "\n   "))
+        sw = out[str(setup)]["sweep"]
+        s = np.asarray(sw["summary"])
+        best = int(np.nanargmax(s[:, 3]))
+        claims.append(
+            (setup, sw["thresholds_mm"][best], s[best, 3], float(np.max(mean[:, 2])), mean)
+        )
+        lines.append(
+            f"   setup {setup} sweep: {len(sw['thresholds_mm'])} thresholds x "
+            f"{sw['trials']} trials, "
+            f"compile {sw['compile_s']:.1f} s, run {sw['run_s']:.2f} s; lead peaks at "
+            f"{sw['thresholds_mm'][best]:.0f} mm ({s[best, 3]:.2f} s, correct {s[best, 0]:.0f}%, "
+            f"wrong {s[best, 2]:.1f}%)"
+        )
+    rows = []
+    for setup in config.setups:
+        b = out[str(setup)]["bayes"]
+        line, bay = b["line fit"], b["bayesian"]
+        gain = 100 * (bay["lead_s"] / line["lead_s"] - 1) if line["lead_s"] > 0 else float("nan")
+        rows.append(
+            [
+                setup,
+                line["threshold"] * 1e3,
+                line["lead_s"],
+                line["wrong"],
+                f"{bay['threshold']:.4f} ({bay['settings']})",
+                bay["lead_s"],
+                bay["wrong"],
+                gain,
+            ]
+        )
+    path = store.write_table(
+        "bayes_vs_line",
+        [
+            "setup",
+            "line d_thresh (mm)",
+            "line lead (s)",
+            "line wrong %",
+            "posterior threshold (model)",
+            "bayes lead (s)",
+            "bayes wrong %",
+            "lead gain %",
+        ],
+        rows,
+        title=f"Bayesian goal inference vs the line fit at <= {config.max_wrong:.0f}% wrong",
+        note=f"Each predictor's threshold chosen (50-value sweeps) for the longest lead with wrong "
+        f"<= {config.max_wrong}% on half of {config.many_subjects} random subjects, lead and "
+        f"wrong % measured on the other half; the Bayesian model's beta and plane are chosen "
+        "on the same training half. Target: +25% lead on both setups.",
+    )
+    lines.append("   " + path.read_text().replace("\n", "\n   "))
+    peak_ok = all(100 <= c[1] <= 150 for c in claims)
+    wrong_ok = all(c[3] < 10 for c in claims)
+    lines.append(
+        "   claims: lead peaks at 100-150 mm: "
+        + ", ".join(f"setup {c[0]} at {c[1]:.0f} mm" for c in claims)
+        + f" ({'holds' if peak_ok else 'does not hold'}); wrong predictions < 10% at the listed "
+        f"thresholds: max {', '.join(f'{c[3]:.1f}%' for c in claims)} "
+        f"({'holds' if wrong_ok else 'does not hold'})"
+    )
+    if len(claims) == 2:
+        m1, m2 = claims[0][4], claims[1][4]
+        harder = np.mean(m2[:, 0]) < np.mean(m1[:, 0]) and np.mean(m2[:, 2]) > np.mean(m1[:, 2])
+        lines.append(
+            f"   setup 2 harder than setup 1 (fewer correct, more wrong, mean over thresholds): "
+            f"correct {np.mean(m1[:, 0]):.1f}% vs {np.mean(m2[:, 0]):.1f}%, wrong "
+            f"{np.mean(m1[:, 2]):.1f}% vs {np.mean(m2[:, 2]):.1f}% "
+            f"({'holds' if harder else 'does not hold'})"
+        )
+    lines.append("   a cooking session (setup 1):")
+    lines.append(cooking_session(config, jax.random.PRNGKey(config.seed + 1)))
+    lines.append(_figures(config, store, out))
+    return "\n".join(lines)

@@ -1,0 +1,51 @@
+"""Beyond the thesis: Bayesian goal inference over bowls from the whole observed path.
+
+A noisy-rational observer: at each step after the pick, the hand's displacement
+``v_t`` is more likely the better it points at the goal,
+``log p(v_t | bowl b) = beta |v_t| cos(v_t, g_b - x_t)`` (up to a constant shared
+by the bowls; weighting by the step length ignores tremor while the hand is still).
+The posterior over bowls is the softmax of the summed log-likelihoods plus a
+uniform prior. The robot acts when the posterior of one bowl passes a threshold.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from hrijax._checks import check_positive
+
+__all__ = ["bowl_posterior", "first_confident"]
+
+
+def bowl_posterior(path, bowls, *, beta=50.0, start=0, dims=(0, 1, 2)):
+    """``(T, B)`` posterior over bowls after each step of ``path (T, 3)`` (metres).
+
+    ``beta`` (1/m) is the rationality: larger trusts each step's direction more.
+    Steps before ``start`` (the pick) are ignored. ``dims`` selects the coordinates
+    the model looks at (``(0, 1)``: the table plane only, ignoring the lift).
+    """
+    check_positive(beta, "beta")
+    dims = list(dims)
+    path, bowls = jnp.asarray(path)[:, dims], jnp.asarray(bowls)[:, dims]
+    v = jnp.diff(path, axis=0)  # (T-1, 3)
+    to_goal = bowls[None] - path[:-1, None]  # (T-1, B, 3)
+    cos = jnp.einsum("td,tbd->tb", v, to_goal) / jnp.maximum(
+        jnp.linalg.norm(to_goal, axis=-1), 1e-9
+    )  # |v| cos
+    steps = jnp.arange(1, path.shape[0])
+    loglik = jnp.where((steps >= start + 1)[:, None], beta * cos, 0.0)
+    cum = jnp.concatenate([jnp.zeros((1, bowls.shape[0]), path.dtype), jnp.cumsum(loglik, 0)])
+    return jax.nn.softmax(cum, axis=-1)
+
+
+def first_confident(posterior, threshold, *, stop=None):
+    """First step (before ``stop``) where one bowl's posterior exceeds ``threshold``:
+    ``(step, bowl)``, ``(-1, -1)`` if never."""
+    p = jnp.asarray(posterior)
+    best = jnp.max(p, axis=-1)
+    stop = p.shape[0] if stop is None else stop
+    hit = (best > threshold) & (jnp.arange(p.shape[0]) < stop)
+    i = jnp.argmax(hit)
+    anyp = jnp.any(hit)
+    return jnp.where(anyp, i, -1), jnp.where(anyp, jnp.argmax(p[i]), -1)

@@ -1,0 +1,149 @@
+"""Predicting the target bowl from hand motion (thesis 5.3.2, Fig. 5.3).
+
+After a pick, a 3-D line is fitted through the last 3 hand positions (principal
+direction by SVD, oriented along the motion). A bowl is a candidate when its
+perpendicular distance to the line is below ``d_thresh`` and it lies ahead of the
+hand; a prediction is made only on *significant* motion (the hand moved more than
+``min_motion`` over the window) and only when exactly one bowl is a candidate (the
+single-bowl condition). Positions in metres. Everything is array code: vmap over
+trials and thresholds.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from hrijax._checks import check_finite, check_int, check_positive
+
+__all__ = [
+    "FirstPrediction",
+    "first_prediction",
+    "fit_line",
+    "line_distances",
+    "line_features",
+    "predict_bowl",
+]
+
+
+def fit_line(points):
+    """Least-squares 3-D line through ``points (n, 3)``: ``(centroid (3,), direction (3,))``.
+
+    The direction is the first right-singular vector of the centred points, signed to
+    point from the first towards the last point (the direction of motion).
+    """
+    p = jnp.asarray(points)
+    if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] < 2:
+        raise ValueError(f"points must have shape (n >= 2, 3), got {p.shape}")
+    c = jnp.mean(p, axis=0)
+    _, _, vt = jnp.linalg.svd(p - c[None], full_matrices=False)
+    d = vt[0]
+    d = jnp.where(jnp.dot(d, p[-1] - p[0]) < 0, -d, d)
+    return c, d
+
+
+def line_distances(centroid, direction, bowls):
+    """Perpendicular distances ``(B,)`` of ``bowls (B, 3)`` to the line, and the signed
+    distance along the line ``(B,)`` (positive: ahead of ``centroid``)."""
+    rel = jnp.asarray(bowls) - centroid[None]
+    along = rel @ direction
+    perp = jnp.linalg.norm(rel - along[:, None] * direction[None], axis=1)
+    return perp, along
+
+
+def _check_thresholds(d_thresh, min_motion):
+    check_positive(d_thresh, "d_thresh")
+    check_positive(min_motion, "min_motion", allow_zero=True)
+
+
+def predict_bowl(points, bowls, d_thresh, *, min_motion=0.01):
+    """The bowl the hand is heading to from its last positions, or -1.
+
+    Args:
+      points: ``(n, 3)`` the last hand positions (the thesis uses n = 3), metres.
+      bowls: ``(B, 3)`` bowl positions. d_thresh: distance threshold (m, > 0).
+      min_motion: "significant motion": the hand moved at least this far (m) over
+        the window.
+
+    Returns:
+      ``()`` int32 bowl index, -1 when no prediction is made.
+    """
+    _check_thresholds(d_thresh, min_motion)
+    points = jnp.asarray(points)
+    c, d = fit_line(points)
+    perp, _ = line_distances(c, d, bowls)
+    ahead = (jnp.asarray(bowls) - points[-1][None]) @ d > 0
+    cand = (perp < d_thresh) & ahead
+    moved = jnp.linalg.norm(points[-1] - points[0]) >= min_motion
+    single = jnp.sum(cand) == 1
+    return jnp.where(moved & single, jnp.argmax(cand), -1).astype(jnp.int32)
+
+
+class FirstPrediction(NamedTuple):
+    """``step`` of the first prediction (-1: none) and its ``bowl`` (-1: none)."""
+
+    step: jax.Array
+    bowl: jax.Array
+
+
+def line_features(path, bowls, *, window: int = 3):
+    """Line fits over every window of ``path (T, 3)``: ``(perp (W, B), ahead (W, B),
+    motion (W,))`` with ``W = T - window + 1``; window ``w`` ends at step
+    ``w + window - 1``. Independent of the threshold, so sweeps reuse it."""
+    path, bowls = jnp.asarray(path), jnp.asarray(bowls)
+    T = path.shape[0]
+    idx = jnp.arange(T - window + 1)[:, None] + jnp.arange(window)[None]
+    pts = path[idx]  # (W, window, 3)
+
+    def one(p):
+        c, d = fit_line(p)
+        perp, _ = line_distances(c, d, bowls)
+        ahead = (bowls - p[-1][None]) @ d > 0
+        return perp, ahead, jnp.linalg.norm(p[-1] - p[0])
+
+    return jax.vmap(one)(pts)
+
+
+def first_prediction(
+    path, bowls, d_thresh, *, start=0, stop=None, min_motion=0.01, window: int = 3
+):
+    """Run the line-fit predictor along a path; the first prediction after ``start``.
+
+    Args:
+      path: ``(T, 3)`` hand positions (m). bowls: ``(B, 3)``.
+      d_thresh: threshold (m), a scalar or ``(K,)`` thresholds evaluated together
+        (the line fits are shared).
+      start: first step at which the hand has picked (may be traced).
+      stop: predictions only before this step (the drop ends the trial; may be traced).
+      min_motion: metres over the window. window: positions per line fit (static).
+
+    Returns:
+      :class:`FirstPrediction` with scalar fields, or ``(K,)`` for ``(K,)`` thresholds.
+    """
+    path = jnp.asarray(path)
+    if path.ndim != 2 or path.shape[1] != 3:
+        raise ValueError(f"path must have shape (T, 3), got {path.shape}")
+    check_finite(path, "path")
+    window = check_int(window, "window", minimum=2)
+    if path.shape[0] < window:
+        raise ValueError(f"path must hold at least window={window} samples, got {path.shape[0]}")
+    _check_thresholds(d_thresh, min_motion)
+    perp, ahead, motion = line_features(path, bowls, window=window)
+    ends = jnp.arange(window - 1, path.shape[0])
+    stop = path.shape[0] if stop is None else stop
+    ok_time = (ends - window + 1 >= start) & (ends < stop) & (motion >= min_motion)  # (W,)
+    th = jnp.asarray(d_thresh)
+
+    def for_threshold(t):
+        cand = (perp < t) & ahead  # (W, B)
+        made = ok_time & (jnp.sum(cand, axis=1) == 1)
+        i = jnp.argmax(made)
+        anyp = jnp.any(made)
+        return FirstPrediction(
+            jnp.where(anyp, ends[i], -1).astype(jnp.int32),
+            jnp.where(anyp, jnp.argmax(cand[i]), -1).astype(jnp.int32),
+        )
+
+    return jax.vmap(for_threshold)(th) if th.ndim == 1 else for_threshold(th)

@@ -1,0 +1,30 @@
+"""Kalman prediction of the human and the confidence measure (thesis chapter 4.3)."""
+
+from hrijax.kalman.confidence import check_phi, confidence, likelihood, predictive_confidence
+from hrijax.kalman.filter import (
+    KFResult,
+    KFState,
+    LinearGaussianModel,
+    constant_acceleration_model,
+    kf_filter,
+    kf_init,
+    kf_predict,
+    kf_step,
+    kf_update,
+)
+
+__all__ = [
+    "KFResult",
+    "KFState",
+    "LinearGaussianModel",
+    "check_phi",
+    "confidence",
+    "constant_acceleration_model",
+    "kf_filter",
+    "kf_init",
+    "kf_predict",
+    "kf_step",
+    "kf_update",
+    "likelihood",
+    "predictive_confidence",
+]

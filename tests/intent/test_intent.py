@@ -1,0 +1,134 @@
+"""Bowl prediction (line fit) and plan inference against numpy / brute force."""
+
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from hrijax import intent as I
+
+BOWLS = np.array([[0.45, -0.35, 0.05], [0.55, 0.0, 0.05], [0.45, 0.35, 0.05]])
+
+
+def test_fit_line_matches_numpy_svd(x64, rng):
+    for _ in range(5):
+        p = rng.normal(size=(3, 3)) + np.arange(3)[:, None] * rng.normal(size=3)
+        c, d = I.fit_line(p)
+        _, _, vt = np.linalg.svd(p - p.mean(0))
+        ref = vt[0] * np.sign(vt[0] @ (p[-1] - p[0]))
+        np.testing.assert_allclose(c, p.mean(0), atol=1e-12)
+        np.testing.assert_allclose(d, ref, atol=1e-10)
+    # perpendicular distance by the cross product
+    c, d = np.zeros(3), np.array([1.0, 0.0, 0.0])
+    perp, along = I.line_distances(jnp.asarray(c), jnp.asarray(d), BOWLS)
+    np.testing.assert_allclose(perp, np.linalg.norm(np.cross(BOWLS, d), axis=1), atol=1e-12)
+    np.testing.assert_allclose(along, BOWLS[:, 0], atol=1e-12)
+
+
+def test_predict_bowl_conditions():
+    start = np.array([0.0, 0.0, 0.05])
+    toward = lambda b, s: start + s[:, None] * (BOWLS[b] - start)  # noqa: E731
+    pts = toward(1, np.array([0.2, 0.3, 0.4]))
+    assert int(I.predict_bowl(pts, BOWLS, 0.05)) == 1
+    assert int(I.predict_bowl(pts[::-1], BOWLS, 0.05)) == -1  # moving away: bowl behind
+    still = np.tile(start, (3, 1)) + 1e-4 * np.arange(3)[:, None]
+    assert int(I.predict_bowl(still, BOWLS, 0.05)) == -1  # no significant motion
+    assert int(I.predict_bowl(pts, BOWLS, 0.6)) == -1  # two bowls within: single-bowl rule
+    with pytest.raises(ValueError, match="d_thresh"):
+        I.predict_bowl(pts, BOWLS, 0.0)
+    with pytest.raises(ValueError, match="points"):
+        I.predict_bowl(np.zeros((3, 2)), BOWLS, 0.1)
+
+
+def test_first_prediction_and_thresholds_vmap():
+    s = np.linspace(0, 1, 40)
+    path = np.array([0.0, 0.0, 0.05]) + s[:, None] * (BOWLS[2] - np.array([0.0, 0.0, 0.05]))
+    path[:10] = path[0]  # holding at the pick
+    fp = I.first_prediction(path, BOWLS, 0.05, start=10)
+    assert int(fp.bowl) == 2 and int(fp.step) >= 12
+    many = I.first_prediction(path, BOWLS, jnp.array([0.01, 0.05, 0.1]), start=10)
+    assert many.step.shape == (3,)
+    assert int(I.first_prediction(path, BOWLS, 0.05, start=10, stop=5).step) == -1
+    f = jax.jit(jax.vmap(lambda p, t: I.first_prediction(p, BOWLS, t, start=10)))
+    out = f(jnp.stack([path, path]), jnp.array([0.05, 0.1]))
+    assert out.bowl.tolist() == [2, 2]
+
+
+def brute_force(order, n_bowls, menu, ingredients, contents, robot):
+    plans = []
+    for bowls in itertools.permutations(range(n_bowls), len(order)):
+        plan = {b: set(menu[d]) for d, b in zip(order, bowls, strict=True)}
+        ok = all(
+            ingredients[i] in plan.get(b, set())
+            for b in range(n_bowls)
+            for i in range(len(ingredients))
+            if contents[b, i]
+        )
+        if ok:
+            plans.append(plan)
+    acts = np.zeros_like(contents)
+    for b in range(n_bowls):
+        for i, name in enumerate(ingredients):
+            if (
+                robot[i]
+                and not contents[b, i]
+                and plans
+                and all(name in p.get(b, set()) for p in plans)
+            ):
+                acts[b, i] = True
+    return len(plans), acts
+
+
+def test_plans_against_brute_force(rng):
+    menu = I.MENU
+    for _ in range(25):
+        n_bowls = int(rng.integers(2, 5))
+        n_dishes = int(rng.integers(1, n_bowls + 1))
+        order = list(rng.choice(sorted(menu), n_dishes))
+        ps = I.enumerate_plans(order, n_bowls)
+        contents = rng.random((n_bowls, len(ps.ingredients))) < 0.2
+        robot = rng.random(len(ps.ingredients)) < 0.5
+        valid = I.prune_plans(ps.plans, contents)
+        acts = I.imperative_actions(ps.plans, valid, contents, robot)
+        n_ref, acts_ref = brute_force(order, n_bowls, menu, ps.ingredients, contents, robot)
+        assert int(np.sum(valid)) == n_ref
+        np.testing.assert_array_equal(np.asarray(acts), acts_ref)
+
+
+def test_thesis_worked_example():
+    # rice predicted for B2: only fried rice has rice, so B2 is FR and needs the eggs
+    ps = I.enumerate_plans(["FR", "FN"], 3)
+    contents = I.contents_array({1: ["rice"]}, 3, ps.ingredients)
+    valid = I.prune_plans(ps.plans, contents)
+    assert all(a[0] == 1 for a in ps.assignment[np.asarray(valid)])
+    robot = np.array([i == "eggs" for i in ps.ingredients])
+    acts = np.asarray(I.imperative_actions(ps.plans, valid, contents, robot))
+    assert np.argwhere(acts).tolist() == [[1, ps.ingredients.index("eggs")]]
+
+
+def test_plan_errors():
+    with pytest.raises(ValueError, match="at least one dish"):
+        I.enumerate_plans([], 3)
+    with pytest.raises(ValueError, match="unknown dish"):
+        I.enumerate_plans(["FR", "pizza"], 3)
+    with pytest.raises(ValueError, match="cannot be served"):
+        I.enumerate_plans(["FR", "FN", "SP"], 2)
+    with pytest.raises(ValueError, match="unknown ingredient"):
+        I.contents_array({0: ["tofu"]}, 3, ("rice", "veg", "eggs", "noodles"))
+    with pytest.raises(ValueError, match="unknown ingredient"):
+        I.enumerate_plans(["FR"], 3, ingredients=("rice", "veg"))
+
+
+def test_bayesian_posterior_points_at_the_goal():
+    s = np.linspace(0, 1, 30) ** 2
+    start = np.array([0.0, 0.0, 0.05])
+    path = start + s[:, None] * (BOWLS[0] - start)
+    post = np.asarray(I.bowl_posterior(path, BOWLS, beta=50.0))
+    np.testing.assert_allclose(post.sum(1), 1.0, rtol=1e-6)
+    assert np.argmax(post[-1]) == 0 and post[-1, 0] > post[5, 0]
+    step, bowl = I.first_confident(post, 0.9)
+    assert int(bowl) == 0 and 0 < int(step) < 30
+    with pytest.raises(ValueError, match="beta"):
+        I.bowl_posterior(path, BOWLS, beta=-1.0)
