@@ -32,7 +32,8 @@ def main(sweep=True):
     n, T = 10_000, 100
     z = series(n, T)
     model = K.constant_acceleration_model(1.0, 1.0, 70.0)
-    ours = jax.jit(jax.vmap(lambda zz: K.kf_filter(model, zz).means))
+    ours = jax.jit(lambda zz: K.kf_filter_batch(model, zz, missing=False).means)
+    vmapped = jax.jit(jax.vmap(lambda zz: K.kf_filter(model, zz).means))
     zj = jnp.asarray(z, jnp.float32)
     c, t_ours = time_call(ours, zj, repeats=5)
 
@@ -57,9 +58,16 @@ def main(sweep=True):
     diff = np.abs(np.asarray(ours(zj))[:m] - np.array(fp_means)).max()
     print(f"max |hrijax (float32) - filterpy (float64)| filtered state: {diff:.2e} mm")
     report("KF 10^4 trials x 100 steps", t_ours, t_fp, "filterpy", c, target=100.0)
+    cv, t_vm = time_call(vmapped, zj, repeats=5)
+    print(f"  (vmap(kf_filter) instead of kf_filter_batch: {1e3 * t_vm:.1f} ms)")
     try:
         from dynamax.linear_gaussian_ssm import lgssm_filter
-        from dynamax.linear_gaussian_ssm.inference import ParamsLGSSM
+        from dynamax.linear_gaussian_ssm.inference import (
+            ParamsLGSSM,
+            ParamsLGSSMDynamics,
+            ParamsLGSSMEmissions,
+            ParamsLGSSMInitial,
+        )
     except ImportError:
         print("dynamax not installed: skipped")
     else:
@@ -68,11 +76,11 @@ def main(sweep=True):
         # dynamax's initial distribution is for step 0 before its observation, as ours
         def dyn(zz):
             params = ParamsLGSSM(
-                initial=dict(mean=s0.mean.at[0].set(zz[0]), cov=s0.cov),
-                dynamics=dict(
+                initial=ParamsLGSSMInitial(mean=s0.mean.at[0].set(zz[0]), cov=s0.cov),
+                dynamics=ParamsLGSSMDynamics(
                     weights=model.F, bias=jnp.zeros(3), input_weights=jnp.zeros((3, 0)), cov=model.Q
                 ),
-                emissions=dict(
+                emissions=ParamsLGSSMEmissions(
                     weights=model.H, bias=jnp.zeros(1), input_weights=jnp.zeros((1, 0)), cov=model.R
                 ),
             )

@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from hrijax._checks import check_finite, check_positive
+from hrijax._checks import check_finite, check_positive, is_concrete
 
 __all__ = [
     "KFResult",
@@ -28,6 +28,7 @@ __all__ = [
     "LinearGaussianModel",
     "constant_acceleration_model",
     "kf_filter",
+    "kf_filter_batch",
     "kf_init",
     "kf_predict",
     "kf_step",
@@ -113,10 +114,18 @@ def kf_init(model: LinearGaussianModel, z0, *, var0=None) -> KFState:
     return KFState(mean, jnp.diag(diag))
 
 
+def _mm(a, b):
+    """``a @ b`` for tiny matrices as a broadcast multiply-sum: under ``vmap`` over many
+    trials XLA CPU fuses it into one elementwise loop (batched tiny dots are slow)."""
+    if b.ndim == 1:
+        return jnp.sum(a * b[None, :], axis=1)
+    return jnp.sum(a[:, :, None] * b[None, :, :], axis=1)
+
+
 def kf_predict(model: LinearGaussianModel, state: KFState) -> KFState:
     """Time update: ``x = F x``, ``P = F P F^T + Q`` (symmetrized)."""
-    mean = model.F @ state.mean
-    cov = model.F @ state.cov @ model.F.T + model.Q
+    mean = _mm(model.F, state.mean)
+    cov = _mm(_mm(model.F, state.cov), model.F.T) + model.Q
     return KFState(mean, 0.5 * (cov + cov.T))
 
 
@@ -127,13 +136,17 @@ def kf_update(model: LinearGaussianModel, state: KFState, z):
     """
     z = jnp.atleast_1d(jnp.asarray(z, model.F.dtype))
     H, R = model.H, model.R
-    S = H @ state.cov @ H.T + R
-    K = jnp.linalg.solve(S, H @ state.cov).T  # P H^T S^-1 (S and P symmetric)
+    HP = _mm(H, state.cov)
+    S = _mm(HP, H.T) + R
+    if S.shape == (1, 1):  # one observed coordinate: no solve
+        K = HP.T / S[0, 0]
+    else:
+        K = jnp.linalg.solve(S, HP).T  # P H^T S^-1 (S and P symmetric)
     missing = jnp.any(jnp.isnan(z))
-    nu = jnp.where(missing, 0.0, z - H @ state.mean)
-    mean = state.mean + K @ nu
-    A = jnp.eye(state.mean.shape[0], dtype=model.F.dtype) - K @ H
-    cov = A @ state.cov @ A.T + K @ R @ K.T
+    nu = jnp.where(missing, 0.0, z - _mm(H, state.mean))
+    mean = state.mean + _mm(K, nu)
+    A = jnp.eye(state.mean.shape[0], dtype=model.F.dtype) - _mm(K, H)
+    cov = _mm(_mm(A, state.cov), A.T) + _mm(_mm(K, R), K.T)
     cov = 0.5 * (cov + cov.T)
     new = KFState(jnp.where(missing, state.mean, mean), jnp.where(missing, state.cov, cov))
     return new, jnp.where(missing, jnp.nan, nu)
@@ -148,7 +161,7 @@ def kf_step(model: LinearGaussianModel, state: KFState, z):
     filtered, nu = kf_update(model, state, z)
     pred = kf_predict(model, filtered)
     H = model.H
-    return pred, (filtered, H @ pred.mean, H @ pred.cov @ H.T, nu)
+    return pred, (filtered, _mm(H, pred.mean), _mm(_mm(H, pred.cov), H.T), nu)
 
 
 def kf_filter(model: LinearGaussianModel, zs, *, init: KFState | None = None) -> KFResult:
@@ -170,3 +183,108 @@ def kf_filter(model: LinearGaussianModel, zs, *, init: KFState | None = None) ->
 
     _, (filt, pred, var, nu) = lax.scan(step, init, zs)
     return KFResult(filt.mean, filt.cov, pred, var, nu)
+
+
+def kf_filter_batch(model: LinearGaussianModel, zs, *, missing="auto") -> KFResult:
+    """Filter many trials of one observed coordinate, ``zs (B, T)`` -> batch-first result.
+
+    The same recursion as :func:`kf_filter` (Joseph form, started by :func:`kf_init` at
+    each trial's first sample), laid out with the trials in the minor dimension so the
+    3 x 3 algebra is an elementwise loop over ``B``. Without missing samples the
+    covariances and gains do not depend on the data: they are computed once for all
+    trials (as a vmapped dynamax filter gets for free) and only the means are batched.
+
+    Args:
+      model: a model with one observed coordinate (others go through ``vmap(kf_filter)``).
+      zs: ``(B, T)`` observations. missing: ``True`` (NaN frames skip the update, each
+        trial its own covariance), ``False`` (no NaN allowed: shared covariance), or
+        ``"auto"`` (``False`` when concrete ``zs`` has no NaN, else ``True``).
+    """
+    zs = jnp.asarray(zs, model.F.dtype)
+    if zs.ndim != 2:
+        raise ValueError(f"zs must have shape (B, T), got {zs.shape}")
+    if model.H.shape[0] != 1:
+        return jax.vmap(lambda z: kf_filter(model, z))(zs)
+    if missing not in (True, False, "auto"):
+        raise ValueError(f"missing must be True, False or 'auto', got {missing!r}")
+    check_finite(zs, "zs", allow_nan=missing is not False)
+    if missing == "auto":
+        missing = not is_concrete(zs) or bool(jnp.isnan(zs).any())
+    return (_batch_missing if missing else _batch_shared)(model, zs)
+
+
+def _batch_shared(model, zs):
+    """No missing samples: one covariance/gain sequence, batched means."""
+    F, H, Q, R = model
+    B, T = zs.shape
+    init = kf_init(model, jnp.zeros((), zs.dtype))
+    h = H[0]
+
+    def cov_step(P, _):
+        new, _ = kf_update(model, KFState(jnp.zeros_like(init.mean), P), jnp.zeros(1, zs.dtype))
+        pred = kf_predict(model, new)
+        K = _mm(P, h) / (jnp.dot(h, _mm(P, h)) + R[0, 0])
+        return pred.cov, (new.cov, pred.cov, K)
+
+    _, (Pf, Pp, K) = lax.scan(cov_step, init.cov, None, length=T)
+    x0 = jnp.broadcast_to(init.mean[:, None], (init.mean.shape[0], B)).at[0].set(zs[:, 0])
+
+    def mean_step(x, inp):
+        z, k = inp
+        nu = z - jnp.sum(h[:, None] * x, axis=0)
+        xf = x + k[:, None] * nu[None]
+        xp = jnp.sum(F[:, :, None] * xf[None], axis=1)
+        return xp, (xf, jnp.sum(h[:, None] * xp, axis=0), nu)
+
+    _, (xf, pred, nu) = lax.scan(mean_step, x0, (zs.T, K))
+    pvar = jnp.einsum("i,tij,j->t", h, Pp, h)
+    return KFResult(
+        jnp.transpose(xf, (2, 0, 1)),
+        jnp.broadcast_to(Pf[None], (B, *Pf.shape)),
+        pred.T[..., None],
+        jnp.broadcast_to(pvar[None, :, None, None], (B, T, 1, 1)),
+        nu.T[..., None],
+    )
+
+
+def _batch_missing(model, zs):
+    """Missing samples allowed: every trial carries its own covariance."""
+    F, H, Q, R = model
+    n = F.shape[0]
+    h, r = H[0], R[0, 0]
+    init = kf_init(model, jnp.zeros((), zs.dtype))
+    x0 = jnp.broadcast_to(init.mean[:, None], (n, zs.shape[0])).at[0].set(jnp.nan_to_num(zs[:, 0]))
+    P0 = jnp.broadcast_to(init.cov[:, :, None], (n, n, zs.shape[0]))
+    eye = jnp.eye(n, dtype=zs.dtype)[:, :, None]
+
+    def mm(a, b):  # (n, n, B) @ (n, n, B) -> (n, n, B)
+        return jnp.sum(a[:, :, None, :] * b[None, :, :, :], axis=1)
+
+    def step(carry, z):
+        x, P = carry
+        HP = jnp.sum(h[:, None, None] * P, axis=0)  # (n, B)
+        S = jnp.sum(h[:, None] * HP, axis=0) + r  # (B,)
+        K = HP / S[None]
+        missing = jnp.isnan(z)
+        nu = jnp.where(missing, 0.0, z - jnp.sum(h[:, None] * x, axis=0))
+        A = eye - K[:, None, :] * h[None, :, None]
+        Pf = mm(mm(A, P), jnp.swapaxes(A, 0, 1)) + r * K[:, None, :] * K[None, :, :]
+        Pf = 0.5 * (Pf + jnp.swapaxes(Pf, 0, 1))
+        xf = jnp.where(missing[None], x, x + K * nu[None])
+        Pf = jnp.where(missing[None, None], P, Pf)
+        Fb = jnp.broadcast_to(F[:, :, None], Pf.shape)
+        xp = jnp.sum(F[:, :, None] * xf[None], axis=1)
+        Pp = mm(mm(Fb, Pf), jnp.swapaxes(Fb, 0, 1)) + Q[:, :, None]
+        pred = jnp.sum(h[:, None] * xp, axis=0)
+        pvar = jnp.sum(h[:, None] * jnp.sum(h[:, None, None] * Pp, axis=0), axis=0)
+        out = (xf, Pf, pred, pvar, jnp.where(missing, jnp.nan, nu))
+        return (xp, Pp), out
+
+    _, (xf, Pf, pred, pvar, nu) = lax.scan(step, (x0, P0), zs.T)
+    return KFResult(
+        jnp.transpose(xf, (2, 0, 1)),
+        jnp.transpose(Pf, (3, 0, 1, 2)),
+        pred.T[..., None],
+        pvar.T[..., None, None],
+        nu.T[..., None],
+    )

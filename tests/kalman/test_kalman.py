@@ -105,3 +105,19 @@ def test_vmaps_over_trials_and_parameters(rng):
 
     out = jax.jit(jax.vmap(jax.vmap(run, in_axes=(None, 0)), in_axes=(0, None)))(qs, z)
     assert out.shape == (3, 6, 40, 1) and np.isfinite(np.asarray(out)).all()
+
+
+def test_batch_filter_equals_vmapped(x64, rng):
+    model = K.constant_acceleration_model(1.0, 0.7, 50.0)
+    z = np.cumsum(rng.normal(size=(7, 40)), 1) * 3
+    z[2, 5:8] = np.nan
+    a = K.kf_filter_batch(model, z)
+    b = jax.vmap(lambda zz: K.kf_filter(model, zz))(jnp.asarray(z))
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-10, atol=1e-10)
+    c = K.kf_filter_batch(model, np.nan_to_num(z), missing=False)
+    d = jax.vmap(lambda zz: K.kf_filter(model, zz))(jnp.asarray(np.nan_to_num(z)))
+    for x, y in zip(c, d, strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-9)
+    with pytest.raises(ValueError, match="NaN"):
+        K.kf_filter_batch(model, z, missing=False)
