@@ -1,7 +1,7 @@
 """DTW family: hrijax vs dtaidistance and tslearn on one workload, in one process.
 
 Workload (issue 2): 20 demonstrations x 200 steps x 4 joints; all 190 pairs.
-Run: ``python benchmarks/bench_dtw.py`` (needs the ``bench`` extra).
+Run: ``python -m benchmarks.bench_dtw`` (needs the ``bench`` extra).
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from common import report, time_call  # noqa: I001
 
+from benchmarks.common import report, time_call
 from hrijax import soft_dtw as sd
 
 

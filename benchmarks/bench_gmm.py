@@ -3,7 +3,7 @@
 Workload (the issue's): K = 5 full-covariance components on 500 x 4 points; one fit,
 and 100 data sets fitted in one vmapped call vs scikit-learn's Python loop. Both run
 k-means initialization, at most 100 EM iterations and tol 1e-3 on the mean
-log-likelihood. Run: ``python benchmarks/bench_gmm.py``.
+log-likelihood. Run: ``python -m benchmarks.bench_gmm``.
 """
 
 from __future__ import annotations

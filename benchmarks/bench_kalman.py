@@ -5,7 +5,7 @@ lift-like height series in mm. filterpy runs its Python loop on a subset and is
 extrapolated per step; dynamax's ``lgssm_filter`` is vmapped like ours, when
 installed. Also times the chapter 4 phi sweep (64 phi x 5 subjects x 10 trials,
 closed loop with the MJX arm) in one jitted call. Run:
-``python benchmarks/bench_kalman.py`` (``--no-sweep`` skips the sweep).
+``python -m benchmarks.bench_kalman`` (``--no-sweep`` skips the sweep).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """MJX batched rollouts of the Nao vs C MuJoCo's threaded ``mujoco.rollout``.
 
 Workload: B worlds x 500 physics steps of the 12-joint Nao upper body under the same
-rate-limited servo setpoints. Run: ``python benchmarks/bench_mjx.py``.
+rate-limited servo setpoints. Run: ``python -m benchmarks.bench_mjx``.
 """
 
 from __future__ import annotations
