@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hrijax import intent as I
-from hrijax.runner.store import pyplot
+from hrijax.runner.store import indented, pyplot
 from hrijax.sim.subjects import (
     SETUPS,
     default_cook_subjects,
@@ -487,7 +487,7 @@ def run(config: Config, store) -> str:
             note="Lead over correct predictions only (eqs. 5.1, 5.2; t = 0 at the pick). NaN: no "
             "correct prediction in the cell.",
         )
-        lines.append("   " + path.read_text().replace("\n", "\n   "))
+        lines.append(indented(path))
         many = np.asarray(out[str(setup)]["many"])
         mean, std = pooled(many)
         rows = [
@@ -507,7 +507,7 @@ def run(config: Config, store) -> str:
             f"{config.many_trials} trials",
             note="Mean +- standard deviation across subjects.",
         )
-        lines.append("   " + path.read_text().replace("\n", "\n   "))
+        lines.append(indented(path))
         sw = out[str(setup)]["sweep"]
         s = np.asarray(sw["summary"])
         best = int(np.nanargmax(s[:, 3]))
@@ -557,7 +557,7 @@ def run(config: Config, store) -> str:
         f"wrong % measured on the other half; the Bayesian model's beta and plane are chosen "
         "on the same training half. Target: +25% lead on both setups.",
     )
-    lines.append("   " + path.read_text().replace("\n", "\n   "))
+    lines.append(indented(path))
     peak_ok = all(100 <= c[1] <= 150 for c in claims)
     wrong_ok = all(c[3] < 10 for c in claims)
     lines.append(

@@ -20,7 +20,7 @@ import numpy as np
 from hrijax import geometry
 from hrijax import soft_dtw as sd
 from hrijax.runner.sharding import sharded_map
-from hrijax.runner.store import pyplot
+from hrijax.runner.store import indented, pyplot
 from hrijax.sim import THESIS_TO_NAO, load_nao, rollout
 from hrijax.sim.mocap import MocapNoise, capture_plate
 from hrijax.sim.subjects import GESTURES, default_gesture_subjects, perform_gesture
@@ -227,6 +227,6 @@ def run(config: Config, store) -> str:
             f"table_2_1_{v.replace('.', '')}", header, rows, title=f"Table 2.1, Nao {v}", note=note
         )
         lines.append(f"   Table 2.1 (Nao {v}) -> {path}")
-        lines.append("   " + path.read_text().replace("\n", "\n   "))
+        lines.append(indented(path))
     lines.append(_figures(config, store, human, robots))
     return "\n".join(lines)

@@ -225,6 +225,13 @@ def _growth(results, vary: int):
     return out
 
 
+def paired_win(ours, theirs, z: float = 1.96) -> bool:
+    """Both methods saw the same draws: is the mean of ``ours - theirs`` below zero with
+    its 95 % confidence interval (``z`` standard errors) below zero too?"""
+    d = np.asarray(ours) - np.asarray(theirs)
+    return bool(d.mean() + z * d.std(ddof=1) / np.sqrt(d.size) < 0)
+
+
 def _summarize(results, thesis=None, unit="rad^2"):
     rows, beats, under5, ours_beat = [], 0, 0, {m: 0 for m in OURS}
     for (name, gap, f), errs in results.items():
@@ -254,10 +261,12 @@ def _summarize(results, thesis=None, unit="rad^2"):
         lines.append(f"interpolation cells under the thesis' acceptable 5 rad^2: {under5} of {n}")
     for m in OURS:
         lower = sum(int(e[m].mean() < e["interpolation"].mean()) for e in results.values())
+        paired = sum(paired_win(e[m], e["interpolation"]) for e in results.values())
         lines.append(
             f"{m} beats interpolation with non-overlapping spread (mean + std < "
             f"mean - std) in {ours_beat[m]} of {n} cells ({100 * ours_beat[m] / n:.0f} %); "
-            f"lower mean error in {lower} of {n}"
+            f"lower mean error in {lower} of {n}; lower with 95 % confidence (paired over "
+            f"the same draws) in {paired} of {n} ({100 * paired / n:.0f} %)"
         )
     return rows, lines
 

@@ -19,7 +19,7 @@ import optax
 
 from hrijax import control as C
 from hrijax import kalman as K
-from hrijax.runner.store import pyplot
+from hrijax.runner.store import indented, pyplot
 from hrijax.sim import load_nao
 from hrijax.sim.subjects import default_lift_subjects, intended_lift, random_lift_subjects
 
@@ -356,7 +356,7 @@ def run(config: Config, store) -> str:
         f"and never changes again within {config.q_iterations} iterations; 5 states, "
         "actions {+2,+1,0,-1,-2} x 2 cm, alpha 0.9, gamma 0.2.",
     )
-    lines.append("   " + path.read_text().replace("\n", "\n   "))
+    lines.append(indented(path))
     rr, rp = np.asarray(out["rmse_reactive"]).mean(1), np.asarray(out["rmse_predict"]).mean(1)
     rows = [
         [
@@ -391,7 +391,7 @@ def run(config: Config, store) -> str:
         f"{lower}/{len(rr)} subjects. Human-human: two simulated humans (follower with "
         "velocity feed-forward), not a measurement.",
     )
-    lines.append("   " + path.read_text().replace("\n", "\n   "))
+    lines.append(indented(path))
     sw = out["sweep"]
     best = int(np.argmin(sw["rmse"]))
     tuned = out["tuned"]
@@ -431,6 +431,6 @@ def run(config: Config, store) -> str:
         "evaluated on the five default subjects with the MJX arm and 2 cm rounding. "
         "Target: 20% lower RMSE than phi 0.45.",
     )
-    lines.append("   " + path.read_text().replace("\n", "\n   "))
+    lines.append(indented(path))
     lines.append(_figures(config, store, out))
     return "\n".join(lines)

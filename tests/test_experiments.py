@@ -70,3 +70,13 @@ def test_irregular_drop():
     irr = {"confidence": [1.0, 1.0, 0.9, 0.6, 0.4, 0.3, 0.6, 0.8]}
     assert table_lift.irregular_drop(irr, 2) == (2, True)
     assert table_lift.irregular_drop({"confidence": [1.0] * 5}, 1) == (None, False)
+
+
+def test_paired_win():
+    from experiments.missing_data import paired_win
+
+    base = np.linspace(1.0, 3.0, 20)
+    assert paired_win(base - 0.1, base)  # always a bit lower: a win despite the spread
+    assert not paired_win(base + 0.1, base)
+    noisy = base + np.where(np.arange(20) % 2, 0.5, -0.5)
+    assert not paired_win(noisy, base)  # lower and higher in turn: no win

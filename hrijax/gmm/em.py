@@ -115,7 +115,7 @@ def _kmeans_pp(key, x, w, K):
     def pick(i, carry):
         centres, key = carry
         key, sub = jax.random.split(key)
-        d2 = jnp.sum((x[:, None] - centres[None]) ** 2, -1)  # (N, K)
+        d2 = _sq_dists(x, centres)  # (N, K)
         d2 = jnp.where(jnp.arange(K)[None] < i, d2, jnp.inf).min(axis=1)
         logits = jnp.log(jnp.maximum(w * d2, 1e-300))
         return centres.at[i].set(x[jax.random.categorical(sub, logits)]), key
@@ -124,8 +124,15 @@ def _kmeans_pp(key, x, w, K):
     return centres
 
 
+def _sq_dists(x, centres):
+    """``(N, K)`` squared distances, summed coordinate by coordinate (d is small and
+    static): one fused elementwise loop, several times faster under vmap than the
+    ``(N, K, d)`` broadcast and reduce."""
+    return sum((x[:, None, i] - centres[None, :, i]) ** 2 for i in range(x.shape[1]))
+
+
 def _hard_resp(x, centres):
-    d2 = jnp.sum((x[:, None] - centres[None]) ** 2, -1)
+    d2 = _sq_dists(x, centres)
     return jax.nn.one_hot(jnp.argmin(d2, axis=1), centres.shape[0], dtype=x.dtype)
 
 

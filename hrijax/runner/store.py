@@ -10,7 +10,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-__all__ = ["ResultStore", "markdown_table", "progress", "pyplot", "write_atomic"]
+__all__ = ["ResultStore", "indented", "markdown_table", "progress", "pyplot", "write_atomic"]
 
 
 def write_atomic(path: Path, data: str | bytes) -> None:
@@ -103,6 +103,11 @@ class ResultStore:
         path = self.figure_path(stem)
         write_atomic(path, buf.getvalue())
         return path
+
+
+def indented(path: Path, prefix: str = "   ") -> str:
+    """A written table's text, each line indented (for the run summaries)."""
+    return prefix + Path(path).read_text().replace("\n", "\n" + prefix)
 
 
 def pyplot():
