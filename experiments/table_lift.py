@@ -43,14 +43,19 @@ class Config:
     n_phi: int = 64
     tune_subjects: int = 8
     tune_trials: int = 4
-    tune_steps: int = 150
-    tune_lr: float = 0.05
+    tune_steps: int = 60
+    tune_lr: float = 0.1
     relax: float = 5.0  # mm
+    tune_arm: str = "mjx"  # differentiate through the MJX arm, or "ideal"
 
     def validate(self):
         K.check_phi(self.phi)
         if self.q < 0 or self.r <= 0:
             raise ValueError("config keys q >= 0 and r > 0 required (mm^2)")
+        if self.tune_arm not in ("mjx", "ideal"):
+            raise ValueError(
+                f"config key 'tune_arm' must be 'mjx' or 'ideal', got {self.tune_arm!r}"
+            )
         if self.n_trials < 1 or self.n_phi < 2:
             raise ValueError("config keys n_trials >= 1 and n_phi >= 2 required")
 
@@ -124,9 +129,10 @@ def human_human(config, subjects, intended, keys, gain=0.5):
     return jax.vmap(jax.vmap(trial, in_axes=(0, 0, None)))(keys, intended, subjects)
 
 
-def tune(config, q_table, key):
-    """Gradient descent on (phi, q, r) through the smooth closed loop (ideal arm, soft
-    policy, no rounding) on random training subjects. Returns the tuned LiftParams."""
+def tune(config, q_table, key, arm=None):
+    """Gradient descent on (phi, q, r) through the smooth closed loop (soft policy, no
+    rounding; through the MJX arm when given, else an ideal arm) on random training
+    subjects. Returns the tuned LiftParams and the loss history."""
     subjects = random_lift_subjects(jax.random.fold_in(key, 1), config.tune_subjects)
     intended, keys = _trials(config, jax.random.fold_in(key, 2), subjects, config.tune_trials)
 
@@ -141,7 +147,7 @@ def tune(config, q_table, key):
             intended,
             keys,
             unpack(theta),
-            arm=None,
+            arm=arm,
             predict=True,
             relax=config.relax,
         )
@@ -253,7 +259,7 @@ def run_all(config):
     )
     out["irregular"] = {k: np.asarray(v).tolist() for k, v in irr._asdict().items()}
     # tuning phi, q, r by gradient descent; evaluation on the held-out default subjects
-    tuned, history = tune(config, q_table, k_tune)
+    tuned, history = tune(config, q_table, k_tune, arm=arm if config.tune_arm == "mjx" else None)
     out["tuned"] = [float(v) for v in tuned]
     out["tune_history"] = history
     out["rmse_tuned"] = np.asarray(run(tuned, True)).tolist()
@@ -425,8 +431,9 @@ def run(config: Config, store) -> str:
         ["", "value"],
         rows,
         title="phi sweep, tuning and the irregular case",
-        note="Tuning: Adam on (logit phi, log q, log r) through the smooth closed loop (ideal "
-        f"arm, soft state memberships, relax {config.relax} mm, no rounding) on "
+        note="Tuning: Adam on (logit phi, log q, log r) through the smooth closed loop "
+        f"({'the MJX arm' if config.tune_arm == 'mjx' else 'an ideal arm'}, soft state "
+        f"memberships, relax {config.relax} mm, no rounding) on "
         f"{config.tune_subjects} random training subjects x {config.tune_trials} trials; "
         "evaluated on the five default subjects with the MJX arm and 2 cm rounding. "
         "Target: 20% lower RMSE than phi 0.45.",

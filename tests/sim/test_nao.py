@@ -174,3 +174,20 @@ def test_joints_stay_in_range_under_in_range_commands(nao):
     assert np.all(q >= nao.lower - tol) and np.all(q <= nao.upper + tol)
     out_of_range = rollout(nao, jnp.asarray(targets) + 5.0).qpos  # commands are clipped
     assert np.all(np.asarray(out_of_range) <= nao.upper + tol)
+
+
+def test_single_chain_model_matches_the_full_one():
+    import jax.numpy as jnp
+
+    from hrijax.sim import forward_kinematics
+
+    full = load_nao("v5")
+    arm = load_nao("v5", chains=("right",))
+    assert arm.mj.nq == 5 and arm.joint_names[0] == "RShoulderPitch"
+    q = np.array(full.home)
+    q[full.arm_indices("R")] = [0.3, -0.2, 0.5, 0.8, 0.1]
+    a = forward_kinematics(full, jnp.asarray(q), "RHand")
+    b = forward_kinematics(arm, jnp.asarray(q[full.arm_indices("R")]), "RHand")
+    np.testing.assert_allclose(a, b, atol=1e-6)
+    with pytest.raises(ValueError, match="chains"):
+        load_nao("v5", chains=("tail",))
