@@ -3,7 +3,9 @@
 Workload (the issue's): K = 5 full-covariance components on 500 x 4 points; one fit,
 and 100 data sets fitted in one vmapped call vs scikit-learn's Python loop. Both run
 k-means initialization, at most 100 EM iterations and tol 1e-3 on the mean
-log-likelihood. Run: ``python -m benchmarks.bench_gmm``.
+log-likelihood. Run: ``python -m benchmarks.bench_gmm``; with
+``XLA_FLAGS=--xla_force_host_platform_device_count=2`` the 100 fits are also split
+over the two cores (``hrijax.runner.sharding.sharded_map``).
 """
 
 from __future__ import annotations
@@ -52,6 +54,19 @@ def main():
     sk_ll = [GaussianMixture(K, random_state=i).fit(x).score(x) for i, x in enumerate(X)]
     skm = time.perf_counter() - t0
     report("GMM(5) 100 data sets", tm, skm, "sklearn loop", cm, target=20.0)
+    if jax.device_count() > 1:
+        from hrijax.runner.sharding import sharded_map
+
+        fit = jax.vmap(lambda k, x: G.fit_gmm(k, x, K, max_iter=100, tol=1e-3))
+        cs, ts = time_call(lambda k, x: sharded_map(fit, k, x), keys, x32, repeats=3)
+        report(
+            f"GMM(5) 100 data sets, {jax.device_count()} devices",
+            ts,
+            skm,
+            "sklearn loop",
+            cs,
+            target=20.0,
+        )
     g, info = many(keys, x32)
     ours_ll = np.asarray(jax.vmap(G.log_likelihood)(g, x32))
     print(

@@ -234,12 +234,12 @@ def _batch_shared(model, zs):
         nu = z - jnp.sum(h[:, None] * x, axis=0)
         xf = x + k[:, None] * nu[None]
         xp = jnp.sum(F[:, :, None] * xf[None], axis=1)
-        return xp, (xf, jnp.sum(h[:, None] * xp, axis=0), nu)
+        return xp, (xf.T, jnp.sum(h[:, None] * xp, axis=0), nu)  # xf.T: (B, n) per step
 
     _, (xf, pred, nu) = lax.scan(mean_step, x0, (zs.T, K))
     pvar = jnp.einsum("i,tij,j->t", h, Pp, h)
     return KFResult(
-        jnp.transpose(xf, (2, 0, 1)),
+        jnp.swapaxes(xf, 0, 1),
         jnp.broadcast_to(Pf[None], (B, *Pf.shape)),
         pred.T[..., None],
         jnp.broadcast_to(pvar[None, :, None, None], (B, T, 1, 1)),
