@@ -43,10 +43,10 @@ class Config:
     n_phi: int = 64
     tune_subjects: int = 8
     tune_trials: int = 4
-    tune_steps: int = 60
-    tune_lr: float = 0.1
+    tune_steps: int = 150
+    tune_lr: float = 0.05
     relax: float = 5.0  # mm
-    tune_arm: str = "mjx"  # differentiate through the MJX arm, or "ideal"
+    tune_arm: str = "ideal"  # an ideal arm, or "mjx": differentiate through the MJX arm
 
     def validate(self):
         K.check_phi(self.phi)
