@@ -436,7 +436,8 @@ def run(config: Config, store) -> str:
         f"memberships, relax {config.relax} mm, no rounding) on "
         f"{config.tune_subjects} random training subjects x {config.tune_trials} trials; "
         "evaluated on the five default subjects with the MJX arm and 2 cm rounding. "
-        "Target: 20% lower RMSE than phi 0.45.",
+        "Target: 20% lower RMSE than phi 0.45. For scale: rounding every move to 2 cm alone "
+        f"leaves an error of about step/sqrt(12) = {20 / np.sqrt(12):.1f} mm RMS.",
     )
     lines.append(indented(path))
     lines.append(_figures(config, store, out))
