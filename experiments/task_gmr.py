@@ -405,14 +405,23 @@ def run(config: Config, store) -> str:
     if lasa:
         rows = [[n, K, ours, peer, (ours / peer - 1) * 100] for n, (K, ours, peer) in lasa.items()]
         ratio = np.array([r[4] for r in rows])
+        if np.isnan(ratio).all():
+            verdict = (
+                "The scikit-learn + gmr column needs the test or bench extra "
+                "(`pip install -e .[bench]`); not installed, so not compared."
+            )
+        else:
+            verdict = (
+                f"Ours within 2 % or better on {np.sum(ratio <= 2)}/{len(rows)} shapes; "
+                f"mean difference {np.nanmean(ratio):.2f} %."
+            )
         path = store.write_table(
             "lasa_gmr",
             ["shape", "K", "hrijax RMSE (mm)", "sklearn+gmr RMSE (mm)", "difference (%)"],
             rows,
             title="LASA, leave-one-demo-out GMR reproduction",
             note=f"K by held-out log-likelihood (2..{config.lasa_max_components}); both fit "
-            "the same (t, x, y) data with reg 1e-3 mm^2. Ours within 2 % or better on "
-            f"{np.sum(ratio <= 2)}/{len(rows)} shapes; mean difference {np.nanmean(ratio):.2f} %.",
+            f"the same (t, x, y) data with reg 1e-3 mm^2. {verdict}",
         )
         lines.append(indented(path))
     else:
