@@ -56,6 +56,7 @@ class Config:
     max_wrong: float = 5.0  # %, for the Bayesian comparison
     time_to_act: float = 1.0  # s, the robot's imperative action
     order: tuple[str, ...] = ("FR", "SP")
+    session_threshold_mm: float = 150.0  # the printed session's d_thresh
 
     def validate(self):
         for s in self.setups:
@@ -292,7 +293,12 @@ def cooking_session(config, key, setup=1):
         pick = int(np.argmax(np.asarray(tr.moving)))
         drop = int(config.n_steps - np.argmax(np.asarray(tr.moving)[::-1]))
         fp = I.first_prediction(
-            tr.path, bowls, 0.1, start=pick, stop=drop, min_motion=config.min_motion
+            tr.path,
+            bowls,
+            config.session_threshold_mm / 1e3,
+            start=pick,
+            stop=drop,
+            min_motion=config.min_motion,
         )
         step, pb = int(fp.step), int(fp.bowl)
         lines.append(
@@ -519,7 +525,8 @@ def run(config: Config, store) -> str:
             f"{sw['trials']} trials, "
             f"compile {sw['compile_s']:.1f} s, run {sw['run_s']:.2f} s; lead peaks at "
             f"{sw['thresholds_mm'][best]:.0f} mm ({s[best, 3]:.2f} s, correct {s[best, 0]:.0f}%, "
-            f"wrong {s[best, 2]:.1f}%)"
+            f"wrong {s[best, 2]:.1f}%); correct predictions peak at "
+            f"{sw['thresholds_mm'][int(np.argmax(s[:, 0]))]:.0f} mm ({np.max(s[:, 0]):.0f}%)"
         )
     rows = []
     for setup in config.setups:
