@@ -1,6 +1,10 @@
-"""hrijax: learning from and collaborating with humans through their motion, in JAX."""
+"""hrijax: learning from and collaborating with humans through their motion, in JAX.
 
-from hrijax import geometry, gmm, soft_dtw
+``geometry``, ``soft_dtw``, ``gmm``, ``kalman`` and ``intent`` load with the package;
+``hrijax.sim`` and ``hrijax.control`` (which drive MuJoCo MJX) are imported explicitly.
+"""
+
+from hrijax import geometry, gmm, intent, kalman, soft_dtw
 
 __version__ = "0.1.0"
-__all__ = ["geometry", "gmm", "soft_dtw"]
+__all__ = ["geometry", "gmm", "intent", "kalman", "soft_dtw"]

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import hrijax
-from hrijax import geometry, soft_dtw
+from hrijax import control, geometry, gmm, intent, kalman, soft_dtw
 
 SPEC_NAMES = {
     geometry: [
@@ -35,6 +35,17 @@ SPEC_NAMES = {
         "generalize_mdtw",
         "moving_average",
     ],
+    gmm: ["fit_gmm", "gmr", "bic", "select_n_components", "time_normalize"],
+    kalman: [
+        "constant_acceleration_model",
+        "kf_init",
+        "kf_step",
+        "kf_filter",
+        "likelihood",
+        "confidence",
+    ],
+    control: ["guided_q_learning", "mix_actions"],
+    intent: ["fit_line", "predict_bowl", "enumerate_plans", "prune_plans", "imperative_actions"],
 }
 
 
