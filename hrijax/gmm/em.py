@@ -71,38 +71,50 @@ def gaussian_log_pdf(x, mean, cov):
     return -0.5 * (jnp.sum(z**2, axis=1) + mean.shape[-1] * jnp.log(2 * jnp.pi)) + log_det_p
 
 
-def _weighted_log_probs(gmm: GMM, x):
-    """``(N, K)``: ``log pi_k + log N(x_n | mu_k, Sigma_k)``: one matmul for all components."""
-    d = x.shape[1]
+def _log_probs_kn(gmm: GMM, xt):
+    """``(K, N)``: ``log pi_k + log N(x_n | mu_k, Sigma_k)`` for samples ``xt (d, N)``.
+
+    Samples sit in the minor dimension and the small ``d`` is summed term by term, so
+    under ``vmap`` over data sets XLA CPU runs wide elementwise loops over N (about
+    2x faster than batched tiny matrix products).
+    """
+    d = xt.shape[0]
     P, log_det_p = _precision_cholesky(gmm.covariances)  # (K, d, d), (K,)
-    z = jnp.einsum("nd,kde->nke", x, P) - jnp.einsum("kd,kde->ke", gmm.means, P)[None]
-    logp = -0.5 * (jnp.sum(z**2, -1) + d * jnp.log(2 * jnp.pi)) + log_det_p[None]
-    return logp + jnp.log(gmm.weights)[None]
+    shift = jnp.einsum("kd,kde->ke", gmm.means, P)
+    z = sum(P[:, i, :, None] * xt[None, i, None, :] for i in range(d)) - shift[:, :, None]
+    logp = -0.5 * (jnp.sum(z**2, axis=1) + d * jnp.log(2 * jnp.pi)) + log_det_p[:, None]
+    return logp + jnp.log(gmm.weights)[:, None]
+
+
+def _e_step(gmm: GMM, xt):
+    """``(log_resp (K, N), log p(x_n) (N,))`` by log-sum-exp (eq. 3.4)."""
+    wlp = _log_probs_kn(gmm, xt)
+    norm = jax.nn.logsumexp(wlp, axis=0)
+    return wlp - norm[None], norm
 
 
 def responsibilities(gmm: GMM, x):
     """E-step: ``(log_resp (N, K), log p(x_n) (N,))`` by log-sum-exp (eq. 3.4)."""
-    wlp = _weighted_log_probs(gmm, x)
-    norm = jax.nn.logsumexp(wlp, axis=1)
-    return wlp - norm[:, None], norm
+    log_resp, norm = _e_step(gmm, jnp.asarray(x).T)
+    return log_resp.T, norm
 
 
 def log_likelihood(gmm: GMM, x, sample_weight=None):
     """Mean log-likelihood per sample, ``sum_n w_n log p(x_n) / sum_n w_n``."""
     x = jnp.asarray(x)
     w = jnp.ones(x.shape[0], x.dtype) if sample_weight is None else jnp.asarray(sample_weight)
-    _, norm = responsibilities(gmm, x)
+    _, norm = _e_step(gmm, x.T)
     return jnp.sum(w * norm) / jnp.sum(w)
 
 
-def _m_step(x, w, resp, reg):
-    """M-step from responsibilities ``(N, K)`` and sample weights ``(N,)``."""
-    r = resp * w[:, None]
-    nk = jnp.sum(r, axis=0) + 10 * jnp.finfo(x.dtype).eps  # as scikit-learn
-    means = (r.T @ x) / nk[:, None]
-    diff = x[None] - means[:, None]  # (K, N, d)
-    covs = jnp.einsum("kn,kni,knj->kij", r.T, diff, diff) / nk[:, None, None]
-    covs = covs + reg * jnp.eye(x.shape[1], dtype=x.dtype)[None]
+def _m_step(xt, w, resp, reg):
+    """M-step from responsibilities ``(K, N)``, samples ``xt (d, N)``, weights ``(N,)``."""
+    r = resp * w[None]
+    nk = jnp.sum(r, axis=1) + 10 * jnp.finfo(xt.dtype).eps  # as scikit-learn
+    means = jnp.einsum("kn,dn->kd", r, xt) / nk[:, None]
+    diff = xt[None] - means[:, :, None]  # (K, d, N)
+    covs = jnp.einsum("kin,kjn->kij", r[:, None, :] * diff, diff) / nk[:, None, None]
+    covs = covs + reg * jnp.eye(xt.shape[0], dtype=xt.dtype)[None]
     return GMM(nk / jnp.sum(nk), means, covs)
 
 
@@ -179,7 +191,7 @@ def initialize(
         resp = resp / jnp.sum(resp, 1, keepdims=True)
     else:
         raise ValueError(f"init must be one of {INITS}, got {init!r}")
-    return _m_step(x, w, resp, reg)
+    return _m_step(x.T, w, resp.T, reg)
 
 
 def _validate(data, n_components, sample_weight, reg, tol):
@@ -253,6 +265,7 @@ def fit_gmm(
 
 def _em(x, w, gmm0, reg, tol, max_iter):
     total = jnp.sum(w)
+    xt = x.T
 
     steps = jnp.arange(max_iter)
 
@@ -262,9 +275,9 @@ def _em(x, w, gmm0, reg, tol, max_iter):
 
     def body(state):
         gmm, hist, it, prev, _ = state
-        log_resp, norm = responsibilities(gmm, x)
+        log_resp, norm = _e_step(gmm, xt)
         ll = jnp.sum(w * norm) / total
-        gmm = _m_step(x, w, jnp.exp(log_resp), reg)
+        gmm = _m_step(xt, w, jnp.exp(log_resp), reg)
         hist = jnp.where(steps >= it, ll, hist)
         return gmm, hist, it + 1, ll, jnp.abs(ll - prev)
 
