@@ -123,13 +123,15 @@ def line_outcomes(config, setup, paths, picks, drops, thresholds_m):
     return jax.vmap(jax.vmap(one))(paths, picks, drops)
 
 
-def bayes_outcomes(config, setup, paths, picks, drops, thresholds, beta=None, dims=(0, 1, 2)):
+def bayes_outcomes(
+    config, setup, paths, picks, drops, thresholds, beta=None, dims=(0, 1, 2), model="direction"
+):
     """The Bayesian predictor's first confident ``(step, bowl)``, ``(S, N, K)``."""
     bowls = jnp.asarray(SETUPS[setup]["bowls"])
     beta = config.beta if beta is None else beta
 
     def one(path, pick, drop):
-        post = I.bowl_posterior(path, bowls, beta=beta, start=pick, dims=dims)
+        post = I.bowl_posterior(path, bowls, beta=beta, start=pick, dims=dims, model=model)
         return jax.vmap(lambda th: I.first_confident(post, th, stop=drop))(thresholds)
 
     return jax.vmap(jax.vmap(one))(paths, picks, drops)
@@ -176,7 +178,10 @@ def pooled(summary):
 
 
 BAYES_VARIANTS = tuple(
-    (beta, dims) for beta in (25.0, 50.0, 100.0, 200.0) for dims in ((0, 1, 2), (0, 1))
+    (model, beta, dims)
+    for model in ("direction", "progress")
+    for beta in (25.0, 50.0, 100.0, 200.0)
+    for dims in ((0, 1, 2), (0, 1))
 )
 
 
@@ -185,7 +190,8 @@ def compare_bayes(config, setup, key):
     ``max_wrong`` %), then evaluated on the other half: lead (s), correct and wrong %.
 
     The line fit chooses its threshold; the Bayesian predictor its posterior threshold,
-    rationality ``beta`` and whether it looks at 3-D or table-plane motion.
+    its model (heading or progress), rationality ``beta`` and whether it looks at 3-D
+    or table-plane motion.
     """
     subjects = random_cook_subjects(key, config.many_subjects)
     paths, target, picks, drops = make_trials(
@@ -205,11 +211,11 @@ def compare_bayes(config, setup, key):
     candidates += [
         (
             "bayesian",
-            partial(bayes_outcomes, thresholds=post_th, beta=b, dims=d),
+            partial(bayes_outcomes, thresholds=post_th, beta=b, dims=d, model=m),
             post_th,
-            f"beta {b:g}/m, {'xyz' if len(d) == 3 else 'xy'}",
+            f"{m}, beta {b:g}/m, {'xyz' if len(d) == 3 else 'xy'}",
         )
-        for b, d in BAYES_VARIANTS
+        for m, b, d in BAYES_VARIANTS
     ]
     res = {}
     for name, fn, th, label in candidates:
@@ -561,8 +567,9 @@ def run(config: Config, store) -> str:
         title=f"Bayesian goal inference vs the line fit at <= {config.max_wrong:.0f}% wrong",
         note=f"Each predictor's threshold chosen (50-value sweeps) for the longest lead with wrong "
         f"<= {config.max_wrong}% on half of {config.many_subjects} random subjects, lead and "
-        f"wrong % measured on the other half; the Bayesian model's beta and plane are chosen "
-        "on the same training half. Target: +25% lead on both setups.",
+        f"wrong % measured on the other half; the Bayesian model (heading or "
+        "progress), beta and plane are chosen on the same training half. "
+        "Target: +25% lead on both setups.",
     )
     lines.append(indented(path))
     peak_ok = all(100 <= c[1] <= 150 for c in claims)

@@ -6,6 +6,11 @@ A noisy-rational observer: at each step after the pick, the hand's displacement
 by the bowls; weighting by the step length ignores tremor while the hand is still).
 The posterior over bowls is the softmax of the summed log-likelihoods plus a
 uniform prior. The robot acts when the posterior of one bowl passes a threshold.
+
+``model="progress"`` is the goal inference of Dragan & Srinivasa (2013) with path
+length as the cost: ``P(g | path S->Q) ~ exp(-beta (len(S->Q) + |Q - g|)) /
+exp(-beta |S - g|)``, i.e. ``log p ~ beta (|S - g| - |Q - g|)`` up to terms shared by
+the goals: how much closer the hand has come to each bowl since the pick.
 """
 
 from __future__ import annotations
@@ -18,16 +23,28 @@ from hrijax._checks import check_positive
 __all__ = ["bowl_posterior", "first_confident"]
 
 
-def bowl_posterior(path, bowls, *, beta=50.0, start=0, dims=(0, 1, 2)):
+MODELS = ("direction", "progress")
+
+
+def bowl_posterior(path, bowls, *, beta=50.0, start=0, dims=(0, 1, 2), model="direction"):
     """``(T, B)`` posterior over bowls after each step of ``path (T, 3)`` (metres).
 
-    ``beta`` (1/m) is the rationality: larger trusts each step's direction more.
+    ``beta`` (1/m) is the rationality: larger trusts the motion more.
     Steps before ``start`` (the pick) are ignored. ``dims`` selects the coordinates
     the model looks at (``(0, 1)``: the table plane only, ignoring the lift).
+    ``model``: ``"direction"`` (each step's heading) or ``"progress"`` (distance gained
+    towards each bowl since the pick).
     """
     check_positive(beta, "beta")
+    if model not in MODELS:
+        raise ValueError(f"model must be one of {MODELS}, got {model!r}")
     dims = list(dims)
     path, bowls = jnp.asarray(path)[:, dims], jnp.asarray(bowls)[:, dims]
+    if model == "progress":
+        dist = jnp.linalg.norm(path[:, None] - bowls[None], axis=-1)  # (T, B)
+        at_pick = jnp.take(dist, jnp.asarray(start), axis=0)
+        after = (jnp.arange(path.shape[0]) >= start)[:, None]
+        return jax.nn.softmax(jnp.where(after, beta * (at_pick[None] - dist), 0.0), axis=-1)
     v = jnp.diff(path, axis=0)  # (T-1, 3)
     to_goal = bowls[None] - path[:-1, None]  # (T-1, B, 3)
     cos = jnp.einsum("td,tbd->tb", v, to_goal) / jnp.maximum(

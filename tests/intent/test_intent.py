@@ -132,3 +132,14 @@ def test_bayesian_posterior_points_at_the_goal():
     assert int(bowl) == 0 and 0 < int(step) < 30
     with pytest.raises(ValueError, match="beta"):
         I.bowl_posterior(path, BOWLS, beta=-1.0)
+
+
+def test_progress_posterior():
+    s = np.linspace(0, 1, 30) ** 2
+    start = np.array([0.0, 0.0, 0.05])
+    path = start + s[:, None] * (BOWLS[2] - start)
+    post = np.asarray(I.bowl_posterior(path, BOWLS, beta=50.0, model="progress", start=3))
+    np.testing.assert_allclose(post[:4], 1 / 3, rtol=1e-6)  # nothing learnt until the pick
+    assert np.argmax(post[-1]) == 2
+    with pytest.raises(ValueError, match="model"):
+        I.bowl_posterior(path, BOWLS, model="oracle")
