@@ -67,8 +67,12 @@ class LiftTrace(NamedTuple):
 
 
 class LiftArm(NamedTuple):
-    """The Nao's right arm as a 1-D height actuator: ``pitch_grid`` (rad, decreasing
-    height order reversed so ``height_grid`` (mm above rest) increases)."""
+    """The Nao's right arm as a 1-D height actuator.
+
+    ``height_grid`` (mm above the rest height, increasing) and ``pitch_grid`` (the
+    right shoulder pitch, rad, giving each height) tabulate the hand's height;
+    ``q_rest`` is the arm's configuration at the table's rest height.
+    """
 
     nao: object
     height_grid: np.ndarray
