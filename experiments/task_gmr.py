@@ -342,12 +342,17 @@ def _figures(config, store, sim):
     out.append(store.save_figure(fig, "gmm_gmr"))
     fig = plt.figure(figsize=(5, 4))
     ax = fig.add_subplot(projection="3d")
-    for ex, tg, g in zip(sim["executed"], sim["targets"], sim["grasp"], strict=True):
+    for i, (ex, tg, g) in enumerate(
+        zip(sim["executed"], sim["targets"], sim["grasp"], strict=True)
+    ):
         ex, tg = np.asarray(ex), np.asarray(tg)
-        ax.plot(*tg.T, "--", lw=0.8)
-        ax.plot(*ex.T, lw=1.5)
+        ax.plot(*tg.T, "--", lw=0.8, color=f"C{i}")
+        ax.plot(*ex.T, lw=1.5, color=f"C{i}")
         ax.scatter(*g, marker="x", color="k")
-    ax.set_title("robot reproductions, new tables (Figs. 3.6/3.7)")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
+    ax.set_title("robot hand (solid) vs plan (dashed), new tables (Figs. 3.6/3.7)", fontsize=9)
     out.append(store.save_figure(fig, "reproductions"))
     return "\n".join(f"   figure: {p}" for p in out)
 
