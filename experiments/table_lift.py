@@ -316,6 +316,11 @@ def _figures(config, store, out):
     ax3 = axes[2].twinx()
     ax3.plot(t, irr["confidence"], "k", lw=0.8)
     axes[2].set_title("irregular lift with a pause (Fig. 4.7)")
+    ax3.set_ylabel("confidence")
+    for ax in axes:
+        ax.set_xlabel("time (s)")
+    axes[0].set_ylabel("height (mm)")
+    axes[2].set_ylabel("height (mm)")
     paths.append(store.save_figure(fig, "confidence"))
     fig, ax = plt.subplots(figsize=(5, 3.3))
     ax.plot(sw["phi"], sw["rmse"])
