@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import warnings
 from functools import partial
 
 import jax
@@ -152,29 +153,26 @@ def summarize(config, steps, bowls_pred, target, picks, drops):
     t_finish = drops * config.dt
     lead = np.where(correct, (drops - steps) * config.dt, np.nan)
     lead_pct = 100 * lead / t_finish
-    with np.errstate(invalid="ignore"):
+    with warnings.catch_warnings():  # cells without a correct prediction: NaN lead
+        warnings.simplefilter("ignore", RuntimeWarning)
         out = np.stack(
             [
                 100 * correct.mean(1),
                 100 * (~made).mean(1),
                 100 * wrong.mean(1),
-                _nanmean(lead, 1),
-                _nanmean(lead_pct, 1),
+                np.nanmean(lead, 1),
+                np.nanmean(lead_pct, 1),
             ],
             -1,
         )
     return out
 
 
-def _nanmean(a, axis):
-    n = np.sum(~np.isnan(a), axis)
-    s = np.nansum(a, axis)
-    return np.where(n > 0, s / np.maximum(n, 1), np.nan)
-
-
 def pooled(summary):
     """Pool ``(S, K, 5)`` over subjects (equal trials each): mean and std across subjects."""
-    return np.nanmean(summary, 0), np.nanstd(summary, 0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmean(summary, 0), np.nanstd(summary, 0)
 
 
 BAYES_VARIANTS = tuple(

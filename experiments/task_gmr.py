@@ -156,13 +156,11 @@ def fit_task(config, key, demos_table):
     t = jnp.tile(jnp.linspace(0.0, 1.0, T), demos_table.shape[0])[:, None]
     data = jnp.concatenate([t, demos_table.reshape(-1, 3)], axis=1)
     kw = dict(init=config.init, reg=config.reg, max_iter=200, tol=1e-6)
-    sel = None
-    K = config.n_components
-    if K == 0:
+    if config.n_components == 0:
         sel = G.select_n_components(key, data, config.max_components, **kw)
-        K = sel.n_components
-    gmm, info = G.fit_gmm(key, data, K, **kw)
-    return gmm, sel, data
+        return sel.gmm, sel, data
+    gmm, _ = G.fit_gmm(key, data, config.n_components, **kw)
+    return gmm, None, data
 
 
 def new_tables(config, nao, key):

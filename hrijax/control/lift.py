@@ -35,12 +35,14 @@ from mujoco import mjx
 from hrijax.control.q_learning import TableLiftEnv, mix_actions
 from hrijax.kalman import (
     check_phi,
+    confidence_step,
     constant_acceleration_model,
     kf_init,
     kf_step,
     likelihood,
     predictive_confidence,
 )
+from hrijax.sim import default_substeps, forward_kinematics, servo_setpoints
 
 __all__ = ["LiftArm", "LiftParams", "LiftTrace", "lift_arm", "lift_trial"]
 
@@ -88,8 +90,6 @@ def lift_arm(nao, *, pitch_range=(1.5, -1.2), n_grid: int = 200) -> LiftArm:
 
     ``pitch_range[0]`` is the rest (table down); heights are mm above it.
     """
-    from hrijax.sim import forward_kinematics
-
     j = nao.joint_index("RShoulderPitch")
     q0 = np.array(nao.home)
     q0[nao.joint_index("RShoulderRoll")] = 0.0
@@ -104,19 +104,19 @@ def lift_arm(nao, *, pitch_range=(1.5, -1.2), n_grid: int = 200) -> LiftArm:
     return LiftArm(nao, 1e3 * (z - z[0]), pitch, j, nao.site_id("RHand"), float(z[0]), qs[0])
 
 
-def _arm_period(arm: LiftArm, d, ctrl, target_mm, substeps, vmax):
-    """One control period of the MJX arm towards the height ``target_mm``."""
+def _arm_period(arm: LiftArm, d, ctrl, target_mm, substeps):
+    """One control period of the MJX arm towards the height ``target_mm``: the servo
+    setpoints of :func:`hrijax.sim.servo_setpoints` (rate limit, joint ranges)."""
     pitch = jnp.interp(target_mm, jnp.asarray(arm.height_grid), jnp.asarray(arm.pitch_grid))
     cmd = ctrl.at[arm.pitch_index].set(pitch)
+    setpoints = servo_setpoints(arm.nao, cmd[None], ctrl, substeps)  # (substeps, nu)
 
-    def physics(carry, _):
-        dd, u = carry
-        u = u + jnp.clip(cmd - u, -vmax, vmax)
-        return (mjx.step(arm.nao.mjx, dd.replace(ctrl=u)), u), None
+    def physics(dd, u):
+        return mjx.step(arm.nao.mjx, dd.replace(ctrl=u)), None
 
-    (d, ctrl), _ = lax.scan(physics, (d, ctrl), None, length=substeps)
+    d, _ = lax.scan(physics, d, setpoints)
     z2 = 1e3 * (d.site_xpos[arm.hand_site, 2] - arm.rest_height)
-    return d, ctrl, z2
+    return d, setpoints[-1], z2
 
 
 def _soft_reactive(env: TableLiftEnv, policy_moves, incline, relax):
@@ -177,8 +177,7 @@ def lift_trial(
     phi = jnp.asarray(params.phi, dtype)
 
     if arm is not None:
-        substeps = int(round(control_dt / float(arm.nao.mj.opt.timestep)))
-        vmax = jnp.asarray(arm.nao.velocity_limit * arm.nao.mj.opt.timestep, dtype)
+        substeps = default_substeps(arm.nao, control_dt)
         q0 = jnp.asarray(arm.q_rest, dtype)
         with jax.numpy_rank_promotion("allow"):
             d0 = mjx.forward(arm.nao.mjx, mjx.make_data(arm.nao.mjx).replace(qpos=q0, ctrl=q0))
@@ -187,7 +186,7 @@ def lift_trial(
         robot0 = ()
 
     def period(carry, inp):
-        z1, z2, cmd, kf, prev_pred, prev_var, num, den, robot = carry
+        z1, z2, cmd, kf, prev_pred, prev_var, sums, robot = carry
         z_int, n = inp
         z_obs = z1 + n
         # confidence: likelihood of this observation under last step's prediction (4.8, 4.9)
@@ -195,8 +194,7 @@ def lift_trial(
             lik = likelihood(z_obs, prev_pred, prev_var)
         else:
             lik = predictive_confidence(z_obs, prev_pred, prev_var, model.R[0, 0])
-        num, den = phi * num + lik, phi * den + 1.0
-        conf = num / den
+        sums, conf = confidence_step(sums, lik, phi)
         kf, (filt, pred, var, _) = kf_step(model, kf, z_obs)
         proactive = pred[0] - z2
         reactive = _soft_reactive(env, policy_moves, z2 - z_obs, relax)
@@ -207,17 +205,17 @@ def lift_trial(
         if arm is not None:
             d, ctrl = robot
             with jax.numpy_rank_promotion("allow"):
-                d, ctrl, z2_new = _arm_period(arm, d, ctrl, cmd, substeps, vmax)
+                d, ctrl, z2_new = _arm_period(arm, d, ctrl, cmd, substeps)
             robot = (d, ctrl)
         else:
             z2_new = cmd
         z1_new = z_int + subject.compliance * (z2_new - z1)
         out = (z1, z2, z_obs, prev_pred, conf, action)
-        carry = (z1_new, z2_new, cmd, kf, pred[0], var[0, 0], num, den, robot)
+        carry = (z1_new, z2_new, cmd, kf, pred[0], var[0, 0], sums, robot)
         return carry, out
 
     kf0 = kf_init(model, intended[0])
     zero = jnp.zeros((), dtype)
-    carry = (intended[0], zero, zero, kf0, intended[0], model.R[0, 0], zero, zero, robot0)
+    carry = (intended[0], zero, zero, kf0, intended[0], model.R[0, 0], (zero, zero), robot0)
     _, out = lax.scan(period, carry, (intended, noise))
     return LiftTrace(*out)

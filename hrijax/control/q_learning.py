@@ -129,6 +129,11 @@ def _learn(key, env: TableLiftEnv, n_steps, alpha, gamma, choose):
     return LearningResult(q, visits, greedy, states, actions)
 
 
+def _random_choice(key, mask):
+    """A uniformly random index among the True entries of ``mask``."""
+    return jax.random.categorical(key, jnp.where(mask, 0.0, -jnp.inf))
+
+
 def guided_q_learning(key, env: TableLiftEnv, n_steps: int, alpha=0.9, gamma=0.2) -> LearningResult:
     """Algorithm 1: in state ``s`` take the least-visited action (random tie-break).
 
@@ -138,8 +143,7 @@ def guided_q_learning(key, env: TableLiftEnv, n_steps: int, alpha=0.9, gamma=0.2
     """
 
     def least_visited(k, q_s, visits_s):
-        ties = visits_s == jnp.min(visits_s)
-        return jax.random.categorical(k, jnp.where(ties, 0.0, -jnp.inf))
+        return _random_choice(k, visits_s == jnp.min(visits_s))
 
     return _learn(key, env, n_steps, alpha, gamma, least_visited)
 
@@ -152,8 +156,7 @@ def epsilon_greedy_q_learning(
 
     def eps_greedy(k, q_s, visits_s):
         k1, k2, k3 = jax.random.split(k, 3)
-        best = q_s == jnp.max(q_s)
-        greedy = jax.random.categorical(k1, jnp.where(best, 0.0, -jnp.inf))
+        greedy = _random_choice(k1, q_s == jnp.max(q_s))
         rand = jax.random.randint(k2, (), 0, q_s.shape[0])
         return jnp.where(jax.random.uniform(k3) < epsilon, rand, greedy)
 

@@ -66,9 +66,8 @@ def _precision_cholesky(cov):
 
 def gaussian_log_pdf(x, mean, cov):
     """``log N(x | mean, cov)`` for ``x (N, d)``, one Gaussian: ``(N,)`` (Cholesky)."""
-    P, log_det_p = _precision_cholesky(cov)
-    z = (x - mean[None]) @ P
-    return -0.5 * (jnp.sum(z**2, axis=1) + mean.shape[-1] * jnp.log(2 * jnp.pi)) + log_det_p
+    one = GMM(jnp.ones(1, mean.dtype), mean[None], cov[None])
+    return _log_probs_kn(one, jnp.asarray(x).T)[0]
 
 
 def _log_probs_kn(gmm: GMM, xt):

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hrijax._checks import check_finite
-from hrijax.gmm.em import GMM, gaussian_log_pdf
+from hrijax.gmm.em import GMM, _log_probs_kn
 
 __all__ = ["GMRResult", "gmr"]
 
@@ -79,8 +79,8 @@ def gmr(gmm: GMM, query, in_dims, out_dims, *, covariance: str = "total") -> GMR
     # gain S_oi S_ii^-1 per component, via a solve: (K, d_o, d_i)
     gain = jnp.swapaxes(jnp.linalg.solve(S_ii, jnp.swapaxes(S_oi, 1, 2)), 1, 2)
     cond_cov = S_oo - gain @ jnp.swapaxes(S_oi, 1, 2)  # eq. 3.7, (K, d_o, d_o)
-    logp = jax.vmap(gaussian_log_pdf, in_axes=(None, 0, 0), out_axes=1)(q, mu_i, S_ii)
-    beta = jax.nn.softmax(logp + jnp.log(gmm.weights)[None], axis=1)  # eq. 3.5, (Q, K)
+    marginal = GMM(gmm.weights, mu_i, S_ii)  # the mixture over the inputs
+    beta = jax.nn.softmax(_log_probs_kn(marginal, q.T), axis=0).T  # eq. 3.5, (Q, K)
     diff = q[:, None, :] - mu_i[None]  # (Q, K, d_i)
     mu_k = mu_o[None] + jnp.einsum("koi,qki->qko", gain, diff)  # eq. 3.6, (Q, K, d_o)
     mean = jnp.einsum("qk,qko->qo", beta, mu_k)  # eq. 3.8

@@ -38,11 +38,13 @@ def bic(gmm: GMM, data) -> jax.Array:
 
 
 class Selection(NamedTuple):
-    """``n_components`` chosen; ``candidates`` tried; ``scores`` (lower is better)."""
+    """``n_components`` chosen; ``candidates`` tried; ``scores`` (lower is better);
+    ``gmm``, the fitted mixture with the chosen number of components."""
 
     n_components: int
     candidates: tuple[int, ...]
     scores: np.ndarray
+    gmm: GMM
 
 
 def select_n_components(
@@ -79,12 +81,13 @@ def select_n_components(
     if lo > hi:
         raise ValueError(f"min_components={lo} exceeds max_components={hi}")
     candidates = tuple(range(lo, hi + 1))
-    scores = []
+    scores, models = [], []
     for K in candidates:
         gmm, _ = fit_gmm(key, x, K, **fit_kwargs)
+        models.append(gmm)
         if criterion == "bic":
             scores.append(float(bic(gmm, x)))
         else:
             scores.append(-float(log_likelihood(gmm, jnp.asarray(held_out, x.dtype))))
-    scores = np.asarray(scores)
-    return Selection(candidates[int(np.argmin(scores))], candidates, scores)
+    best = int(np.argmin(scores))
+    return Selection(candidates[best], candidates, np.asarray(scores), models[best])

@@ -53,6 +53,22 @@ def line_distances(centroid, direction, bowls):
     return perp, along
 
 
+def _window_features(points, bowls):
+    """One line fit: perpendicular distances ``(B,)``, bowls ahead of the hand ``(B,)``
+    and how far the hand moved over the window ``()``."""
+    c, d = fit_line(points)
+    perp, _ = line_distances(c, d, bowls)
+    ahead = (bowls - points[-1][None]) @ d > 0
+    return perp, ahead, jnp.linalg.norm(points[-1] - points[0])
+
+
+def _decide(perp, ahead, allowed, d_thresh):
+    """The single-bowl rule over the last axis: ``(made, bowl)``, bowl -1 where none."""
+    cand = (perp < d_thresh) & ahead
+    made = allowed & (jnp.sum(cand, axis=-1) == 1)
+    return made, jnp.where(made, jnp.argmax(cand, axis=-1), -1).astype(jnp.int32)
+
+
 def _check_thresholds(d_thresh, min_motion):
     check_positive(d_thresh, "d_thresh")
     check_positive(min_motion, "min_motion", allow_zero=True)
@@ -72,13 +88,9 @@ def predict_bowl(points, bowls, d_thresh, *, min_motion=0.01):
     """
     _check_thresholds(d_thresh, min_motion)
     points = jnp.asarray(points)
-    c, d = fit_line(points)
-    perp, _ = line_distances(c, d, bowls)
-    ahead = (jnp.asarray(bowls) - points[-1][None]) @ d > 0
-    cand = (perp < d_thresh) & ahead
-    moved = jnp.linalg.norm(points[-1] - points[0]) >= min_motion
-    single = jnp.sum(cand) == 1
-    return jnp.where(moved & single, jnp.argmax(cand), -1).astype(jnp.int32)
+    fit_line(points)  # validates the shape
+    perp, ahead, motion = _window_features(points, jnp.asarray(bowls))
+    return _decide(perp, ahead, motion >= min_motion, d_thresh)[1]
 
 
 class FirstPrediction(NamedTuple):
@@ -96,14 +108,7 @@ def line_features(path, bowls, *, window: int = 3):
     T = path.shape[0]
     idx = jnp.arange(T - window + 1)[:, None] + jnp.arange(window)[None]
     pts = path[idx]  # (W, window, 3)
-
-    def one(p):
-        c, d = fit_line(p)
-        perp, _ = line_distances(c, d, bowls)
-        ahead = (bowls - p[-1][None]) @ d > 0
-        return perp, ahead, jnp.linalg.norm(p[-1] - p[0])
-
-    return jax.vmap(one)(pts)
+    return jax.vmap(lambda p: _window_features(p, bowls))(pts)
 
 
 def first_prediction(
@@ -137,13 +142,11 @@ def first_prediction(
     th = jnp.asarray(d_thresh)
 
     def for_threshold(t):
-        cand = (perp < t) & ahead  # (W, B)
-        made = ok_time & (jnp.sum(cand, axis=1) == 1)
+        made, bowl = _decide(perp, ahead, ok_time, t)  # (W,) each
         i = jnp.argmax(made)
         anyp = jnp.any(made)
         return FirstPrediction(
-            jnp.where(anyp, ends[i], -1).astype(jnp.int32),
-            jnp.where(anyp, jnp.argmax(cand[i]), -1).astype(jnp.int32),
+            jnp.where(anyp, ends[i], -1).astype(jnp.int32), jnp.where(anyp, bowl[i], -1)
         )
 
     return jax.vmap(for_threshold)(th) if th.ndim == 1 else for_threshold(th)

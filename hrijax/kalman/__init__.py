@@ -1,6 +1,12 @@
 """Kalman prediction of the human and the confidence measure (thesis chapter 4.3)."""
 
-from hrijax.kalman.confidence import check_phi, confidence, likelihood, predictive_confidence
+from hrijax.kalman.confidence import (
+    check_phi,
+    confidence,
+    confidence_step,
+    likelihood,
+    predictive_confidence,
+)
 from hrijax.kalman.filter import (
     KFResult,
     KFState,
@@ -20,6 +26,7 @@ __all__ = [
     "LinearGaussianModel",
     "check_phi",
     "confidence",
+    "confidence_step",
     "constant_acceleration_model",
     "kf_filter",
     "kf_filter_batch",

@@ -13,19 +13,24 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 
 from hrijax._checks import is_concrete
 
-__all__ = ["check_phi", "confidence", "likelihood", "predictive_confidence"]
+__all__ = [
+    "check_phi",
+    "confidence",
+    "confidence_step",
+    "likelihood",
+    "predictive_confidence",
+]
 
 
 def check_phi(phi) -> None:
     """Raise ``ValueError`` unless concrete ``phi`` lies in (0, 1]."""
     if not is_concrete(phi):
         return
-    import numpy as np
-
     p = np.asarray(phi)
     if np.isnan(p).any() or (p <= 0).any() or (p > 1).any():
         raise ValueError(f"phi (the forgetting factor) must lie in (0, 1], got {phi!r}")
@@ -49,6 +54,19 @@ def predictive_confidence(z, pred, var, r):
     return jax.scipy.special.erfc(jnp.abs(jnp.asarray(z) - jnp.asarray(pred)) / (s * jnp.sqrt(2.0)))
 
 
+def confidence_step(sums, lik, phi):
+    """One step of eq. 4.9: ``(N, D) -> (phi N + L, phi D + 1)`` and ``C = N / D``.
+
+    A NaN likelihood (no observation) decays both sums and adds nothing. Returns
+    ``((N, D), C)``; start from ``(0, 0)``.
+    """
+    num, den = sums
+    ok = ~jnp.isnan(lik)
+    num = phi * num + jnp.where(ok, lik, 0.0)
+    den = phi * den + ok.astype(num.dtype)
+    return (num, den), num / jnp.maximum(den, jnp.finfo(num.dtype).tiny)
+
+
 def confidence(likelihoods, phi):
     """Eq. 4.9 along the last axis of ``likelihoods (..., T)``, recursively.
 
@@ -61,13 +79,6 @@ def confidence(likelihoods, phi):
     L = jnp.moveaxis(jnp.asarray(likelihoods), -1, 0)
     phi = jnp.asarray(phi, L.dtype)
 
-    def step(carry, l):
-        num, den = carry
-        ok = ~jnp.isnan(l)
-        num = phi * num + jnp.where(ok, l, 0.0)
-        den = phi * den + ok.astype(L.dtype)
-        return (num, den), num / jnp.maximum(den, jnp.finfo(L.dtype).tiny)
-
     zero = jnp.zeros(L.shape[1:], L.dtype)
-    _, c = lax.scan(step, (zero, zero), L)
+    _, c = lax.scan(lambda sums, lik: confidence_step(sums, lik, phi), (zero, zero), L)
     return jnp.moveaxis(c, 0, -1)

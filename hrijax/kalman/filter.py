@@ -129,6 +129,15 @@ def kf_predict(model: LinearGaussianModel, state: KFState) -> KFState:
     return KFState(mean, 0.5 * (cov + cov.T))
 
 
+def _gain(model: LinearGaussianModel, cov):
+    """Kalman gain ``P H^T S^-1`` with ``S = H P H^T + R``: ``(n, m)``."""
+    HP = _mm(model.H, cov)
+    S = _mm(HP, model.H.T) + model.R
+    if S.shape == (1, 1):  # one observed coordinate: no solve
+        return HP.T / S[0, 0]
+    return jnp.linalg.solve(S, HP).T  # S and P symmetric
+
+
 def kf_update(model: LinearGaussianModel, state: KFState, z):
     """Measurement update in Joseph form; a NaN ``z`` leaves the state unchanged.
 
@@ -136,12 +145,7 @@ def kf_update(model: LinearGaussianModel, state: KFState, z):
     """
     z = jnp.atleast_1d(jnp.asarray(z, model.F.dtype))
     H, R = model.H, model.R
-    HP = _mm(H, state.cov)
-    S = _mm(HP, H.T) + R
-    if S.shape == (1, 1):  # one observed coordinate: no solve
-        K = HP.T / S[0, 0]
-    else:
-        K = jnp.linalg.solve(S, HP).T  # P H^T S^-1 (S and P symmetric)
+    K = _gain(model, state.cov)
     missing = jnp.any(jnp.isnan(z))
     nu = jnp.where(missing, 0.0, z - _mm(H, state.mean))
     mean = state.mean + _mm(K, nu)
@@ -189,10 +193,12 @@ def kf_filter_batch(model: LinearGaussianModel, zs, *, missing="auto") -> KFResu
     """Filter many trials of one observed coordinate, ``zs (B, T)`` -> batch-first result.
 
     The same recursion as :func:`kf_filter` (Joseph form, started by :func:`kf_init` at
-    each trial's first sample), laid out with the trials in the minor dimension so the
-    3 x 3 algebra is an elementwise loop over ``B``. Without missing samples the
-    covariances and gains do not depend on the data: they are computed once for all
-    trials (as a vmapped dynamax filter gets for free) and only the means are batched.
+    each trial's first sample). Without missing samples the covariances and gains do
+    not depend on the data: they are computed once for all trials (as a vmapped
+    dynamax filter gets for free) and only the means are batched, with the trials in
+    the minor dimension so the 3 x 3 algebra is an elementwise loop over ``B`` (about
+    20x faster than ``vmap(kf_filter)`` for 10^4 trials). With missing samples every
+    trial carries its own covariance and this is ``vmap(kf_filter)``.
 
     Args:
       model: a model with one observed coordinate (others go through ``vmap(kf_filter)``).
@@ -210,7 +216,9 @@ def kf_filter_batch(model: LinearGaussianModel, zs, *, missing="auto") -> KFResu
     check_finite(zs, "zs", allow_nan=missing is not False)
     if missing == "auto":
         missing = not is_concrete(zs) or bool(jnp.isnan(zs).any())
-    return (_batch_missing if missing else _batch_shared)(model, zs)
+    if missing:  # each trial its own covariance: the plain filter, vmapped
+        return jax.vmap(lambda z: kf_filter(model, z))(zs)
+    return _batch_shared(model, zs)
 
 
 def _batch_shared(model, zs):
@@ -223,8 +231,7 @@ def _batch_shared(model, zs):
     def cov_step(P, _):
         new, _ = kf_update(model, KFState(jnp.zeros_like(init.mean), P), jnp.zeros(1, zs.dtype))
         pred = kf_predict(model, new)
-        K = _mm(P, h) / (jnp.dot(h, _mm(P, h)) + R[0, 0])
-        return pred.cov, (new.cov, pred.cov, K)
+        return pred.cov, (new.cov, pred.cov, _gain(model, P)[:, 0])
 
     _, (Pf, Pp, K) = lax.scan(cov_step, init.cov, None, length=T)
     x0 = jnp.broadcast_to(init.mean[:, None], (init.mean.shape[0], B)).at[0].set(zs[:, 0])
@@ -243,48 +250,5 @@ def _batch_shared(model, zs):
         jnp.broadcast_to(Pf[None], (B, *Pf.shape)),
         pred.T[..., None],
         jnp.broadcast_to(pvar[None, :, None, None], (B, T, 1, 1)),
-        nu.T[..., None],
-    )
-
-
-def _batch_missing(model, zs):
-    """Missing samples allowed: every trial carries its own covariance."""
-    F, H, Q, R = model
-    n = F.shape[0]
-    h, r = H[0], R[0, 0]
-    init = kf_init(model, jnp.zeros((), zs.dtype))
-    x0 = jnp.broadcast_to(init.mean[:, None], (n, zs.shape[0])).at[0].set(jnp.nan_to_num(zs[:, 0]))
-    P0 = jnp.broadcast_to(init.cov[:, :, None], (n, n, zs.shape[0]))
-    eye = jnp.eye(n, dtype=zs.dtype)[:, :, None]
-
-    def mm(a, b):  # (n, n, B) @ (n, n, B) -> (n, n, B)
-        return jnp.sum(a[:, :, None, :] * b[None, :, :, :], axis=1)
-
-    def step(carry, z):
-        x, P = carry
-        HP = jnp.sum(h[:, None, None] * P, axis=0)  # (n, B)
-        S = jnp.sum(h[:, None] * HP, axis=0) + r  # (B,)
-        K = HP / S[None]
-        missing = jnp.isnan(z)
-        nu = jnp.where(missing, 0.0, z - jnp.sum(h[:, None] * x, axis=0))
-        A = eye - K[:, None, :] * h[None, :, None]
-        Pf = mm(mm(A, P), jnp.swapaxes(A, 0, 1)) + r * K[:, None, :] * K[None, :, :]
-        Pf = 0.5 * (Pf + jnp.swapaxes(Pf, 0, 1))
-        xf = jnp.where(missing[None], x, x + K * nu[None])
-        Pf = jnp.where(missing[None, None], P, Pf)
-        Fb = jnp.broadcast_to(F[:, :, None], Pf.shape)
-        xp = jnp.sum(F[:, :, None] * xf[None], axis=1)
-        Pp = mm(mm(Fb, Pf), jnp.swapaxes(Fb, 0, 1)) + Q[:, :, None]
-        pred = jnp.sum(h[:, None] * xp, axis=0)
-        pvar = jnp.sum(h[:, None] * jnp.sum(h[:, None, None] * Pp, axis=0), axis=0)
-        out = (xf, Pf, pred, pvar, jnp.where(missing, jnp.nan, nu))
-        return (xp, Pp), out
-
-    _, (xf, Pf, pred, pvar, nu) = lax.scan(step, (x0, P0), zs.T)
-    return KFResult(
-        jnp.transpose(xf, (2, 0, 1)),
-        jnp.transpose(Pf, (3, 0, 1, 2)),
-        pred.T[..., None],
-        pvar.T[..., None, None],
         nu.T[..., None],
     )
