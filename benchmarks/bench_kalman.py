@@ -99,31 +99,21 @@ def main(sweep=True):
 
 
 def phi_sweep():
-    import dataclasses
-
-    from experiments import table_lift as tl
     from hrijax import control as C
     from hrijax.sim import load_nao
-    from hrijax.sim.subjects import default_lift_subjects
+    from hrijax.tasks import table_lift as task
 
-    config = dataclasses.replace(tl.Config())
+    config = task.Config()
+    n_trials = 10
     q_table = C.guided_q_learning(jax.random.PRNGKey(0), C.TableLiftEnv(), 200).q
-    arm = C.lift_arm(load_nao("v5", chains=("right",)))
-    subjects = default_lift_subjects()
-    intended, keys = tl._trials(config, jax.random.PRNGKey(1), subjects, config.n_trials)
+    arm = task.lift_arm(load_nao("v5", chains=("right",)))
+    trials = task.sample(jax.random.PRNGKey(1), config, 5, n_trials, subjects="default")
     phis = jnp.linspace(0.05, 1.0, 64)
     f = jax.jit(
         jax.vmap(
-            lambda ph: tl.batch_rmse(
-                config,
-                q_table,
-                subjects,
-                intended,
-                keys,
-                C.LiftParams(ph, 1.0, 70.0),
-                arm=arm,
-                predict=True,
-            )
+            lambda ph: task.evaluate(
+                trials, q_table, task.LiftParams(ph, config.q, config.r), arm=arm
+            ).rmse
         )
     )
     t0 = time.perf_counter()
@@ -134,7 +124,7 @@ def phi_sweep():
     tr = time.perf_counter() - t0
     verdict = "met" if tr + tc <= 60 else "SHORT"
     print(
-        f"phi sweep 64 phi x 5 subjects x {config.n_trials} trials (MJX arm, {config.n_steps} "
+        f"phi sweep 64 phi x 5 subjects x {n_trials} trials (MJX arm, {config.n_steps} "
         f"periods): run {tr:.1f} s + compile {tc:.1f} s (target 60 s: {verdict})"
     )
 

@@ -13,10 +13,12 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
 from mujoco import rollout as mj_rollout
 
-from hrijax.sim import load_nao, servo_setpoints
+from hrijax.sim import load_nao, servo_setpoints, step_period
+from hrijax.sim._mjx import mjx
+
+SUBSTEPS = 20  # physics steps per 100 ms control period
 
 
 def main(batches=(1, 64, 256), n_steps: int = 500):
@@ -35,22 +37,22 @@ def main(batches=(1, 64, 256), n_steps: int = 500):
             with jax.numpy_rank_promotion("allow"):
                 d = mjx.make_data(nao.mjx).replace(qpos=q0, ctrl=q0)
 
-                def step(dd, uu):
-                    dd = mjx.step(nao.mjx, dd.replace(ctrl=uu))
+                def period(dd, uu):
+                    dd = step_period(nao, dd, uu)
                     return dd, dd.qpos
 
-                return jax.lax.scan(step, d, u)[1]
+                return jax.lax.scan(period, d, u.reshape(-1, SUBSTEPS, u.shape[-1]))[1]
 
         return jax.vmap(one)(qpos0, setpoints)
 
     for B in batches:
         q0 = np.zeros((B, m.nq))
-        targets = np.zeros((B, n_steps // 20, m.nu))
+        targets = np.zeros((B, n_steps // SUBSTEPS, m.nu))
         targets[:, :, arm] = rng.uniform(
-            nao.lower[arm] * 0.5, nao.upper[arm] * 0.5, size=(B, n_steps // 20, 5)
+            nao.lower[arm] * 0.5, nao.upper[arm] * 0.5, size=(B, n_steps // SUBSTEPS, 5)
         )
         u = np.asarray(
-            jax.vmap(lambda t, c: servo_setpoints(nao, t, c, 20))(
+            jax.vmap(lambda t, c: servo_setpoints(nao, t, c, SUBSTEPS))(
                 jnp.asarray(targets, jnp.float32), jnp.asarray(q0, jnp.float32)
             )
         )
@@ -80,8 +82,8 @@ def main(batches=(1, 64, 256), n_steps: int = 500):
             state, _ = mj_rollout.rollout(m, datas, state0, u.astype(np.float64))
             times.append(time.perf_counter() - t0)
         t_c = float(np.median(times))
-        # agreement (MJX in float32 against C in float64)
-        qpos_c = state[:, :, 1 : 1 + m.nq]
+        # agreement at the end of every period (MJX in float32 against C in float64)
+        qpos_c = state[:, SUBSTEPS - 1 :: SUBSTEPS, 1 : 1 + m.nq]
         err = np.abs(np.asarray(out) - qpos_c).max()
         steps = B * n_steps
         print(

@@ -1,19 +1,16 @@
 """Cooperative cooking (thesis chapter 5): bowl prediction, plan inference, lead time.
 
-A trial: a subject picks an ingredient (holds ``hold`` s at its spot), carries it to
-one of the three bowls along a curved minimum-jerk path and drops it (Fig. 5.6,
-setups 1 and 2). The line-fit predictor (5.3.2) runs on the captured hand path from
-the pick on; a trial ends in a correct, a wrong or no prediction. Lead time
-``t_finish - t_predict`` (eq. 5.1) and lead ``100 (t_finish - t_predict) / t_finish``
-(eq. 5.2), with ``t = 0`` at the start of the trial (the pick) and ``t_finish`` the
-drop, over correct predictions only (as the thesis).
+Wiring only: the trial protocol, the predictors and eqs. 5.1/5.2 are
+:mod:`hrijax.tasks.cooking`; the session's plan update is
+:func:`hrijax.intent.session_step`. This script runs Tables 5.1/5.2 (default
+subjects), many random subjects, the threshold sweep, the Bayesian comparison and a
+printed session, and writes the tables beside the thesis'.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import time
-import warnings
 from functools import partial
 
 import jax
@@ -22,44 +19,32 @@ import numpy as np
 
 from hrijax import intent as I
 from hrijax.runner.store import indented, pyplot
-from hrijax.sim.subjects import (
-    SETUPS,
-    default_cook_subjects,
-    random_cook_subjects,
-    transfer,
-)
+from hrijax.sim.subjects import SETUPS, default_cook_subjects, random_cook_subjects, transfer
+from hrijax.tasks import cooking as task
 
 DESCRIPTION = "Chapter 5: cooperative cooking: bowl prediction from hand motion, plan inference"
 OUTCOMES = ("correct", "none", "wrong")
 
 
 @dataclasses.dataclass(frozen=True)
-class Config:
+class Config(task.Config):
     seed: int = 0
-    setups: tuple[int, ...] = (1, 2)
+    setups: tuple[int, ...] = (1, 2)  # Fig. 5.6
     thresholds_mm: tuple[float, ...] = (10.0, 50.0, 100.0, 150.0, 200.0)
-    thesis_subjects: int = 2
+    thesis_subjects: int = 2  # Tables 5.1/5.2: 2 subjects x 15 trials
     thesis_trials: int = 15
     many_subjects: int = 20
     many_trials: int = 200
-    sweep_thresholds: int = 100
+    sweep_thresholds: int = 100  # one jitted call: thresholds x trials
     sweep_trials: int = 1000
     sweep_max_mm: float = 400.0
-    n_steps: int = 120
-    dt: float = 0.05
-    hold: float = 1.0
-    capture_noise: float = 0.001  # m
-    drop_height: float = 0.10  # m: the hand releases above the bowl, not at its centre
-    drop_spread: float = 0.03  # m: and anywhere over its opening (std per axis)
-    min_motion: float = 0.01  # m over the 3-sample window
-    window: int = 3
-    beta: float = 50.0  # 1/m, Bayesian predictor's rationality
     max_wrong: float = 5.0  # %, for the Bayesian comparison
     time_to_act: float = 1.0  # s, the robot's imperative action
-    order: tuple[str, ...] = ("FR", "SP")
+    order: tuple[str, ...] = ("FR", "SP")  # the printed session's order
     session_threshold_mm: float = 150.0  # the printed session's d_thresh
 
     def validate(self):
+        super().validate()
         for s in self.setups:
             if s not in SETUPS:
                 raise ValueError(f"config key 'setups': unknown setup {s}; known {sorted(SETUPS)}")
@@ -70,109 +55,21 @@ class Config:
         I.enumerate_plans(self.order, 3)  # an order that cannot be served is an error
 
 
-def drop_point(config, key, bowl):
-    """Where the hand releases: ``drop_height`` above the bowl, ``drop_spread`` around it."""
-    xy = config.drop_spread * jax.random.normal(key, (2,))
-    return bowl + jnp.concatenate([xy, jnp.array([config.drop_height])])
+def _line(config, thresholds_m):
+    """The line-fit predictor at ``thresholds_m (K,)`` with the config's motion rule."""
+    return partial(
+        task.evaluate, d_thresh=thresholds_m, min_motion=config.min_motion, window=config.window
+    )
 
 
-def make_trials(config, key, setup: int, subjects, n_trials: int):
-    """Paths ``(S, N, T, 3)`` (captured), target bowls ``(S, N)``, pick/drop steps."""
-    st = SETUPS[setup]
-    bowls, spots = jnp.asarray(st["bowls"]), jnp.asarray(st["ingredients"])
-    S = subjects.speed.shape[0]
-    keys = jax.random.split(key, S * n_trials).reshape(S, n_trials, -1)
-
-    def one(k, s):
-        k_spot, k_bowl, k_move, k_cap, k_drop = jax.random.split(k, 5)
-        spot = jax.random.randint(k_spot, (), 0, spots.shape[0])
-        bowl = jax.random.randint(k_bowl, (), 0, bowls.shape[0])
-        tr = transfer(
-            k_move,
-            s,
-            spots[spot],
-            drop_point(config, k_drop, bowls[bowl]),
-            n_steps=config.n_steps,
-            dt=config.dt,
-            hold=config.hold,
-        )
-        path = tr.path + config.capture_noise * jax.random.normal(k_cap, tr.path.shape)
-        T = tr.moving.shape[0]
-        pick = jnp.argmax(tr.moving)
-        drop = T - jnp.argmax(tr.moving[::-1])
-        return path, bowl, pick, drop
-
-    return jax.vmap(lambda ks, s: jax.vmap(lambda k: one(k, s))(ks))(keys, subjects)
+def _pool(outcome):
+    """All subjects' trials as one subject: ``(S, N, ...)`` -> ``(1, S * N, ...)``."""
+    return jax.tree.map(lambda a: a.reshape(1, -1, *a.shape[2:]), outcome)
 
 
-def line_outcomes(config, setup, paths, picks, drops, thresholds_m):
-    """First predictions ``(step, bowl)``, each ``(S, N, K)``, for thresholds ``(K,)``."""
-    bowls = jnp.asarray(SETUPS[setup]["bowls"])
-
-    def one(path, pick, drop):
-        fp = I.first_prediction(
-            path,
-            bowls,
-            thresholds_m,
-            start=pick,
-            stop=drop,
-            min_motion=config.min_motion,
-            window=config.window,
-        )
-        return fp.step, fp.bowl
-
-    return jax.vmap(jax.vmap(one))(paths, picks, drops)
-
-
-def bayes_outcomes(
-    config, setup, paths, picks, drops, thresholds, beta=None, dims=(0, 1, 2), model="direction"
-):
-    """The Bayesian predictor's first confident ``(step, bowl)``, ``(S, N, K)``."""
-    bowls = jnp.asarray(SETUPS[setup]["bowls"])
-    beta = config.beta if beta is None else beta
-
-    def one(path, pick, drop):
-        post = I.bowl_posterior(path, bowls, beta=beta, start=pick, dims=dims, model=model)
-        return jax.vmap(lambda th: I.first_confident(post, th, stop=drop))(thresholds)
-
-    return jax.vmap(jax.vmap(one))(paths, picks, drops)
-
-
-def summarize(config, steps, bowls_pred, target, picks, drops):
-    """Per subject and threshold: correct/none/wrong %, lead time (s), lead (%).
-
-    Inputs ``(S, N, K)`` predictions, ``(S, N)`` targets/picks/drops. Returns
-    ``(S, K, 5)``; lead entries are NaN where a cell has no correct prediction.
-    """
-    steps, bowls_pred = np.asarray(steps), np.asarray(bowls_pred)
-    target, picks, drops = (np.asarray(a)[..., None] for a in (target, picks, drops))
-    made = steps >= 0
-    correct = made & (bowls_pred == target)
-    wrong = made & ~correct
-    # t = 0 at the trial start: the pick (the hold at the ingredient) begins it
-    t_finish = drops * config.dt
-    lead = np.where(correct, (drops - steps) * config.dt, np.nan)
-    lead_pct = 100 * lead / t_finish
-    with warnings.catch_warnings():  # cells without a correct prediction: NaN lead
-        warnings.simplefilter("ignore", RuntimeWarning)
-        out = np.stack(
-            [
-                100 * correct.mean(1),
-                100 * (~made).mean(1),
-                100 * wrong.mean(1),
-                np.nanmean(lead, 1),
-                np.nanmean(lead_pct, 1),
-            ],
-            -1,
-        )
-    return out
-
-
-def pooled(summary):
-    """Pool ``(S, K, 5)`` over subjects (equal trials each): mean and std across subjects."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        return np.nanmean(summary, 0), np.nanstd(summary, 0)
+def _table(measures):
+    """:class:`~hrijax.tasks.cooking.Measures` -> ``(..., 5)`` numpy (the tables' columns)."""
+    return np.stack([np.asarray(m, np.float64) for m in measures], -1)
 
 
 BAYES_VARIANTS = tuple(
@@ -192,24 +89,27 @@ def compare_bayes(config, setup, key):
     or table-plane motion.
     """
     subjects = random_cook_subjects(key, config.many_subjects)
-    paths, target, picks, drops = make_trials(
-        config, jax.random.fold_in(key, 7), setup, subjects, config.many_trials // 2
+    trials = task.sample(
+        jax.random.fold_in(key, 7),
+        config,
+        config.many_subjects,
+        config.many_trials // 2,
+        setup=setup,
+        subjects=subjects,
     )
     half = config.many_subjects // 2
     line_th = jnp.linspace(0.005, config.sweep_max_mm / 1e3, 50)
     post_th = 1.0 - jnp.logspace(-4, np.log10(0.5), 50)
 
-    def summary(steps, bowls, sl, n):
-        flat = [np.asarray(a)[sl].reshape(1, -1) for a in (target, picks, drops)]
-        st = np.asarray(steps)[sl].reshape(1, -1, n)
-        bw = np.asarray(bowls)[sl].reshape(1, -1, n)
-        return summarize(config, st, bw, *flat)[0]  # (K, 5)
+    def curve(outcome, sl):  # (K, 5) over the subjects in sl, pooled
+        part = jax.tree.map(lambda a: a[sl], outcome)
+        return _table(task.summarize(_pool(part)).per_subject)[0]
 
-    candidates = [("line fit", partial(line_outcomes, thresholds_m=line_th), line_th, "")]
+    candidates = [("line fit", _line(config, line_th), line_th, "")]
     candidates += [
         (
             "bayesian",
-            partial(bayes_outcomes, thresholds=post_th, beta=b, dims=d, model=m),
+            partial(task.evaluate_bayes, threshold=post_th, beta=b, dims=d, model=m),
             post_th,
             f"{m}, beta {b:g}/m, {'xyz' if len(d) == 3 else 'xy'}",
         )
@@ -217,14 +117,14 @@ def compare_bayes(config, setup, key):
     ]
     res = {}
     for name, fn, th, label in candidates:
-        steps, bowls = jax.jit(partial(fn, config, setup))(paths, picks, drops)
-        train = summary(steps, bowls, slice(0, half), len(th))
+        outcome = jax.jit(fn)(trials)
+        train = curve(outcome, slice(0, half))
         ok = (train[:, 2] <= config.max_wrong) & ~np.isnan(train[:, 3])
         k = int(np.argmax(np.where(ok, train[:, 3], -np.inf)))
         train_lead = float(train[k, 3]) if ok.any() else -np.inf
         if name in res and train_lead <= res[name]["train_lead_s"]:
             continue
-        test = summary(steps, bowls, slice(half, None), len(th))
+        test = curve(outcome, slice(half, None))
         res[name] = {
             "threshold": float(th[k]),
             "settings": label,
@@ -253,8 +153,8 @@ def cooking_session(config, key, setup=1):
     rng = np.random.default_rng(config.seed)
     true_plan = plans.assignment[rng.integers(len(plans.assignment))]
     subject = jax.tree.map(lambda a: a[0], default_cook_subjects())
-    contents = np.zeros((len(st["bowls"]), len(ing)), bool)
-    valid = np.ones(len(plans.plans), bool)
+    state = I.session_start(plans.plans)
+    step_fn = jax.jit(partial(I.session_step, plans.plans))
     lines = [
         f"   order {list(config.order)}, {len(plans.plans)} plans; robot handles eggs; "
         f"the human's hidden plan puts {_plan_text(config.order, true_plan)}"
@@ -265,13 +165,14 @@ def cooking_session(config, key, setup=1):
             " ".join(
                 f"{d}->B{b + 1}" for d, b in zip(plans.dishes, plans.assignment[p], strict=True)
             )
-            for p in np.nonzero(valid)[0]
+            for p in np.nonzero(np.asarray(valid))[0]
         )
 
-    lines.append(f"   valid plans: {show(valid)}")
+    lines.append(f"   valid plans: {show(state.valid)}")
     t_clock = 0.0
     gained = []
     for n, item in enumerate(human_items):
+        contents = np.asarray(state.contents)
         dish = next(
             d
             for d in config.order
@@ -284,7 +185,7 @@ def cooking_session(config, key, setup=1):
         )
         b = int(true_plan[config.order.index(dish)])
         spot = jnp.asarray(st["ingredients"][ing.index(item)])
-        goal = drop_point(config, jax.random.fold_in(key, 100 + n), bowls[b])
+        goal = task.drop_point(config, jax.random.fold_in(key, 100 + n), bowls[b])
         tr = transfer(
             jax.random.fold_in(key, n),
             subject,
@@ -309,38 +210,22 @@ def cooking_session(config, key, setup=1):
             f"   t={t_clock:5.2f} s  human picks {item} "
             f"(drops it in B{b + 1} at t={t_clock + drop * config.dt:.2f} s)"
         )
+        state, report = step_fn(state, ing.index(item), pb, b, robot)
         if step >= 0:
-            hyp = contents.copy()
-            hyp[pb, ing.index(item)] = True
-            v2 = np.asarray(I.prune_plans(plans.plans, hyp, valid))
             lines.append(
                 f"   t={t_clock + step * config.dt:5.2f} s  predicted: {item} -> B{pb + 1}; "
-                f"plans left: {show(v2) or 'none (prediction ignored)'}"
+                f"plans left: {show(report.predicted_valid) or 'none (prediction ignored)'}"
             )
         else:
-            v2 = valid
             lines.append("            no prediction; the robot waits for the drop")
-        contents[b, ing.index(item)] = True
-        acts = np.asarray(
-            I.imperative_actions(
-                plans.plans,
-                v2
-                if step >= 0 and v2.any()
-                else np.asarray(I.prune_plans(plans.plans, contents, valid)),
-                contents,
-                robot,
-            )
-        )
-        valid = np.asarray(I.prune_plans(plans.plans, contents, valid))
-        for bb, ii in zip(*np.nonzero(acts), strict=True):
+        for bb, ii in zip(*np.nonzero(np.asarray(report.actions)), strict=True):
             start = t_clock + (step if step >= 0 else drop) * config.dt
             lines.append(
                 f"   t={start:5.2f} s  robot: imperative action, {ing[ii]} -> B{bb + 1} "
                 f"(done at t={start + config.time_to_act:.2f} s)"
             )
-            contents[bb, ii] = True
             gained.append(((drop - step) * config.dt) if step >= 0 else 0.0)
-        lines.append(f"            after the drop, valid plans: {show(valid)}")
+        lines.append(f"            after the drop, valid plans: {show(state.valid)}")
         t_clock += drop * config.dt
     lines.append(
         "   robot actions started ahead of the drop by "
@@ -355,49 +240,53 @@ def run_all(config):
     out = {}
     for setup in config.setups:
         ks = jax.random.fold_in(key, setup)
+        sample = partial(task.sample, config=config, setup=setup)
         res = {}
-        subs = jax.tree.map(lambda a: a[: config.thesis_subjects], default_cook_subjects())
-        trials = make_trials(config, jax.random.fold_in(ks, 1), setup, subs, config.thesis_trials)
-        steps, bowls = line_outcomes(config, setup, trials[0], trials[2], trials[3], th)
-        res["thesis_protocol"] = summarize(
-            config, steps, bowls, trials[1], trials[2], trials[3]
+        trials = sample(
+            jax.random.fold_in(ks, 1),
+            n_subjects=config.thesis_subjects,
+            n_trials=config.thesis_trials,
+            subjects="default",
+        )
+        res["thesis_protocol"] = _table(
+            task.summarize(_line(config, th)(trials)).per_subject
         ).tolist()
         many = random_cook_subjects(jax.random.fold_in(ks, 2), config.many_subjects)
-        trials = make_trials(config, jax.random.fold_in(ks, 3), setup, many, config.many_trials)
-        steps, bowls = jax.jit(partial(line_outcomes, config, setup, thresholds_m=th))(
-            trials[0], trials[2], trials[3]
+        trials = sample(
+            jax.random.fold_in(ks, 3),
+            n_subjects=config.many_subjects,
+            n_trials=config.many_trials,
+            subjects=many,
         )
-        res["many"] = summarize(config, steps, bowls, trials[1], trials[2], trials[3]).tolist()
+        summary = task.summarize(jax.jit(_line(config, th))(trials))
+        res["many"] = _table(summary.per_subject).tolist()
+        res["many_mean"] = _table(summary.mean).tolist()
+        res["many_std"] = _table(summary.std).tolist()
         # the sweep: sweep_thresholds x sweep_trials in one jitted call
         sweep_th = jnp.linspace(0.005, config.sweep_max_mm / 1e3, config.sweep_thresholds)
         n_sub = 10
-        sw_subs = random_cook_subjects(jax.random.fold_in(ks, 4), n_sub)
-        sw = make_trials(
-            config, jax.random.fold_in(ks, 5), setup, sw_subs, config.sweep_trials // n_sub
+        sw = sample(
+            jax.random.fold_in(ks, 5),
+            n_subjects=n_sub,
+            n_trials=config.sweep_trials // n_sub,
+            subjects=random_cook_subjects(jax.random.fold_in(ks, 4), n_sub),
         )
-        f = jax.jit(partial(line_outcomes, config, setup, thresholds_m=sweep_th))
+        f = jax.jit(_line(config, sweep_th))
         t0 = time.perf_counter()
-        compiled = f.lower(sw[0], sw[2], sw[3]).compile()
+        compiled = f.lower(sw).compile()
         tc = time.perf_counter() - t0
         t0 = time.perf_counter()
-        steps, bowls = jax.block_until_ready(compiled(sw[0], sw[2], sw[3]))
+        outcome = jax.block_until_ready(compiled(sw))
         tr = time.perf_counter() - t0
-        flat = [np.asarray(a).reshape(1, -1) for a in (sw[1], sw[2], sw[3])]
-        summ = summarize(
-            config,
-            np.asarray(steps).reshape(1, -1, len(sweep_th)),
-            np.asarray(bowls).reshape(1, -1, len(sweep_th)),
-            *flat,
-        )[0]
         res["sweep"] = {
             "thresholds_mm": (1e3 * np.asarray(sweep_th)).tolist(),
-            "summary": summ.tolist(),
+            "summary": _table(task.summarize(_pool(outcome)).per_subject)[0].tolist(),
             "compile_s": tc,
             "run_s": tr,
-            "trials": int(flat[0].size),
+            "trials": int(sw.target.size),
         }
         res["bayes"] = compare_bayes(config, setup, jax.random.fold_in(ks, 6))
-        res["example_paths"] = np.asarray(trials[0][0, :6]).tolist()
+        res["example_paths"] = np.asarray(trials.paths[0, :6]).tolist()
         out[str(setup)] = res
     return out
 
@@ -498,8 +387,8 @@ def run(config: Config, store) -> str:
             "correct prediction in the cell.",
         )
         lines.append(indented(path))
-        many = np.asarray(out[str(setup)]["many"])
-        mean, std = pooled(many)
+        mean = np.asarray(out[str(setup)]["many_mean"])
+        std = np.asarray(out[str(setup)]["many_std"])
         rows = [
             [
                 t,

@@ -1,10 +1,11 @@
 """The human-robot table lift (thesis chapter 4: Figs. 4.4-4.7, Table 4.1, Q-learning).
 
-Heights in mm. The human subjects are ``default_lift_subjects`` (the five of Table
-4.1); the robot is the Nao's right arm in MJX moving its hand up and down with the
-shoulder pitch (100 ms periods, 2 cm steps). The Kalman filter uses dt = 1 step,
-R = 70 mm^2 (the thesis' 0.7 read as cm^2) and a process noise ``q`` of our choice
-(the thesis gives none).
+Wiring only: the protocol, the closed loop and the measures are
+:mod:`hrijax.tasks.table_lift`. Heights in mm. The human subjects are the five default
+subjects of Table 4.1; the robot is the Nao's right arm in MJX moving its hand up and
+down with the shoulder pitch (100 ms periods, 2 cm steps). The Kalman filter uses
+dt = 1 step, R = 70 mm^2 (the thesis' 0.7 read as cm^2) and a process noise ``q`` of
+our choice (the thesis gives none).
 """
 
 from __future__ import annotations
@@ -15,31 +16,22 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
-from hrijax import control as C
 from hrijax import kalman as K
 from hrijax.runner.store import indented, pyplot
 from hrijax.sim import load_nao
-from hrijax.sim.subjects import default_lift_subjects, intended_lift, random_lift_subjects
+from hrijax.sim.subjects import default_lift_subjects, random_lift_subjects
+from hrijax.tasks import table_lift as task
 
 DESCRIPTION = "Chapter 4: table lift with Kalman prediction, confidence and guided Q-learning"
 
 
 @dataclasses.dataclass(frozen=True)
-class Config:
+class Config(task.Config):
     seed: int = 0
-    n_trials: int = 10
-    n_steps: int = 120
-    phi: float = 0.45
-    q: float = 1.0  # mm^2 / step^4
-    r: float = 70.0  # mm^2
-    obs_noise: float = 1.0  # mm
-    q_iterations: int = 200
+    n_trials: int = 10  # per subject (Table 4.1: 5 subjects x 10 trials)
     q_trials: int = 10
-    alpha: float = 0.9
-    gamma: float = 0.2
-    epsilon: float = 0.2
+    epsilon: float = 0.2  # the epsilon-greedy baseline's exploration
     n_phi: int = 64
     tune_subjects: int = 8
     tune_trials: int = 4
@@ -49,9 +41,7 @@ class Config:
     tune_arm: str = "ideal"  # an ideal arm, or "mjx": differentiate through the MJX arm
 
     def validate(self):
-        K.check_phi(self.phi)
-        if self.q < 0 or self.r <= 0:
-            raise ValueError("config keys q >= 0 and r > 0 required (mm^2)")
+        super().validate()
         if self.tune_arm not in ("mjx", "ideal"):
             raise ValueError(
                 f"config key 'tune_arm' must be 'mjx' or 'ideal', got {self.tune_arm!r}"
@@ -60,160 +50,41 @@ class Config:
             raise ValueError("config keys n_trials >= 1 and n_phi >= 2 required")
 
 
-def learn_policy(config, key):
-    """Guided Q-learning and the epsilon-greedy baseline over ``q_trials`` seeds."""
-    env = C.TableLiftEnv()
-    keys = jax.random.split(key, config.q_trials)
-    guided = jax.jit(
-        jax.vmap(
-            lambda k: C.guided_q_learning(k, env, config.q_iterations, config.alpha, config.gamma)
-        )
-    )(keys)
-    eps = jax.jit(
-        jax.vmap(
-            lambda k: C.epsilon_greedy_q_learning(
-                k, env, config.q_iterations, config.alpha, config.gamma, config.epsilon
-            )
-        )
-    )(keys)
-    opt = env.optimal_policy()
-    return (
-        guided,
-        C.convergence_iteration(guided.greedy, opt),
-        C.convergence_iteration(eps.greedy, opt),
-    )
-
-
-def _trials(config, key, subjects, n_trials, irregular=False):
-    """Intended lifts ``(S, N, T)`` mm and keys ``(S, N)`` for stacked subjects."""
-    S = subjects.height_min.shape[0]
-    keys = jax.random.split(key, S * n_trials).reshape(S, n_trials, -1)
-
-    def one(k, s):
-        return 1e3 * intended_lift(k, s, n_steps=config.n_steps, irregular=irregular)
-
-    z = jax.vmap(lambda ks, s: jax.vmap(lambda k: one(k, s))(ks))(keys, subjects)
-    return z, keys
-
-
-def batch_rmse(config, q_table, subjects, intended, keys, params, *, arm, predict, **kw):
-    """RMSE of |Z1 - Z2| (mm) per subject and trial, ``(S, N)``; params may be batched."""
-
-    def trial(k, z, s, p):
-        tr = C.lift_trial(
-            k, z, s, q_table, p, arm=arm, predict=predict, obs_noise=config.obs_noise, **kw
-        )
-        return jnp.sqrt(jnp.mean((tr.z1 - tr.z2) ** 2))
-
-    per_subject = jax.vmap(trial, in_axes=(0, 0, None, None))
-    return jax.vmap(per_subject, in_axes=(0, 0, 0, None))(keys, intended, subjects, params)
-
-
-def human_human(config, subjects, intended, keys, gain=0.5):
-    """Two simulated humans: the follower tracks the leader's end with velocity
-    feed-forward (``z2 += gain (z1 - z2) + (z1 - z1_prev)``) and tremor."""
-
-    def trial(k, z_int, s):
-        tremor = 1e3 * s.tremor * jax.random.normal(k, z_int.shape)
-
-        def step(c, inp):
-            z1, z1_prev, z2 = c
-            zi, n = inp
-            z2n = z2 + gain * (z1 - z2) + (z1 - z1_prev) + n
-            z1n = zi + s.compliance * (z2n - z1)
-            return (z1n, z1, z2n), jnp.abs(z1 - z2)
-
-        _, err = jax.lax.scan(step, (z_int[0], z_int[0], z_int[0]), (z_int, tremor))
-        return jnp.sqrt(jnp.mean(err**2))
-
-    return jax.vmap(jax.vmap(trial, in_axes=(0, 0, None)))(keys, intended, subjects)
-
-
-def tune(config, q_table, key, arm=None):
-    """Gradient descent on (phi, q, r) through the smooth closed loop (soft policy, no
-    rounding; through the MJX arm when given, else an ideal arm) on random training
-    subjects. Returns the tuned LiftParams and the loss history."""
-    subjects = random_lift_subjects(jax.random.fold_in(key, 1), config.tune_subjects)
-    intended, keys = _trials(config, jax.random.fold_in(key, 2), subjects, config.tune_trials)
-
-    def unpack(theta):
-        return C.LiftParams(jax.nn.sigmoid(theta[0]), jnp.exp(theta[1]), jnp.exp(theta[2]))
-
-    def loss(theta):
-        rm = batch_rmse(
-            config,
-            q_table,
-            subjects,
-            intended,
-            keys,
-            unpack(theta),
-            arm=arm,
-            predict=True,
-            relax=config.relax,
-        )
-        return jnp.mean(rm**2)
-
-    p = config.phi
-    theta = jnp.array([np.log(p / (1 - p)) if p < 1 else 5.0, np.log(config.q), np.log(config.r)])
-    opt = optax.adam(config.tune_lr)
-    state = opt.init(theta)
-
-    @jax.jit
-    def step(theta, state):
-        value, g = jax.value_and_grad(loss)(theta)
-        updates, state = opt.update(g, state)
-        return optax.apply_updates(theta, updates), state, value
-
-    history = []
-    for _ in range(config.tune_steps):
-        theta, state, value = step(theta, state)
-        history.append(float(value))
-    return unpack(theta), history
-
-
 def run_all(config):
     key = jax.random.PRNGKey(config.seed)
-    k_q, k_trial, k_irr, k_tune, k_hh = jax.random.split(key, 5)
+    k_q, k_trial, k_irr, k_tune, _ = jax.random.split(key, 5)
     out = {}
-    guided, it_guided, it_eps = learn_policy(config, k_q)
-    out["q_iterations"] = np.asarray(it_guided).tolist()
-    out["eps_iterations"] = np.asarray(it_eps).tolist()
-    q_table = guided.q[0]
+    pol = task.learn_policy(k_q, config, config.q_trials, epsilon=config.epsilon)
+    out["q_iterations"] = np.asarray(pol.guided_iterations).tolist()
+    out["eps_iterations"] = np.asarray(pol.epsilon_iterations).tolist()
+    q_table = pol.guided.q[0]
     out["q_table"] = np.asarray(q_table).tolist()
-    nao = load_nao("v5", chains=("right",))  # the lift moves one arm only
-    arm = C.lift_arm(nao)
-    subjects = default_lift_subjects()
-    intended, keys = _trials(config, k_trial, subjects, config.n_trials)
-    hand = C.LiftParams(config.phi, config.q, config.r)
+    arm = task.lift_arm(load_nao("v5", chains=("right",)))  # the lift moves one arm only
+    trials = task.sample(k_trial, config, 5, config.n_trials, subjects="default")
+    hand = config.params
     t0 = time.perf_counter()
     run = jax.jit(
-        lambda p, predict: batch_rmse(
-            config, q_table, subjects, intended, keys, p, arm=arm, predict=predict
-        ),
+        lambda p, predict: task.evaluate(trials, q_table, p, arm=arm, predict=predict).rmse,
         static_argnums=1,
     )
     out["rmse_reactive"] = np.asarray(run(hand, False)).tolist()
     out["rmse_predict"] = np.asarray(run(hand, True)).tolist()
     out["table_s"] = time.perf_counter() - t0
-    out["rmse_human_human"] = np.asarray(human_human(config, subjects, intended, keys)).tolist()
+    out["rmse_human_human"] = np.asarray(task.human_human(trials).rmse).tolist()
     predictive = jax.jit(
-        lambda p: batch_rmse(
-            config,
-            q_table,
-            subjects,
-            intended,
-            keys,
-            p,
-            arm=arm,
-            predict=True,
-            confidence_kind="predictive",
-        )
+        lambda p: task.evaluate(trials, q_table, p, arm=arm, confidence_kind="predictive").rmse
     )
     out["rmse_predictive_conf"] = np.asarray(predictive(hand)).tolist()
     # one trial traced for Figs. 4.4/4.5
-    s0 = jax.tree.map(lambda a: a[0], subjects)
-    trace = C.lift_trial(
-        keys[0, 0], intended[0, 0], s0, q_table, hand, arm=arm, obs_noise=config.obs_noise
+    s0 = jax.tree.map(lambda a: a[0], trials.subjects)
+    trace = task.lift_trial(
+        trials.keys[0, 0],
+        trials.intended[0, 0],
+        s0,
+        q_table,
+        hand,
+        arm=arm,
+        obs_noise=config.obs_noise,
     )
     kf = K.kf_filter(K.constant_acceleration_model(1.0, config.q, config.r), trace.z1_obs)
     out["trace"] = {k: np.asarray(v).tolist() for k, v in trace._asdict().items()}
@@ -222,21 +93,15 @@ def run_all(config):
     phis = jnp.linspace(0.05, 1.0, config.n_phi)
     sweep = jax.jit(
         jax.vmap(
-            lambda ph: batch_rmse(
-                config,
-                q_table,
-                subjects,
-                intended,
-                keys,
-                C.LiftParams(ph, config.q, config.r),
-                arm=arm,
-                predict=True,
+            lambda ph: (
+                task.evaluate(
+                    trials, q_table, task.LiftParams(ph, config.q, config.r), arm=arm
+                ).rmse
             )
         )
     )
     t0 = time.perf_counter()
-    lowered = sweep.lower(phis)
-    compiled = lowered.compile()
+    compiled = sweep.lower(phis).compile()
     t_compile = time.perf_counter() - t0
     t0 = time.perf_counter()
     sweep_rmse = jax.block_until_ready(compiled(phis))
@@ -246,35 +111,44 @@ def run_all(config):
         "compile_s": t_compile,
         "run_s": time.perf_counter() - t0,
     }
-    conf_phi = jax.vmap(
-        lambda ph: K.confidence(
-            K.likelihood(trace.z1_obs, trace.prediction, kf.pred_variances[:, 0, 0]), ph
-        )
-    )
+    conf_phi = jax.vmap(lambda ph: K.confidence(kf.likelihoods, ph))  # eq. 4.8, aligned
     out["sweep"]["confidence"] = np.asarray(conf_phi(jnp.array([0.1, 0.45, 0.9]))).tolist()
     # the irregular case (Fig. 4.7)
-    z_irr, k_irr2 = _trials(config, k_irr, subjects, 1, irregular=True)
-    irr = C.lift_trial(
-        k_irr2[0, 0], z_irr[0, 0], s0, q_table, hand, arm=arm, obs_noise=config.obs_noise
+    irr_trials = task.sample(
+        k_irr, dataclasses.replace(config, irregular=True), 5, 1, subjects="default"
+    )
+    irr = task.lift_trial(
+        irr_trials.keys[0, 0],
+        irr_trials.intended[0, 0],
+        s0,
+        q_table,
+        hand,
+        arm=arm,
+        obs_noise=config.obs_noise,
     )
     out["irregular"] = {k: np.asarray(v).tolist() for k, v in irr._asdict().items()}
-    # tuning phi, q, r by gradient descent; evaluation on the held-out default subjects
-    tuned, history = tune(config, q_table, k_tune, arm=arm if config.tune_arm == "mjx" else None)
+    # tuning phi, q, r by gradient descent on random subjects; evaluated on the defaults
+    tune_subjects = random_lift_subjects(jax.random.fold_in(k_tune, 1), config.tune_subjects)
+    tune_trials = task.sample(
+        jax.random.fold_in(k_tune, 2),
+        config,
+        config.tune_subjects,
+        config.tune_trials,
+        subjects=tune_subjects,
+    )
+    tuned, history = task.tune(
+        tune_trials,
+        q_table,
+        hand,
+        steps=config.tune_steps,
+        lr=config.tune_lr,
+        relax=config.relax,
+        arm=arm if config.tune_arm == "mjx" else None,
+    )
     out["tuned"] = [float(v) for v in tuned]
     out["tune_history"] = history
     out["rmse_tuned"] = np.asarray(run(tuned, True)).tolist()
     return out
-
-
-def irregular_drop(irr, s_pause, threshold=0.5):
-    """Steps from the pause's start until the confidence first falls below ``threshold``
-    (None if it never does), and whether it rises above it again afterwards."""
-    c = np.asarray(irr["confidence"])
-    below = np.nonzero(c[s_pause:] < threshold)[0]
-    if below.size == 0:
-        return None, False
-    first = s_pause + int(below[0])
-    return int(below[0]), bool((c[first:] >= threshold).any())
 
 
 def _figures(config, store, out):
@@ -411,7 +285,7 @@ def run(config: Config, store) -> str:
     irr = out["irregular"]
     s0 = default_lift_subjects()
     pause_step = int(round((1.0 + 0.5 * float(s0.lift_time[0])) / 0.1))
-    drop, recovers = irregular_drop(irr, pause_step)
+    drop, recovers = task.confidence_drop(irr["confidence"], pause_step)
     rows = [
         ["phi sweep: trials x phi values", f"{5 * config.n_trials} x {config.n_phi}"],
         ["phi sweep: compile / run (s)", f"{sw['compile_s']:.1f} / {sw['run_s']:.1f}"],

@@ -1,4 +1,9 @@
-"""Reactive (Q-learned) and proactive control of the table lift (thesis 4.4)."""
+"""Reactive (Q-learned) and proactive control of the table lift (thesis 4.4).
+
+Pure learning and control math: guided Q-learning (Algorithm 1), its epsilon-greedy
+baseline, convergence, and the behaviour gain (4.10). The closed-loop lift with the
+simulated Nao is a task: :mod:`hrijax.tasks.table_lift`.
+"""
 
 from hrijax.control.q_learning import (
     LearningResult,
@@ -17,6 +22,3 @@ __all__ = [
     "guided_q_learning",
     "mix_actions",
 ]
-from hrijax.control.lift import LiftArm, LiftParams, LiftTrace, lift_arm, lift_trial  # noqa: E402
-
-__all__ += ["LiftArm", "LiftParams", "LiftTrace", "lift_arm", "lift_trial"]

@@ -16,7 +16,7 @@ from hrijax.gmm.em import (
 )
 from hrijax.gmm.regression import GMRResult, gmr
 from hrijax.gmm.selection import Selection, bic, n_parameters, select_n_components
-from hrijax.soft_dtw.pipeline import time_normalize
+from hrijax.series import time_normalize
 
 __all__ = [
     "GMM",

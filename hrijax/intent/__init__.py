@@ -18,11 +18,14 @@ from hrijax.intent.plans import (
     imperative_actions,
     prune_plans,
 )
+from hrijax.intent.session import SessionState, SessionStep, session_start, session_step
 
 __all__ = [
     "MENU",
     "FirstPrediction",
     "PlanSet",
+    "SessionState",
+    "SessionStep",
     "bowl_posterior",
     "contents_array",
     "enumerate_plans",
@@ -34,4 +37,6 @@ __all__ = [
     "line_features",
     "predict_bowl",
     "prune_plans",
+    "session_start",
+    "session_step",
 ]

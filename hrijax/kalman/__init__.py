@@ -10,6 +10,7 @@ from hrijax.kalman.confidence import (
 from hrijax.kalman.filter import (
     KFResult,
     KFState,
+    KFStep,
     LinearGaussianModel,
     constant_acceleration_model,
     kf_filter,
@@ -23,6 +24,7 @@ from hrijax.kalman.filter import (
 __all__ = [
     "KFResult",
     "KFState",
+    "KFStep",
     "LinearGaussianModel",
     "check_phi",
     "confidence",

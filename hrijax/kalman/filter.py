@@ -20,11 +20,13 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from hrijax._checks import check_finite, check_positive, is_concrete
+from hrijax._checks import check_finite, check_positive
+from hrijax.kalman.confidence import likelihood as _likelihood_4_8
 
 __all__ = [
     "KFResult",
     "KFState",
+    "KFStep",
     "LinearGaussianModel",
     "constant_acceleration_model",
     "kf_filter",
@@ -62,7 +64,13 @@ class KFResult(NamedTuple):
     predictions ``(T, m)``: the one-step prediction of observation ``t + 1`` (eq. 4.7);
     pred_variances ``(T, m, m)``: its variance ``H P_{t+1|t} H^T`` (state uncertainty
     only; add R for the variance of the next *measurement*);
-    innovations ``(T, m)``: ``z_t - H x_{t|t-1}`` (NaN where ``z_t`` was missing).
+    innovations ``(T, m)``: ``z_t - H x_{t|t-1}`` (NaN where ``z_t`` was missing);
+    log_likelihoods ``(T,)``: ``log N(z_t; H x_{t|t-1}, H P_{t|t-1} H^T + R)``, the
+    marginal log-likelihood of each observation (0 where ``z_t`` was missing; their
+    sum is the sequence's log-likelihood, as dynamax's ``marginal_loglik``);
+    likelihoods ``(T,)``: eq. 4.8 for ``z_t`` under the prediction made at step
+    ``t - 1`` (``exp(-nu^T (H P_{t|t-1} H^T)^-1 nu / 2)``; NaN where missing), already
+    aligned: ``confidence(result.likelihoods, phi)`` is eq. 4.9.
     """
 
     means: jax.Array
@@ -70,6 +78,24 @@ class KFResult(NamedTuple):
     predictions: jax.Array
     pred_variances: jax.Array
     innovations: jax.Array
+    log_likelihoods: jax.Array
+    likelihoods: jax.Array
+
+
+class KFStep(NamedTuple):
+    """What one :func:`kf_step` reports for its observation ``z_t``.
+
+    filtered: :class:`KFState` after ``z_t``; prediction ``(m,)``: ``H x_{t+1|t}``
+    (eq. 4.7); pred_variance ``(m, m)``: ``H P_{t+1|t} H^T``; innovation ``(m,)``;
+    log_likelihood ``()`` and likelihood ``()`` of ``z_t`` (see :class:`KFResult`).
+    """
+
+    filtered: KFState
+    prediction: jax.Array
+    pred_variance: jax.Array
+    innovation: jax.Array
+    log_likelihood: jax.Array
+    likelihood: jax.Array
 
 
 def constant_acceleration_model(dt=1.0, q=1.0, r=70.0) -> LinearGaussianModel:
@@ -156,16 +182,41 @@ def kf_update(model: LinearGaussianModel, state: KFState, z):
     return new, jnp.where(missing, jnp.nan, nu)
 
 
+def _observation_likelihoods(nu, prior_var, R):
+    """Marginal log-likelihood (0 if missing) and eq. 4.8 (NaN if missing) of an
+    innovation ``nu (m,)`` with prior observation variance ``prior_var (m, m)``."""
+    missing = jnp.any(jnp.isnan(nu))
+    nu0 = jnp.where(missing, 0.0, nu)
+    S = prior_var + R
+    m = nu.shape[0]
+    if m == 1:  # one observed coordinate: no solve
+        maha_s = nu0[0] ** 2 / S[0, 0]
+        logdet = jnp.log(S[0, 0])
+    else:
+        maha_s = nu0 @ jnp.linalg.solve(S, nu0)
+        logdet = jnp.linalg.slogdet(S)[1]
+    loglik = -0.5 * (maha_s + logdet + m * jnp.log(2 * jnp.pi))
+    if m == 1:
+        lik = _likelihood_4_8(nu[0], 0.0, prior_var[0, 0])
+    else:
+        lik = jnp.exp(-0.5 * (nu0 @ jnp.linalg.solve(prior_var, nu0)))
+    return jnp.where(missing, 0.0, loglik), jnp.where(missing, jnp.nan, lik)
+
+
 def kf_step(model: LinearGaussianModel, state: KFState, z):
     """One step: update with ``z`` (the state was predicted for this step), then predict.
 
-    Returns ``(predicted_state, (filtered_state, prediction, pred_variance, innovation))``
-    where ``prediction = H x_{t+1|t}`` is eq. 4.7 and ``pred_variance = H P H^T``.
+    Returns ``(predicted_state, KFStep)``: the state predicted for the next step and
+    what this step reports (:class:`KFStep`: the filtered state, the one-step
+    prediction of eq. 4.7 and its variance, the innovation, and the likelihoods of
+    ``z`` under this step's prediction).
     """
+    H = model.H
+    prior_var = _mm(_mm(H, state.cov), H.T)
     filtered, nu = kf_update(model, state, z)
     pred = kf_predict(model, filtered)
-    H = model.H
-    return pred, (filtered, _mm(H, pred.mean), _mm(_mm(H, pred.cov), H.T), nu)
+    loglik, lik = _observation_likelihoods(nu, prior_var, model.R)
+    return pred, KFStep(filtered, _mm(H, pred.mean), _mm(_mm(H, pred.cov), H.T), nu, loglik, lik)
 
 
 def kf_filter(model: LinearGaussianModel, zs, *, init: KFState | None = None) -> KFResult:
@@ -185,11 +236,19 @@ def kf_filter(model: LinearGaussianModel, zs, *, init: KFState | None = None) ->
     def step(state, z):
         return kf_step(model, state, z)
 
-    _, (filt, pred, var, nu) = lax.scan(step, init, zs)
-    return KFResult(filt.mean, filt.cov, pred, var, nu)
+    _, out = lax.scan(step, init, zs)
+    return KFResult(
+        out.filtered.mean,
+        out.filtered.cov,
+        out.prediction,
+        out.pred_variance,
+        out.innovation,
+        out.log_likelihood,
+        out.likelihood,
+    )
 
 
-def kf_filter_batch(model: LinearGaussianModel, zs, *, missing="auto") -> KFResult:
+def kf_filter_batch(model: LinearGaussianModel, zs, *, missing: bool = True) -> KFResult:
     """Filter many trials of one observed coordinate, ``zs (B, T)`` -> batch-first result.
 
     The same recursion as :func:`kf_filter` (Joseph form, started by :func:`kf_init` at
@@ -202,20 +261,20 @@ def kf_filter_batch(model: LinearGaussianModel, zs, *, missing="auto") -> KFResu
 
     Args:
       model: a model with one observed coordinate (others go through ``vmap(kf_filter)``).
-      zs: ``(B, T)`` observations. missing: ``True`` (NaN frames skip the update, each
-        trial its own covariance), ``False`` (no NaN allowed: shared covariance), or
-        ``"auto"`` (``False`` when concrete ``zs`` has no NaN, else ``True``).
+      zs: ``(B, T)`` observations. missing: ``True`` (the default: NaN frames skip the
+        update, each trial its own covariance) or ``False`` (the fast path: no NaN
+        allowed, one shared covariance; a concrete ``zs`` with NaN is an error, and
+        inside ``jit`` a NaN would spread through its trial). The choice is the
+        caller's, never made from the data, so it cannot switch silently under ``jit``.
     """
     zs = jnp.asarray(zs, model.F.dtype)
     if zs.ndim != 2:
         raise ValueError(f"zs must have shape (B, T), got {zs.shape}")
     if model.H.shape[0] != 1:
         return jax.vmap(lambda z: kf_filter(model, z))(zs)
-    if missing not in (True, False, "auto"):
-        raise ValueError(f"missing must be True, False or 'auto', got {missing!r}")
-    check_finite(zs, "zs", allow_nan=missing is not False)
-    if missing == "auto":
-        missing = not is_concrete(zs) or bool(jnp.isnan(zs).any())
+    if not isinstance(missing, bool):
+        raise TypeError(f"missing must be True or False, got {missing!r}")
+    check_finite(zs, "zs", allow_nan=missing)
     if missing:  # each trial its own covariance: the plain filter, vmapped
         return jax.vmap(lambda z: kf_filter(model, z))(zs)
     return _batch_shared(model, zs)
@@ -231,9 +290,9 @@ def _batch_shared(model, zs):
     def cov_step(P, _):
         new, _ = kf_update(model, KFState(jnp.zeros_like(init.mean), P), jnp.zeros(1, zs.dtype))
         pred = kf_predict(model, new)
-        return pred.cov, (new.cov, pred.cov, _gain(model, P)[:, 0])
+        return pred.cov, (new.cov, pred.cov, _gain(model, P)[:, 0], h @ P @ h)
 
-    _, (Pf, Pp, K) = lax.scan(cov_step, init.cov, None, length=T)
+    _, (Pf, Pp, K, prior_var) = lax.scan(cov_step, init.cov, None, length=T)
     x0 = jnp.broadcast_to(init.mean[:, None], (init.mean.shape[0], B)).at[0].set(zs[:, 0])
 
     def mean_step(x, inp):
@@ -245,10 +304,15 @@ def _batch_shared(model, zs):
 
     _, (xf, pred, nu) = lax.scan(mean_step, x0, (zs.T, K))
     pvar = jnp.einsum("i,tij,j->t", h, Pp, h)
+    nu = nu.T  # (B, T)
+    S = prior_var + R[0, 0]  # (T,)
+    loglik = -0.5 * (nu**2 / S[None] + jnp.log(2 * jnp.pi * S)[None])
     return KFResult(
         jnp.swapaxes(xf, 0, 1),
         jnp.broadcast_to(Pf[None], (B, *Pf.shape)),
         pred.T[..., None],
         jnp.broadcast_to(pvar[None, :, None, None], (B, T, 1, 1)),
-        nu.T[..., None],
+        nu[..., None],
+        loglik,
+        _likelihood_4_8(nu, 0.0, prior_var[None]),
     )

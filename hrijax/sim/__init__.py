@@ -1,4 +1,5 @@
-"""The simulated world: an MJX Nao, kinematics, rollouts (and, next, mocap and subjects)."""
+"""The simulated world: an MJX Nao, kinematics, rollouts; mocap in ``hrijax.sim.mocap`` and
+simulated human subjects in ``hrijax.sim.subjects``."""
 
 from hrijax.sim.kinematics import (
     IKResult,
@@ -8,7 +9,13 @@ from hrijax.sim.kinematics import (
     site_pose,
 )
 from hrijax.sim.nao import ARM_JOINTS, THESIS_TO_NAO, VELOCITY_LIMITS, Nao, load_nao
-from hrijax.sim.rollout import RolloutResult, default_substeps, rollout, servo_setpoints
+from hrijax.sim.rollout import (
+    RolloutResult,
+    default_substeps,
+    rollout,
+    servo_setpoints,
+    step_period,
+)
 
 __all__ = [
     "ARM_JOINTS",
@@ -25,4 +32,5 @@ __all__ = [
     "servo_setpoints",
     "site_jacobian",
     "site_pose",
+    "step_period",
 ]

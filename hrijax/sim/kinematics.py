@@ -13,7 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
-from mujoco import mjx
+
+from hrijax.sim._mjx import mjx
 
 __all__ = ["IKResult", "forward_kinematics", "inverse_kinematics", "site_jacobian", "site_pose"]
 

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hrijax._checks import check_positive
-from hrijax.soft_dtw.missing import missing_mask
+from hrijax.series import missing_mask
 
 __all__ = ["MocapNoise", "PlateTrack", "capture_plate", "small_rotation"]
 

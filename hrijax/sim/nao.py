@@ -26,7 +26,8 @@ from importlib import resources
 
 import mujoco
 import numpy as np
-from mujoco import mjx
+
+from hrijax.sim._mjx import mjx
 
 __all__ = ["ARM_JOINTS", "THESIS_TO_NAO", "VELOCITY_LIMITS", "Nao", "load_nao"]
 

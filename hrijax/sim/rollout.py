@@ -14,9 +14,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
-from mujoco import mjx
 
-__all__ = ["RolloutResult", "default_substeps", "rollout", "servo_setpoints"]
+from hrijax.sim._mjx import mjx
+
+__all__ = ["RolloutResult", "default_substeps", "rollout", "servo_setpoints", "step_period"]
 
 
 class RolloutResult(NamedTuple):
@@ -68,6 +69,21 @@ def servo_setpoints(nao, q_targets, ctrl0, substeps: int):
     return u
 
 
+def step_period(nao, data, setpoints):
+    """Advance MJX ``data`` by one control period: one ``mjx.step`` per row of
+    ``setpoints (substeps, nu)`` (from :func:`servo_setpoints`). Returns the new data.
+
+    The one physics loop that :func:`rollout`, the table-lift arm and the MJX
+    benchmark share.
+    """
+
+    def physics(d, u):
+        return mjx.step(nao.mjx, d.replace(ctrl=u)), None
+
+    data, _ = lax.scan(physics, data, setpoints)
+    return data
+
+
 def rollout(
     nao,
     q_targets,
@@ -107,10 +123,7 @@ def rollout(
     u = servo_setpoints(nao, q_targets, q0, substeps).reshape(T, substeps, nu)
 
     def period(d, u_period):
-        def physics(dd, u_step):
-            return mjx.step(nao.mjx, dd.replace(ctrl=u_step)), None
-
-        d, _ = lax.scan(physics, d, u_period)
+        d = step_period(nao, d, u_period)
         out = (d.qpos, d.qvel, d.site_xpos[site_ids], d.site_xmat[site_ids].reshape(-1, 3, 3))
         return d, out
 

@@ -4,21 +4,20 @@ Core functions take ONE pair / one set of demos; batch with ``jax.vmap``.
 ``pairwise_dtw`` is the one batched helper (all pairs).
 """
 
-from hrijax.soft_dtw.barycenter import BarycenterResult, dba, soft_dtw_barycenter
-from hrijax.soft_dtw.dtw import DTWResult, dtw, dtw_distance, pairwise_dtw
-from hrijax.soft_dtw.missing import (
-    generalize_interpolated,
-    generalize_mdtw,
+from hrijax.series import (  # re-exported: the series tools' home is hrijax.series
     missing_mask,
+    moving_average,
     pchip_fill,
     remove_segments,
+    time_normalize,
 )
+from hrijax.soft_dtw.barycenter import BarycenterResult, dba, soft_dtw_barycenter
+from hrijax.soft_dtw.dtw import DTWResult, dtw, dtw_distance, pairwise_dtw
+from hrijax.soft_dtw.missing import generalize_interpolated, generalize_mdtw
 from hrijax.soft_dtw.pipeline import (
     GeneralizeResult,
     generalize,
-    moving_average,
     select_template,
-    time_normalize,
     warp_to,
     weighted_average,
 )

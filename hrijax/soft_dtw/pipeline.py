@@ -15,16 +15,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hrijax._checks import as_batch, as_series, check_int, check_positive
+from hrijax._checks import as_batch, check_int, check_positive
+from hrijax.series import _moving_average
 from hrijax.soft_dtw import _engine
 from hrijax.soft_dtw.dtw import _dtw_core, _pairwise_core, pairwise_dtw
 
 __all__ = [
     "GeneralizeResult",
     "generalize",
-    "moving_average",
     "select_template",
-    "time_normalize",
     "warp_to",
     "weighted_average",
 ]
@@ -106,62 +105,6 @@ def _weighted_average(aligned, eps):
     wsum = w.sum(axis=0)
     mean = (w * x).sum(axis=0) / jnp.where(wsum > 0, wsum, 1.0)
     return jnp.where(count[0] > 0, mean, jnp.nan)
-
-
-def moving_average(x, window: int) -> jax.Array:
-    """Centred moving average (the thesis' "low pass" / "averaging" filter).
-
-    Each sample becomes the mean of the ``window`` samples centred on it; near the
-    ends the window shrinks to the samples that exist, so the ends are not pulled
-    towards zero.
-
-    Args:
-      x: ``(T, d)`` (or ``(T,)``) finite series.
-      window: odd int >= 1 (1 is the identity).
-
-    Returns:
-      Array of ``x``'s shape.
-    """
-    window = check_int(window, "window", minimum=1)
-    if window % 2 == 0:
-        raise ValueError(f"window must be odd so the average is centred, got {window}")
-    squeeze = jnp.ndim(x) == 1
-    x = as_series(x, "x")
-    out = _moving_average(x, window)
-    return out[:, 0] if squeeze else out
-
-
-def _moving_average(x, window: int):
-    h = window // 2
-    T = x.shape[0]
-    c = jnp.concatenate([jnp.zeros((1, x.shape[1]), x.dtype), jnp.cumsum(x, axis=0)])
-    t = jnp.arange(T)
-    lo = jnp.clip(t - h, 0, T)
-    hi = jnp.clip(t + h + 1, 0, T)
-    return (c[hi] - c[lo]) / (hi - lo)[:, None].astype(x.dtype)
-
-
-def time_normalize(x, n_steps: int, *, length=None) -> jax.Array:
-    """Resample a series to ``n_steps`` equally spaced samples (linear interpolation).
-
-    Args:
-      x: ``(T, d)`` (or ``(T,)``) series. n_steps: >= 2.
-      length: optional valid length of a padded ``x`` (may be traced).
-
-    Returns:
-      ``(n_steps, d)`` (or ``(n_steps,)``).
-    """
-    n_steps = check_int(n_steps, "n_steps", minimum=2)
-    squeeze = jnp.ndim(x) == 1
-    x = as_series(x, "x")
-    T = x.shape[0]
-    L = T if length is None else jnp.asarray(length)
-    s = jnp.linspace(0.0, 1.0, n_steps) * (L - 1)
-    lo = jnp.clip(jnp.floor(s).astype(jnp.int32), 0, T - 1)
-    hi = jnp.clip(lo + 1, 0, L - 1)
-    f = (s - lo)[:, None].astype(x.dtype)
-    out = (1 - f) * x[lo] + f * x[hi]
-    return out[:, 0] if squeeze else out
 
 
 class GeneralizeResult(NamedTuple):

@@ -1,0 +1,21 @@
+"""``mujoco.mjx``, imported without its optional-backend chatter.
+
+MJX tries its Warp backend on import and prints "Failed to import warp: ..." when
+the (GPU-only, optional) ``warp`` package is absent. hrijax uses the JAX backend, so
+those lines are dropped; anything else MJX prints is passed on.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import sys
+
+_out = io.StringIO()
+with contextlib.redirect_stdout(_out):
+    from mujoco import mjx  # noqa: E402
+for _line in _out.getvalue().splitlines():
+    if not _line.startswith(("Failed to import warp", "Failed to import mujoco_warp")):
+        print(_line, file=sys.stdout)
+
+__all__ = ["mjx"]

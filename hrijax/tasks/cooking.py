@@ -1,0 +1,257 @@
+"""Cooperative cooking (thesis chapter 5) as a task: bowl prediction and its lead time.
+
+A trial: a subject picks an ingredient (holds ``hold`` s at its spot), carries it to
+one of the three bowls along a curved minimum-jerk path and drops it (Fig. 5.6,
+setups 1 and 2). The line-fit predictor (5.3.2) runs on the captured hand path from
+the pick on; a trial ends in a correct, a wrong or no prediction. Lead time
+``t_finish - t_predict`` (eq. 5.1) and lead ``100 (t_finish - t_predict) / t_finish``
+(eq. 5.2), with ``t = 0`` at the start of the trial and ``t_finish`` the drop, over
+correct predictions only (as the thesis).
+
+- :class:`Config`: the protocol; :func:`sample` -> :class:`Trials` ``(S, N, ...)``;
+- :func:`evaluate` ``(trials, d_thresh)`` -> :class:`Outcome`: pure in ``d_thresh``, so
+  ``jax.vmap(lambda d: evaluate(trials, d))(thresholds)`` is a sweep compiled once
+  (a ``(K,)`` ``d_thresh`` does the same and shares the line fits);
+  :func:`evaluate_bayes` the same for the Bayesian goal posterior (beyond the thesis);
+- :func:`summarize` -> :class:`Summary`: eqs. 5.1/5.2 and the outcome shares (Tables
+  5.1/5.2), per subject and across subjects.
+
+Positions in metres, times in seconds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from hrijax import intent as I
+from hrijax.sim.subjects import SETUPS, default_cook_subjects, random_cook_subjects, transfer
+from hrijax.tasks._common import pick_subjects
+
+__all__ = [
+    "Config",
+    "Measures",
+    "Outcome",
+    "Summary",
+    "Trials",
+    "drop_point",
+    "evaluate",
+    "evaluate_bayes",
+    "sample",
+    "summarize",
+]
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """The cooking protocol (5.3-5.5). Lengths in m, times in s.
+
+    n_steps: samples per trial at ``dt`` (20 Hz capture). hold: the pick's hold at the
+    ingredient. capture_noise: std per axis. drop_height / drop_spread: the hand
+    releases above the bowl's opening, not at its centre (our reading; the thesis
+    does not say). min_motion: "significant motion" over the ``window`` (3) positions.
+    """
+
+    n_steps: int = 120
+    dt: float = 0.05
+    hold: float = 1.0
+    capture_noise: float = 0.001
+    drop_height: float = 0.10
+    drop_spread: float = 0.03
+    min_motion: float = 0.01
+    window: int = 3
+
+    def validate(self):
+        if self.n_steps < self.window or self.window < 2:
+            raise ValueError("config keys window >= 2 and n_steps >= window required")
+        if self.dt <= 0 or self.hold < 0:
+            raise ValueError("config keys dt > 0 and hold >= 0 (s) required")
+        if min(self.capture_noise, self.drop_height, self.drop_spread, self.min_motion) < 0:
+            raise ValueError(
+                "config keys capture_noise, drop_height, drop_spread, min_motion must be >= 0"
+            )
+
+
+class Trials(NamedTuple):
+    """Transfers of ``S`` subjects x ``N`` trials.
+
+    paths ``(S, N, T, 3)`` captured hand positions (m); target ``(S, N)`` the bowl
+    the hand drops into; pick / drop ``(S, N)`` the first moving step and the step
+    after the last (the drop); bowls ``(S, N, B, 3)`` the bowl positions (m); dt
+    ``(S, N)`` the sampling period (s).
+    """
+
+    paths: jax.Array
+    target: jax.Array
+    pick: jax.Array
+    drop: jax.Array
+    bowls: jax.Array
+    dt: jax.Array
+
+
+def drop_point(config: Config, key, bowl):
+    """Where the hand releases: ``drop_height`` above ``bowl (3,)``, ``drop_spread``
+    (std per horizontal axis) around it."""
+    xy = config.drop_spread * jax.random.normal(key, (2,))
+    return bowl + jnp.concatenate([xy, jnp.array([config.drop_height])])
+
+
+def sample(
+    key, config: Config, n_subjects: int, n_trials: int, *, setup: int = 1, subjects=None
+) -> Trials:
+    """Random transfers (ingredient spot and bowl uniform) in kitchen ``setup`` (Fig. 5.6).
+
+    ``subjects``: None (random, drawn with ``fold_in(key, 1)``), ``"default"`` (the
+    five default subjects) or a stacked ``CookSubject``; the first ``n_subjects`` are
+    used.
+    """
+    config.validate()
+    if setup not in SETUPS:
+        raise ValueError(f"setup must be one of {sorted(SETUPS)}, got {setup!r}")
+    if n_trials < 1:
+        raise ValueError(f"n_trials must be >= 1, got {n_trials}")
+    subjects = pick_subjects(
+        jax.random.fold_in(key, 1),
+        n_subjects,
+        subjects,
+        default_cook_subjects,
+        random_cook_subjects,
+    )
+    bowls = jnp.asarray(SETUPS[setup]["bowls"])
+    spots = jnp.asarray(SETUPS[setup]["ingredients"])
+    keys = jax.random.split(key, n_subjects * n_trials).reshape(n_subjects, n_trials, -1)
+
+    def one(k, s):
+        k_spot, k_bowl, k_move, k_cap, k_drop = jax.random.split(k, 5)
+        spot = jax.random.randint(k_spot, (), 0, spots.shape[0])
+        bowl = jax.random.randint(k_bowl, (), 0, bowls.shape[0])
+        goal = drop_point(config, k_drop, bowls[bowl])
+        tr = transfer(
+            k_move, s, spots[spot], goal, n_steps=config.n_steps, dt=config.dt, hold=config.hold
+        )
+        path = tr.path + config.capture_noise * jax.random.normal(k_cap, tr.path.shape)
+        T = tr.moving.shape[0]
+        return path, bowl, jnp.argmax(tr.moving), T - jnp.argmax(tr.moving[::-1])
+
+    paths, target, pick, drop = jax.vmap(lambda ks, s: jax.vmap(lambda k: one(k, s))(ks))(
+        keys, subjects
+    )
+    shape = (n_subjects, n_trials)
+    return Trials(
+        paths,
+        target,
+        pick,
+        drop,
+        jnp.broadcast_to(bowls, (*shape, *bowls.shape)),
+        jnp.full(shape, config.dt, paths.dtype),
+    )
+
+
+class Outcome(NamedTuple):
+    """Per trial ``(S, N)`` (``(S, N, K)`` for ``K`` thresholds evaluated together):
+
+    step: the first prediction's step (-1: none); bowl: its bowl (-1: none);
+    correct, wrong: bool; lead: eq. 5.1 lead time (s), NaN unless correct;
+    lead_pct: eq. 5.2 (%), NaN unless correct.
+    """
+
+    step: jax.Array
+    bowl: jax.Array
+    correct: jax.Array
+    wrong: jax.Array
+    lead: jax.Array
+    lead_pct: jax.Array
+
+
+def _score(step, bowl, target, drop, dt):
+    """Outcome of one trial's first prediction(s) ``step, bowl`` (scalars or ``(K,)``)."""
+    made = step >= 0
+    correct = made & (bowl == target)
+    t_finish = drop * dt  # t = 0 at the trial start
+    lead = jnp.where(correct, (drop - step) * dt, jnp.nan)
+    return Outcome(step, bowl, correct, made & ~correct, lead, 100 * lead / t_finish)
+
+
+def _per_trial(fn, trials: Trials):
+    def one(path, target, pick, drop, bowls, dt):
+        step, bowl = fn(path, bowls, pick, drop)
+        return _score(step, bowl, target, drop, dt)
+
+    return jax.vmap(jax.vmap(one))(*trials)
+
+
+def evaluate(trials: Trials, d_thresh, *, min_motion: float = 0.01, window: int = 3) -> Outcome:
+    """The line-fit predictor (5.3.2) on every trial, predictions from the pick to the drop.
+
+    Args:
+      trials: :class:`Trials`. d_thresh: distance threshold (m), a scalar (traceable:
+        vmap over it) or ``(K,)`` thresholds sharing the line fits.
+      min_motion: "significant motion" (m over the window). window: positions per fit.
+    """
+
+    def fn(path, bowls, pick, drop):
+        fp = I.first_prediction(
+            path, bowls, d_thresh, start=pick, stop=drop, min_motion=min_motion, window=window
+        )
+        return fp.step, fp.bowl
+
+    return _per_trial(fn, trials)
+
+
+def evaluate_bayes(
+    trials: Trials, threshold, *, beta: float = 50.0, dims=(0, 1, 2), model: str = "direction"
+) -> Outcome:
+    """The Bayesian goal posterior (:func:`~hrijax.intent.bowl_posterior`, beyond the
+    thesis): the first step whose posterior exceeds ``threshold`` (scalar or ``(K,)``)."""
+    th = jnp.asarray(threshold)
+
+    def fn(path, bowls, pick, drop):
+        post = I.bowl_posterior(path, bowls, beta=beta, start=pick, dims=dims, model=model)
+        first = lambda t: I.first_confident(post, t, stop=drop)  # noqa: E731
+        return jax.vmap(first)(th) if th.ndim == 1 else first(th)
+
+    return _per_trial(fn, trials)
+
+
+class Measures(NamedTuple):
+    """Tables 5.1/5.2's columns: correct / none / wrong (% of trials), lead (s, eq. 5.1)
+    and lead (%, eq. 5.2) over correct predictions (NaN where there is none)."""
+
+    correct: jax.Array
+    none: jax.Array
+    wrong: jax.Array
+    lead: jax.Array
+    lead_pct: jax.Array
+
+
+class Summary(NamedTuple):
+    """``per_subject`` :class:`Measures` ``(S, ...)``; their ``mean`` and ``std`` across
+    subjects (NaN-skipping for the lead)."""
+
+    per_subject: Measures
+    mean: Measures
+    std: Measures
+
+
+def summarize(outcome: Outcome) -> Summary:
+    """Pool an :class:`Outcome` with leading ``(S, N)`` axes over trials, then subjects.
+
+    For a vmapped sweep (leading axis ``K``), ``jax.vmap(summarize)(outcomes)``.
+    """
+    correct, wrong = jnp.asarray(outcome.correct), jnp.asarray(outcome.wrong)
+    none = ~(correct | wrong)
+    per = Measures(
+        100 * jnp.mean(correct, 1),
+        100 * jnp.mean(none, 1),
+        100 * jnp.mean(wrong, 1),
+        jnp.nanmean(outcome.lead, 1),
+        jnp.nanmean(outcome.lead_pct, 1),
+    )
+    return Summary(
+        per,
+        Measures(*(jnp.nanmean(m, 0) for m in per)),
+        Measures(*(jnp.nanstd(m, 0) for m in per)),
+    )

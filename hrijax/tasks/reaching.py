@@ -1,0 +1,381 @@
+"""Learning a reaching task in the table's frame (thesis chapter 3) as a task.
+
+1. Calibration (3.2.1, 3.4.1): the Nao waves its right arm through random
+   configurations; its wrist plate is captured by motion capture (an unknown rigid
+   transform from the robot's frame, plus noise) and its forward kinematics give the
+   same point in the robot's frame; ``fit_homogeneous`` (eq. 3.1) gives H
+   (:func:`calibrate`).
+2. Demonstrations (:func:`sample`): a subject reaches the grasp point of a table with
+   the left hand, the table at a random pose each time; the hand marker
+   (``marker_offset`` above the fingers) is captured and put in the table's frame
+   (3.2), ``n_steps`` samples.
+3. Bias (3.3, :func:`estimate_bias`): the human and the robot grasp one fixed object;
+   the difference of the captured positions (table frame) is the bias.
+4. :func:`evaluate`: mirror to the right hand (y -> -y in the table frame), subtract
+   the bias, fit a GMM on (t, x, y, z) and regress the hand path by GMR (eqs.
+   3.5-3.9); optionally reproduce it on the Nao at new table poses: table frame ->
+   world (3.10-3.12) -> robot frame (H) -> IK per step -> MJX rollout
+   (:func:`reproduce`). The Nao is smaller than the subject: the learned path is
+   scaled by ``robot_scale`` about the grasp point (a stated retargeting choice).
+5. :func:`summarize`: final distance to the grasp point, success rate, GMR spread.
+
+Lengths in metres.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from hrijax import geometry
+from hrijax import gmm as G
+from hrijax.sim import forward_kinematics, inverse_kinematics, rollout
+from hrijax.sim.subjects import (
+    GRASP_POINT,
+    default_reach_subjects,
+    random_reach_subjects,
+    reach,
+    table_pose,
+)
+from hrijax.tasks._common import pick_subjects
+
+__all__ = [
+    "HUMAN_TABLE",
+    "MOCAP_FROM_ROBOT",
+    "Calibration",
+    "Config",
+    "Outcome",
+    "Summary",
+    "Tables",
+    "Trials",
+    "calibrate",
+    "estimate_bias",
+    "evaluate",
+    "fit_task",
+    "mocap_transform",
+    "new_tables",
+    "reproduce",
+    "rms_jerk",
+    "sample",
+    "summarize",
+]
+
+# the unknown transform from the robot's frame to the motion-capture frame
+# (fixed X-Y-Z angles, rad; position, m)
+MOCAP_FROM_ROBOT = (np.array([0.02, -0.03, 0.6]), np.array([1.2, 0.4, 0.45]))
+# where the human's tables stand (world, m)
+HUMAN_TABLE = np.array([0.45, 0.35, 0.75])
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """The chapter 3 protocol. Lengths in m.
+
+    n_steps: samples per demonstration (the thesis time-normalizes to 100).
+    n_components: GMM size (0: BIC with the cap ``max_components``). init, reg:
+    EM's initialization and covariance floor (m^2). covariance: GMR's ``"thesis"``
+    (eq. 3.9) or ``"total"``. n_calib: arm configurations for eq. 3.1.
+    position_noise: capture noise per axis. marker_offset: the human's hand marker
+    above the fingers (world). robot_scale: retargeting scale about the grasp point.
+    table_yaw_deg: new tables' yaw range (+-). success_radius: a reach counts within it.
+    control_dt: the Nao's control period (s).
+    """
+
+    n_steps: int = 100
+    n_components: int = 0
+    max_components: int = 8
+    init: str = "time"
+    reg: float = 1e-6
+    covariance: str = "thesis"
+    n_calib: int = 40
+    position_noise: float = 0.001
+    marker_offset: tuple[float, ...] = (0.0, 0.0, 0.03)
+    robot_scale: float = 0.5
+    table_yaw_deg: float = 30.0
+    success_radius: float = 0.02
+    control_dt: float = 0.1
+
+    def validate(self):
+        if self.n_calib < 4 or self.n_steps < 2:
+            raise ValueError("config keys n_calib >= 4 and n_steps >= 2 required")
+        if len(self.marker_offset) != 3:
+            raise ValueError("config key 'marker_offset' must have 3 entries (m)")
+        if self.covariance not in ("thesis", "total"):
+            raise ValueError("config key 'covariance' must be 'thesis' or 'total'")
+        if not 0 < self.robot_scale <= 1:
+            raise ValueError("config key 'robot_scale' must be in (0, 1]")
+        if self.n_components < 0 or self.max_components < 1:
+            raise ValueError("config keys n_components >= 0 and max_components >= 1 required")
+
+
+def mocap_transform():
+    """``(R, p)``: the motion-capture frame's pose in the robot's frame (hidden from the
+    learner; calibration recovers it)."""
+    R = geometry.rotation_from_fixed_xyz(jnp.asarray(MOCAP_FROM_ROBOT[0]))
+    return R, jnp.asarray(MOCAP_FROM_ROBOT[1])
+
+
+def _random_arm(nao, key, n, lo_frac=0.2, hi_frac=0.8):
+    """``(n, nq)`` configurations: the right arm uniform in the middle of its ranges."""
+    arm = nao.arm_indices("R")
+    lo, hi = nao.lower[arm], nao.upper[arm]
+    u = jax.random.uniform(key, (n, len(arm)), minval=lo_frac, maxval=hi_frac)
+    q = jnp.tile(jnp.asarray(nao.home), (n, 1))
+    return q.at[:, arm].set(jnp.asarray(lo)[None] + u * jnp.asarray(hi - lo)[None])
+
+
+class Calibration(NamedTuple):
+    """Eq. 3.1's ``H (4, 4)`` (captured -> robot frame), the ``captured`` and
+    ``internal`` points ``(n, 3)`` (m), and the residuals before / after H ``(n,)`` (mm)."""
+
+    H: jax.Array
+    captured: jax.Array
+    internal: jax.Array
+    before_mm: jax.Array
+    after_mm: jax.Array
+
+
+def calibrate(key, config: Config, nao) -> Calibration:
+    """Calibrate the motion capture against the Nao's kinematics (eq. 3.1)."""
+    k_q, k_noise = jax.random.split(key)
+    q = _random_arm(nao, k_q, config.n_calib, 0.05, 0.95)
+    internal = jax.vmap(lambda qq: forward_kinematics(nao, qq, "RWrist_plate"))(q)
+    R, p = mocap_transform()
+    noise = config.position_noise * jax.random.normal(k_noise, internal.shape)
+    captured = geometry.from_frame(internal, R, p) + noise
+    H = geometry.fit_homogeneous(captured, internal)
+    before = jnp.linalg.norm(captured - internal, axis=1)
+    after = jnp.linalg.norm(geometry.apply_homogeneous(H, captured) - internal, axis=1)
+    return Calibration(H, captured, internal, 1e3 * before, 1e3 * after)
+
+
+class Trials(NamedTuple):
+    """Left-hand demonstrations of ``S`` subjects x ``N`` reaches.
+
+    demos ``(S, N, T, 3)``: the captured hand marker in the table's frame (m);
+    world ``(S, N, T, 3)``: the hand in the world (m).
+    """
+
+    demos: jax.Array
+    world: jax.Array
+
+
+def sample(key, config: Config, n_subjects: int, n_trials: int, *, subjects=None) -> Trials:
+    """``n_trials`` reaches per subject, each at a random table pose around
+    :data:`HUMAN_TABLE` (+-5 cm, +-20 deg yaw).
+
+    ``subjects``: None (random, drawn with ``fold_in(key, 1)``), ``"default"`` or a
+    stacked ``ReachSubject``; the first ``n_subjects`` are used. Every subject sees the
+    same table poses and noise draws (common random numbers: subjects differ only in
+    their own parameters).
+    """
+    config.validate()
+    if n_trials < 1:
+        raise ValueError(f"n_trials must be >= 1, got {n_trials}")
+    subjects = pick_subjects(
+        jax.random.fold_in(key, 1),
+        n_subjects,
+        subjects,
+        default_reach_subjects,
+        random_reach_subjects,
+    )
+    k_pose, k_reach = jax.random.split(key)
+    u = jax.random.uniform(k_pose, (n_trials, 3), minval=-1.0, maxval=1.0)
+    offset = jnp.asarray(config.marker_offset)
+    keys = jax.random.split(k_reach, n_trials)
+
+    def one(subject, k, uu):
+        yaw = jnp.deg2rad(20.0) * uu[2]
+        R_t, p_t = table_pose(jnp.asarray(HUMAN_TABLE) + 0.05 * jnp.r_[uu[:2], 0.0], yaw)
+        trial = reach(k, subject, R_t, p_t, n_steps=config.n_steps)
+        return geometry.to_frame(trial.world + offset[None], R_t, p_t), trial.world
+
+    per_subject = jax.vmap(lambda s: jax.vmap(lambda k, uu: one(s, k, uu))(keys, u))
+    return Trials(*per_subject(subjects))
+
+
+def estimate_bias(key, config: Config, nao, H, subject):
+    """Bias (3.3): human marker minus robot hand, both captured grasping one object.
+
+    ``subject``: one ``ReachSubject``. Returns ``(3,)`` the bias in the (mirrored)
+    table frame of the object, metres.
+    """
+    # the object at the grasp point of a table the robot can reach
+    q_obj = _random_arm(nao, jax.random.fold_in(key, 1), 1, 0.45, 0.55)[0]
+    g_int = forward_kinematics(nao, q_obj, "RHand")
+    R_int, p_int = table_pose(g_int - jnp.asarray(GRASP_POINT), 0.0)
+    R_m, p_m = mocap_transform()
+    R_w, p_w = R_m @ R_int, geometry.from_frame(p_int, R_m, p_m)
+    # the human grasps it with the left hand (their marker is captured)
+    trial = reach(jax.random.fold_in(key, 2), subject, R_w, p_w, n_steps=config.n_steps)
+    human = geometry.to_frame(trial.world[-10:] + jnp.asarray(config.marker_offset)[None], R_w, p_w)
+    human = geometry.mirror(human.mean(0), axis=1)
+    # the robot grasps it with its right hand: IK, rollout, its hand as seen through H^-1
+    ik = inverse_kinematics(nao, g_int, jnp.asarray(nao.home))
+    res = rollout(nao, jnp.tile(ik.q, (20, 1)), control_dt=config.control_dt)
+    robot_world = geometry.apply_homogeneous(jnp.linalg.inv(H), res.site_pos[-1, 0])
+    robot = geometry.to_frame(robot_world, R_w, p_w)
+    return human - robot
+
+
+def fit_task(key, config: Config, demos_table, n_components: int | None = None):
+    """GMM on (t, x, y, z) of all demos ``(N, T, 3)``: ``(gmm, selection, data)``.
+
+    ``n_components`` (default ``config.n_components``): 0 chooses K by BIC up to
+    ``max_components`` (``selection`` is then the :class:`~hrijax.gmm.Selection`,
+    else None).
+    """
+    K = config.n_components if n_components is None else n_components
+    T = demos_table.shape[1]
+    t = jnp.tile(jnp.linspace(0.0, 1.0, T), demos_table.shape[0])[:, None]
+    data = jnp.concatenate([t, demos_table.reshape(-1, 3)], axis=1)
+    kw = dict(init=config.init, reg=config.reg, max_iter=200, tol=1e-6)
+    if K == 0:
+        sel = G.select_n_components(key, data, config.max_components, **kw)
+        return sel.gmm, sel, data
+    gmm, _ = G.fit_gmm(key, data, K, **kw)
+    return gmm, None, data
+
+
+class Tables(NamedTuple):
+    """New table poses in the robot's frame: ``R (B, 3, 3)``, ``p (B, 3)`` and their
+    grasp points ``grasp (B, 3)`` (m), all reachable by the right hand."""
+
+    R: jax.Array
+    p: jax.Array
+    grasp: jax.Array
+
+
+def new_tables(key, config: Config, nao, n_tables: int) -> Tables:
+    """``n_tables`` poses: grasp points at random right-arm configurations, yaw within
+    ``+-table_yaw_deg``."""
+    k_q, k_yaw = jax.random.split(key)
+    q = _random_arm(nao, k_q, n_tables, 0.3, 0.7)
+    g = jax.vmap(lambda qq: forward_kinematics(nao, qq, "RHand"))(q)
+    yaw = jnp.deg2rad(config.table_yaw_deg) * jax.random.uniform(
+        k_yaw, (n_tables,), minval=-1.0, maxval=1.0
+    )
+    R, _ = jax.vmap(table_pose)(jnp.zeros((n_tables, 3)), yaw)
+    p = g - jnp.einsum("bij,j->bi", R, jnp.asarray(GRASP_POINT))
+    return Tables(R, p, g)
+
+
+def reproduce(config: Config, nao, H, path_table, tables: Tables):
+    """Executed right-hand paths ``(B, T, 3)`` and the targets ``(B, T, 3)`` (robot
+    frame) of ``path_table (T, 3)`` at every table of ``tables``: eqs. 3.10-3.12,
+    then H, IK per step (warm-started) and an MJX rollout."""
+    R_m, p_m = mocap_transform()
+    arm = nao.arm_indices("R")
+
+    def one(R_i, p_i):
+        R_w, p_w = R_m @ R_i, geometry.from_frame(p_i, R_m, p_m)  # the table as captured
+        world = geometry.from_frame(path_table, R_w, p_w)  # eqs. 3.10-3.12
+        target = geometry.apply_homogeneous(H, world)  # robot frame via calibration
+
+        def ik_step(q, tgt):
+            sol = inverse_kinematics(nao, tgt, q, joints=arm, max_iter=30)
+            return sol.q, sol.q
+
+        _, qs = jax.lax.scan(ik_step, jnp.asarray(nao.home), target)
+        res = rollout(nao, qs, q0=qs[0], control_dt=config.control_dt)
+        return res.site_pos[:, 0], target
+
+    return jax.jit(jax.vmap(one))(tables.R, tables.p)
+
+
+def rms_jerk(path, dt):
+    """Root-mean-square jerk of ``(..., T, 3)`` sampled every ``dt`` s (m/s^3)."""
+    j = jnp.diff(path, n=3, axis=-2) / dt**3
+    return jnp.sqrt(jnp.mean(jnp.sum(j**2, -1), -1))
+
+
+class Outcome(NamedTuple):
+    """Per subject ``S``: the learned right-hand ``path (S, T, 3)`` in the table frame
+    (robot-scaled), its GMR ``spread (S, T)`` (sqrt of the covariance trace, m), the
+    demos' mean log-likelihood under the GMM ``(S,)``; with a robot, the planned hand
+    ``targets (S, B, T, 3)`` and the ``executed`` one (robot frame, m), its
+    ``final_distance (S, B)`` to each table's grasp point (m) and ``jerk (S, B)``
+    (m/s^3); NaN without one."""
+
+    path: jax.Array
+    spread: jax.Array
+    log_likelihood: jax.Array
+    targets: jax.Array
+    executed: jax.Array
+    final_distance: jax.Array
+    jerk: jax.Array
+
+
+def evaluate(
+    trials: Trials,
+    key,
+    n_components: int,
+    *,
+    config: Config = Config(),
+    bias=None,
+    robot=None,
+) -> Outcome:
+    """Learn each subject's task from its demos and, given ``robot``, execute it.
+
+    Args:
+      trials: :class:`Trials`. key: EM's initialization key (shared by the subjects).
+      n_components: GMM size K (static: a sweep over K is a loop, one compile each).
+      config: GMR covariance, EM's init and reg, ``robot_scale``, ``control_dt``.
+      bias: ``(3,)`` or ``(S, 3)`` bias to subtract (3.3), default none.
+      robot: None, or ``(nao, H, tables)``: the Nao, the calibration H and
+        :class:`Tables` to reproduce the path at.
+    """
+    demos = geometry.mirror(trials.demos, axis=1)  # y -> -y (table frame)
+    S = demos.shape[0]
+    bias = jnp.zeros(3, demos.dtype) if bias is None else jnp.asarray(bias, demos.dtype)
+    demos = demos - jnp.broadcast_to(bias, (S, 3))[:, None, None]
+    T = demos.shape[2]
+    t = jnp.linspace(0.0, 1.0, T)
+    g = jnp.asarray(GRASP_POINT, demos.dtype)
+
+    def learn(d):
+        gmm, _, data = fit_task(key, config, d, n_components)
+        res = G.gmr(gmm, t, [0], [1, 2, 3], covariance=config.covariance)
+        path = g[None] + config.robot_scale * (res.mean - g[None])
+        spread = jnp.sqrt(jnp.trace(res.covariance, axis1=1, axis2=2))
+        return path, spread, G.log_likelihood(gmm, data)
+
+    path, spread, ll = jax.vmap(learn)(demos)
+    if robot is None:
+        nan = jnp.full((S, 1), jnp.nan, demos.dtype)
+        paths = jnp.full((S, 1, T, 3), jnp.nan, demos.dtype)
+        return Outcome(path, spread, ll, paths, paths, nan, nan)
+    nao, H, tables = robot
+    executed, targets = (
+        jnp.stack(a)
+        for a in zip(*(reproduce(config, nao, H, p, tables) for p in path), strict=True)
+    )
+    final = jnp.linalg.norm(executed[:, :, -1] - tables.grasp[None], axis=-1)
+    jerk = rms_jerk(executed, config.control_dt)
+    return Outcome(path, spread, ll, targets, executed, final, jerk)
+
+
+class Summary(NamedTuple):
+    """Per subject ``(S,)``: ``success`` (% of tables reached within
+    ``success_radius``), ``median_mm`` and ``p90_mm`` final distance, and the GMR
+    spread at the start / middle / end ``spread_mm (S, 3)``."""
+
+    success: jax.Array
+    median_mm: jax.Array
+    p90_mm: jax.Array
+    spread_mm: jax.Array
+
+
+def summarize(outcome: Outcome, success_radius: float = 0.02) -> Summary:
+    """Chapter 3's measures from an :class:`Outcome` (NaN entries without a robot)."""
+    d = 1e3 * jnp.asarray(outcome.final_distance)
+    T = outcome.spread.shape[-1]
+    spread = 1e3 * outcome.spread[:, jnp.array([0, T // 2, T - 1])]
+    success = jnp.where(
+        jnp.isnan(d).all(-1), jnp.nan, 100 * jnp.mean(d <= 1e3 * success_radius, -1)
+    )
+    return Summary(success, jnp.median(d, -1), jnp.percentile(d, 90, axis=-1), spread)
