@@ -5,7 +5,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from hrijax import soft_dtw as sd
+from hrijax.series import time_normalize
 
 
 def lasa_shapes() -> tuple[str, ...]:
@@ -31,6 +31,6 @@ def lasa_demos(shapes, n_steps: int) -> dict:
         data = getattr(lasa.DataSet, shape)
         demos = np.stack([d.pos.T for d in data.demos])  # (7, 1000, 2), mm
         out[shape] = jnp.stack(
-            [sd.time_normalize(jnp.asarray(d, jnp.float32), n_steps) for d in demos]
+            [time_normalize(jnp.asarray(d, jnp.float32), n_steps) for d in demos]
         )
     return out

@@ -1,12 +1,10 @@
 """Gesture imitation on the simulated Nao (thesis 2.3-2.4, Table 2.1, Figs. 2.4/2.6/2.8).
 
-Per gesture: 5 demonstrations of a default subject -> motion-capture plates (noisy)
--> joint angles (eqs. 2.1-2.3) -> moving-average filter -> per-joint DTW to the
-template -> weighted average (eq. 2.8) -> low-pass filter -> the generalized angles
-played on the Nao's right arm in MJX (thesis angle -> Nao joint as
-``hrijax.sim.THESIS_TO_NAO``, joint ranges clip) -> the robot's plates captured the
-same way -> its joint angles. Table 2.1 is the MSE (rad^2) between the generalized
-and the executed trajectories, per joint and gesture, for each Nao version.
+Wiring only: the demonstrations, the generalization and the robot's execution are
+:mod:`hrijax.tasks.gestures` (its docstring gives the protocol). Per gesture: 5
+demonstrations of a default subject, generalized and played on each Nao version;
+Table 2.1 is the MSE (rad^2) between the generalized and the executed trajectories,
+per joint and gesture.
 """
 
 from __future__ import annotations
@@ -14,138 +12,55 @@ from __future__ import annotations
 import dataclasses
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from hrijax import geometry
-from hrijax import soft_dtw as sd
 from hrijax.runner.sharding import sharded_map
 from hrijax.runner.store import indented, pyplot
-from hrijax.sim import THESIS_TO_NAO, load_nao, rollout
-from hrijax.sim.mocap import MocapNoise, capture_plate
-from hrijax.sim.subjects import GESTURES, default_gesture_subjects, perform_gesture
+from hrijax.sim import load_nao
+from hrijax.sim.subjects import GESTURES
+from hrijax.tasks import gestures as task
+
+from ._demos import DemoSettings, captured_demos
 
 DESCRIPTION = "Table 2.1: gesture imitation on the simulated Nao (v5 and v3.2)"
-JOINTS = ("shoulder_yaw", "shoulder_pitch", "elbow_yaw", "elbow_roll")
-
-
-@dataclasses.dataclass(frozen=True)
-class DemoSettings:
-    """How the demonstrations are made and generalized (shared by chapter 2 experiments)."""
-
-    seed: int = 0
-    subject: int = 0
-    n_demos: int = 5
-    n_steps: int = 100
-    prefilter_window: int = 5
-    smooth_window: int = 5
-    eps: float = 1e-6
-    position_noise: float = 0.001
-    angle_noise_deg: float = 0.5
+JOINTS = task.JOINTS
 
 
 @dataclasses.dataclass(frozen=True)
 class Config(DemoSettings):
     gestures: tuple[str, ...] = ("sweep", "letter_D", "letter_N", "knock")
-    control_dt: float = 0.1
     versions: tuple[str, ...] = ("v5", "v3.2")
 
     def validate(self):
+        super().validate()
         for g in self.gestures:
             if g not in GESTURES:
                 raise ValueError(f"config key 'gestures': unknown gesture {g!r}")
-        if not 0 <= self.subject < 5:
-            raise ValueError(f"config key 'subject' must be 0..4, got {self.subject}")
-        if self.n_demos < 2:
-            raise ValueError(f"config key 'n_demos' must be >= 2, got {self.n_demos}")
-        for w in ("prefilter_window", "smooth_window"):
-            if getattr(self, w) < 1 or getattr(self, w) % 2 == 0:
-                raise ValueError(f"config key {w!r} must be an odd integer >= 1")
-
-
-def _noise(config) -> MocapNoise:
-    return MocapNoise(config.position_noise, float(np.deg2rad(config.angle_noise_deg)))
-
-
-def _captured_angles(key, rotations, positions, noise):
-    """Angles from captured torso / upper / lower plates: ``(4, T, 3, 3)`` -> ``(T, 4)``."""
-    keys = jax.random.split(key, 3)
-    tracks = [capture_plate(keys[i], rotations[i], positions[i], noise) for i in range(3)]
-    return geometry.arm_joint_angles(*(t.rotation for t in tracks)).stack()
-
-
-def captured_demos(config, gesture: str):
-    """``(n_demos, T, 4)`` filtered joint angles of a default subject's demonstrations.
-
-    Demos -> captured torso / upper / lower plates -> eqs. 2.1-2.3 -> moving average.
-    ``config`` needs seed, subject, n_demos, n_steps, prefilter_window and the noise.
-    Returns ``(raw, filtered)``.
-    """
-    subjects = default_gesture_subjects()
-    subject = jax.tree.map(lambda a: a[config.subject], subjects)
-    g_index = sorted(GESTURES).index(gesture)
-    key = jax.random.fold_in(jax.random.PRNGKey(config.seed), g_index)
-    k_demo, k_cap = jax.random.split(key)
-    demo_keys = jax.random.split(k_demo, config.n_demos)
-    trials = jax.vmap(lambda k: perform_gesture(k, subject, gesture, config.n_steps))(demo_keys)
-    cap_keys = jax.random.split(k_cap, config.n_demos)
-    noise = _noise(config)
-    angles = jnp.stack(
-        [
-            _captured_angles(cap_keys[i], trials.rotations[i], trials.positions[i], noise)
-            for i in range(config.n_demos)
-        ]
-    )
-    filtered = jax.vmap(lambda a: sd.moving_average(a, config.prefilter_window))(angles)
-    return angles, filtered
 
 
 def human_part(config, gesture: str):
     """Demos of one gesture -> captured angles -> generalized trajectory (as lists)."""
-    angles, filtered = captured_demos(config, gesture)
-    gen = sd.generalize(filtered, smooth_window=config.smooth_window, eps=config.eps)
+    raw, filtered = captured_demos(config, gesture)
+    out = task.evaluate(task.Trials(raw[None], filtered[None]), config=config)
     return {
-        "raw": np.asarray(angles).tolist(),
-        "aligned": np.asarray(gen.aligned).tolist(),
-        "generalized": np.asarray(gen.trajectory).tolist(),
-        "template": np.asarray(gen.template_index).tolist(),
+        "raw": np.asarray(raw).tolist(),
+        "aligned": np.asarray(out.aligned[0]).tolist(),
+        "generalized": np.asarray(out.generalized[0]).tolist(),
+        "template": np.asarray(out.template[0]).tolist(),
     }
-
-
-def robot_commands(nao, generalized):
-    """``(T, 4)`` thesis angles -> ``(T, nu)`` Nao commands (right arm, rest at home)."""
-    T = generalized.shape[0]
-    q = np.tile(nao.home, (T, 1))
-    for j, name in enumerate(JOINTS):
-        q[:, nao.joint_index("R" + THESIS_TO_NAO[name])] = generalized[:, j]
-    q[:, nao.joint_index("RWristYaw")] = 0.0
-    return q
 
 
 def robot_part(config, version: str, generalized: dict):
     """Play every generalized gesture on one Nao version; capture its plates."""
     nao = load_nao(version)
     gens = np.stack([np.asarray(generalized[g]) for g in config.gestures])  # (G, T, 4)
-    commands = np.stack([robot_commands(nao, g) for g in gens])
-    sites = ("torso_plate", "RUpperArm_plate", "RLowerArm_plate")
-    q0 = jnp.asarray(commands[:, 0])
-    play = jax.vmap(lambda c, q: rollout(nao, c, q0=q, control_dt=config.control_dt, sites=sites))
-    res = sharded_map(play, jnp.asarray(commands, jnp.float32), q0)  # trials over devices
     key = jax.random.fold_in(jax.random.PRNGKey(config.seed), 1000 + len(version))
-    noise = _noise(config)
-    executed = []
-    for i in range(len(config.gestures)):
-        rot = jnp.moveaxis(res.site_rot[i], 1, 0)  # (3 sites, T, 3, 3)
-        pos = jnp.moveaxis(res.site_pos[i], 1, 0)
-        executed.append(_captured_angles(jax.random.fold_in(key, i), rot, pos, noise))
-    executed = np.asarray(jnp.stack(executed))
-    lo, hi = nao.lower, nao.upper
-    clipped = ((commands < lo - 1e-9) | (commands > hi + 1e-9)).mean(axis=1)  # (G, nu)
-    arm = [nao.joint_index("R" + THESIS_TO_NAO[n]) for n in JOINTS]
+    played = task.play(key, config, nao, gens, batch_map=sharded_map)  # trials over devices
+    executed = np.asarray(played.executed)
     return {
         "executed": executed.tolist(),
         "mse": ((executed - gens) ** 2).mean(axis=1).tolist(),  # (G, 4)
-        "clipped": clipped[:, arm].tolist(),
+        "clipped": np.asarray(played.clipped).tolist(),
     }
 
 

@@ -24,10 +24,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments._data import lasa_demos
-from experiments.gestures import DemoSettings, captured_demos
 from hrijax import soft_dtw as sd
 from hrijax.runner.store import progress, pyplot
+
+from ._data import lasa_demos
+from ._demos import DemoSettings, captured_demos
 
 DESCRIPTION = "Tables 2.2/2.3: learning with missing data (gestures and LASA handwriting)"
 METHODS = ("interpolation", "mdtw", "soft_barycenter", "dba", "banded")
@@ -62,6 +63,7 @@ class Config(DemoSettings):
     lasa_draws: int = 20
 
     def validate(self):
+        super().validate()
         if self.draws < 2 or self.lasa_draws < 2:
             raise ValueError("config keys 'draws' and 'lasa_draws' must be >= 2 (a spread)")
         if any(not 0 < f < 1 for f in self.fractions + self.knock_gap50_fractions):

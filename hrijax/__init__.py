@@ -1,10 +1,32 @@
 """hrijax: learning from and collaborating with humans through their motion, in JAX.
 
-``geometry``, ``soft_dtw``, ``gmm``, ``kalman`` and ``intent`` load with the package;
-``hrijax.sim`` and ``hrijax.control`` (which drive MuJoCo MJX) are imported explicitly.
+``geometry``, ``series``, ``soft_dtw``, ``gmm``, ``kalman``, ``intent`` and ``control``
+load with the package; ``hrijax.sim`` (the MuJoCo MJX Nao), ``hrijax.tasks`` (the
+thesis' trial protocols, which drive it) and ``hrijax.runner`` load on first use,
+so ``import hrijax`` stays light and ``hrijax.sim`` works without its own import.
 """
 
-from hrijax import geometry, gmm, intent, kalman, soft_dtw
+import importlib
+
+from hrijax import control, geometry, gmm, intent, kalman, series, soft_dtw
 
 __version__ = "0.1.0"
-__all__ = ["geometry", "gmm", "intent", "kalman", "soft_dtw"]
+_LAZY = ("runner", "sim", "tasks")
+__all__ = [
+    "control",
+    "geometry",
+    "gmm",
+    "intent",
+    "kalman",
+    "runner",
+    "series",
+    "sim",
+    "soft_dtw",
+    "tasks",
+]
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        return importlib.import_module(f"hrijax.{name}")
+    raise AttributeError(f"module 'hrijax' has no attribute {name!r}")

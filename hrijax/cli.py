@@ -53,11 +53,13 @@ def main(argv=None) -> int:
             print(f"{name:<14} {text}")
         return 0
     if args.command == "reproduce":
+        from hrijax.runner.config import ConfigError
+
         try:
             return _reproduce(args)
-        except ValueError as err:
+        except ConfigError as err:  # a bad name, key or value: the message is enough
             print(f"hrijax reproduce: {err}", file=sys.stderr)
-            return 2
+            return 2  # anything else raised inside a run is a bug: its traceback shows
     if args.draws < 1:
         parser.error("--draws must be >= 1")
     from hrijax import demo as demo_module

@@ -1,19 +1,13 @@
-"""Experiment plumbing on tiny inputs: configs, outcome bookkeeping (eqs. 5.1, 5.2)."""
+"""Experiment plumbing: configs load and validate, the registry finds every script."""
 
-import dataclasses
-
-import jax
-import numpy as np
 import pytest
 
 from experiments import cooking, table_lift
-from hrijax.runner.config import apply_overrides
+from hrijax.runner.config import ConfigError, apply_overrides, load_config
 from hrijax.runner.registry import EXPERIMENTS, load_experiment
 
 
 def test_every_experiment_loads_with_its_config():
-    from hrijax.runner.config import load_config
-
     for name in EXPERIMENTS:
         module, path = load_experiment(name)
         assert path.exists(), name
@@ -21,58 +15,58 @@ def test_every_experiment_loads_with_its_config():
         load_config(module.Config, path, quick=True)
 
 
+def test_toml_files_hold_only_overrides():
+    """The dataclass defaults are the protocol: a TOML key restating a default is noise."""
+    import dataclasses
+    import tomllib
+
+    for name in EXPERIMENTS:
+        module, path = load_experiment(name)
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+        data.pop("quick", None)
+        defaults = module.Config()
+        for key, value in data.items():
+            default = getattr(defaults, key)
+            restated = (list(default) if isinstance(default, tuple) else default) == value
+            assert not restated, f"{path}: {key} = {value!r} restates the default"
+        assert dataclasses.is_dataclass(defaults)
+
+
 def test_cooking_config_errors():
-    with pytest.raises(ValueError, match="setups"):
+    with pytest.raises(ConfigError, match="setups"):
         apply_overrides(cooking.Config(), {"setups": [3]})
-    with pytest.raises(ValueError, match="cannot be served"):
+    with pytest.raises(ConfigError, match="cannot be served"):
         apply_overrides(cooking.Config(), {"order": ["FR", "FN", "SP", "FR"]})
-    with pytest.raises(ValueError, match="thresholds_mm"):
+    with pytest.raises(ConfigError, match="thresholds_mm"):
         apply_overrides(cooking.Config(), {"thresholds_mm": [0.0]})
 
 
 def test_table_lift_config_errors():
-    with pytest.raises(ValueError, match="phi"):
+    with pytest.raises(ConfigError, match="phi"):
         apply_overrides(table_lift.Config(), {"phi": 1.5})
-    with pytest.raises(ValueError, match="q >= 0"):
+    with pytest.raises(ConfigError, match="q >= 0"):
         apply_overrides(table_lift.Config(), {"r": -0.7})
 
 
-def test_summarize_outcomes_and_lead():
-    config = cooking.Config()  # dt 0.05 s
-    steps = np.array([[[30], [-1], [20]]])  # (S=1, N=3, K=1)
-    bowls = np.array([[[1], [-1], [0]]])
-    target = np.array([[1, 2, 2]])
-    picks = np.array([[20, 20, 20]])
-    drops = np.array([[50, 50, 40]])
-    s = cooking.summarize(config, steps, bowls, target, picks, drops)[0, 0]
-    np.testing.assert_allclose(s[:3], [100 / 3, 100 / 3, 100 / 3])
-    lead = (50 - 30) * 0.05  # eq. 5.1, correct predictions only
-    np.testing.assert_allclose(s[3], lead)
-    np.testing.assert_allclose(s[4], 100 * lead / (50 * 0.05))  # eq. 5.2
+def test_cli_config_error_exits_2_but_a_bug_raises(tmp_path, capsys, monkeypatch):
+    from hrijax import cli
 
+    assert cli.main(["reproduce", "cooking", "--set", "setups=[9]", "--out", str(tmp_path)]) == 2
+    assert "setups" in capsys.readouterr().err
+    assert cli.main(["reproduce", "nosuch", "--out", str(tmp_path)]) == 2
 
-def test_cooking_trials_and_predictions_small():
-    config = dataclasses.replace(cooking.Config(), n_steps=80)
-    subjects = jax.tree.map(lambda a: a[:2], cooking.default_cook_subjects())
-    paths, target, picks, drops = cooking.make_trials(config, jax.random.PRNGKey(0), 1, subjects, 3)
-    assert paths.shape == (2, 3, 80, 3) and target.shape == (2, 3)
-    assert np.all(np.asarray(picks) == round(config.hold / config.dt) + 1)  # first moving sample
-    assert np.all(np.asarray(drops) > np.asarray(picks))
-    steps, bowls = cooking.line_outcomes(config, 1, paths, picks, drops, np.array([0.1, 0.15]))
-    assert steps.shape == (2, 3, 2)
-    made = np.asarray(steps) >= 0
-    assert np.all(
-        np.asarray(steps)[made] < np.broadcast_to(np.asarray(drops)[..., None], made.shape)[made]
-    )
+    def broken(config, store):
+        raise ValueError("a bug inside the run")
 
-
-def test_irregular_drop():
-    irr = {"confidence": [1.0, 1.0, 0.9, 0.6, 0.4, 0.3, 0.6, 0.8]}
-    assert table_lift.irregular_drop(irr, 2) == (2, True)
-    assert table_lift.irregular_drop({"confidence": [1.0] * 5}, 1) == (None, False)
+    monkeypatch.setattr(cooking, "run", broken)
+    with pytest.raises(ValueError, match="a bug inside the run"):
+        cli.main(["reproduce", "cooking", "--quick", "--out", str(tmp_path)])
 
 
 def test_paired_win():
+    import numpy as np
+
     from experiments.missing_data import paired_win
 
     base = np.linspace(1.0, 3.0, 20)

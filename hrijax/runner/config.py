@@ -3,7 +3,8 @@
 Each experiment declares a frozen dataclass of its settings with the thesis' values
 as defaults. A TOML file may override any field at top level and hold a ``[quick]``
 table with the overrides that make a fast run; ``--set key=value`` overrides last.
-An unknown key, or a value of the wrong type, is a ``ValueError`` naming the key.
+An unknown key, a value of the wrong type or one that the config's ``validate``
+rejects is a :class:`ConfigError` (a ``ValueError``) naming the key.
 """
 
 from __future__ import annotations
@@ -13,31 +14,36 @@ import tomllib
 import typing
 from pathlib import Path
 
-__all__ = ["apply_overrides", "config_to_dict", "load_config", "parse_set"]
+__all__ = ["ConfigError", "apply_overrides", "config_to_dict", "load_config", "parse_set"]
+
+
+class ConfigError(ValueError):
+    """A bad experiment config: unknown key, wrong type or rejected value (the command
+    line reports it without a traceback; any other error inside a run is a bug)."""
 
 
 def _coerce(name: str, value, annotation):
     origin = typing.get_origin(annotation)
     if origin is tuple:
         if not isinstance(value, list | tuple):
-            raise ValueError(f"config key {name!r} must be a list, got {value!r}")
+            raise ConfigError(f"config key {name!r} must be a list, got {value!r}")
         (inner, *_rest) = typing.get_args(annotation)
         return tuple(_coerce(f"{name}[{i}]", v, inner) for i, v in enumerate(value))
     if annotation is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ValueError(f"config key {name!r} must be a number, got {value!r}")
+            raise ConfigError(f"config key {name!r} must be a number, got {value!r}")
         return float(value)
     if annotation is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"config key {name!r} must be an integer, got {value!r}")
+            raise ConfigError(f"config key {name!r} must be an integer, got {value!r}")
         return value
     if annotation is bool:
         if not isinstance(value, bool):
-            raise ValueError(f"config key {name!r} must be true or false, got {value!r}")
+            raise ConfigError(f"config key {name!r} must be true or false, got {value!r}")
         return value
     if annotation is str:
         if not isinstance(value, str):
-            raise ValueError(f"config key {name!r} must be a string, got {value!r}")
+            raise ConfigError(f"config key {name!r} must be a string, got {value!r}")
         return value
     raise TypeError(f"unsupported config annotation {annotation!r} for {name!r}")
 
@@ -49,14 +55,19 @@ def apply_overrides(config, overrides: dict, *, source: str = "overrides"):
     values = {}
     for key, value in overrides.items():
         if key not in fields:
-            raise ValueError(
+            raise ConfigError(
                 f"unknown config key {key!r} in {source}; valid keys: {sorted(fields)}"
             )
         values[key] = _coerce(key, value, hints[key])
     new = dataclasses.replace(config, **values)
     validate = getattr(new, "validate", None)
     if validate is not None:
-        validate()
+        try:
+            validate()
+        except ConfigError:
+            raise
+        except ValueError as err:
+            raise ConfigError(f"{source}: {err}") from err
     return new
 
 
@@ -65,7 +76,7 @@ def parse_set(items) -> dict:
     out = {}
     for item in items or ():
         if "=" not in item:
-            raise ValueError(f"--set expects key=value, got {item!r}")
+            raise ConfigError(f"--set expects key=value, got {item!r}")
         key, raw = item.split("=", 1)
         try:
             out[key.strip()] = tomllib.loads(f"v = {raw}")["v"]
@@ -79,7 +90,10 @@ def load_config(cls, path: Path | None, *, quick: bool = False, overrides=None):
     config = cls()
     if path is not None and Path(path).exists():
         with open(path, "rb") as f:
-            data = tomllib.load(f)
+            try:
+                data = tomllib.load(f)
+            except tomllib.TOMLDecodeError as err:
+                raise ConfigError(f"{path} is not valid TOML: {err}") from err
         quick_table = data.pop("quick", {})
         config = apply_overrides(config, data, source=str(path))
         if quick:

@@ -1,18 +1,22 @@
 """Where experiments live: ``experiments/<name>.py`` and ``configs/<name>.toml``.
 
 Experiments are scripts outside the library (as mujoco_playground keeps its training
-scripts); the runner finds them in the source checkout that ``pip install -e .``
-installed. Each module defines ``Config`` (a frozen dataclass), ``DESCRIPTION`` and
-``run(config, store) -> str`` (a summary to print).
+scripts). In a source checkout (``pip install -e .``) the runner uses the checkout's
+top-level ``experiments/`` and ``configs/``; a built wheel (``pip install .``)
+carries copies of both under ``hrijax/_reproduction/``, which the runner uses when
+there is no checkout. Each experiment module defines ``Config`` (a frozen
+dataclass), ``DESCRIPTION`` and ``run(config, store) -> str`` (a summary to print).
 """
 
 from __future__ import annotations
 
+import functools
 import importlib
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
-__all__ = ["EXPERIMENTS", "checkout_root", "load_experiment"]
+__all__ = ["EXPERIMENTS", "Sources", "checkout_root", "load_experiment", "sources"]
 
 # name -> one-line description (order = the order `reproduce` runs them in)
 EXPERIMENTS = {
@@ -24,22 +28,46 @@ EXPERIMENTS = {
 }
 
 
+class Sources(NamedTuple):
+    """``package``: the import name of the experiments package; ``configs``: the folder
+    of the TOML configs (and ``thesis_tables.toml``); ``path``: a folder to put on
+    ``sys.path`` for ``package`` (None: importable as it is)."""
+
+    package: str
+    configs: Path
+    path: Path | None
+
+
+@functools.cache
+def sources() -> Sources:
+    """The checkout's experiments and configs, else the copies inside the package."""
+    here = Path(__file__).resolve()
+    root = here.parents[2]
+    if (root / "experiments" / "__init__.py").is_file() and (root / "configs").is_dir():
+        return Sources("experiments", root / "configs", root)
+    bundled = here.parents[1] / "_reproduction"
+    if (bundled / "experiments" / "__init__.py").is_file() and (bundled / "configs").is_dir():
+        return Sources("hrijax._reproduction.experiments", bundled / "configs", None)
+    raise RuntimeError(
+        f"hrijax's experiments/ and configs/ were found neither in a source checkout "
+        f"({root}) nor inside the installed package ({bundled}); reinstall hrijax from "
+        "its source or a wheel built from it"
+    )
+
+
 def checkout_root() -> Path:
-    root = Path(__file__).resolve().parents[2]
-    if not (root / "experiments").is_dir() or not (root / "configs").is_dir():
-        raise RuntimeError(
-            f"experiments/ and configs/ not found next to the hrijax package ({root}); "
-            "run `hrijax reproduce` from a source checkout installed with `pip install -e .`"
-        )
-    return root
+    """The folder holding ``configs/`` (a checkout, or the installed package's copy)."""
+    return sources().configs.parent
 
 
 def load_experiment(name: str):
     """``(module, config_path)`` of an experiment by name."""
     if name not in EXPERIMENTS:
-        raise ValueError(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}")
-    root = checkout_root()
-    if str(root) not in sys.path:
-        sys.path.insert(0, str(root))
-    module = importlib.import_module(f"experiments.{name}")
-    return module, root / "configs" / f"{name}.toml"
+        from hrijax.runner.config import ConfigError
+
+        raise ConfigError(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}")
+    src = sources()
+    if src.path is not None and str(src.path) not in sys.path:
+        sys.path.insert(0, str(src.path))
+    module = importlib.import_module(f"{src.package}.{name}")
+    return module, src.configs / f"{name}.toml"

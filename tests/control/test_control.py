@@ -1,4 +1,4 @@
-"""Guided Q-learning (Algorithm 1), the behaviour gain (4.10) and the closed-loop lift."""
+"""Guided Q-learning (Algorithm 1) and the behaviour gain (4.10)."""
 
 import jax
 import jax.numpy as jnp
@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from hrijax import control as C
-from hrijax.sim.subjects import default_lift_subjects, intended_lift
 
 
 def test_env_states_and_reward():
@@ -56,65 +55,3 @@ def test_convergence_iteration():
 def test_mix_actions():
     np.testing.assert_allclose(C.mix_actions(0.25, 40.0, 0.0), 10.0)
     np.testing.assert_allclose(C.mix_actions(jnp.array([0.0, 1.0]), 5.0, -5.0), [-5.0, 5.0])
-
-
-@pytest.fixture(scope="module")
-def lift_setup():
-    env = C.TableLiftEnv()
-    q = C.guided_q_learning(jax.random.PRNGKey(0), env, 200).q
-    subjects = default_lift_subjects()
-    z = jax.vmap(lambda k, s: 1e3 * intended_lift(k, s, n_steps=60))(
-        jax.random.split(jax.random.PRNGKey(2), 5), subjects
-    )
-    return q, subjects, z
-
-
-def test_closed_loop_jit_vmap_and_prediction_helps(lift_setup):
-    q, subjects, z = lift_setup
-    params = C.LiftParams(0.45, 1.0, 70.0)
-    keys = jax.random.split(jax.random.PRNGKey(3), 5)
-
-    def rmse(predict):
-        f = jax.jit(jax.vmap(lambda k, zz, s: C.lift_trial(k, zz, s, q, params, predict=predict)))
-        tr = f(keys, z, subjects)
-        assert tr.z1.shape == (5, 60)
-        return np.sqrt(np.mean((np.asarray(tr.z1) - np.asarray(tr.z2)) ** 2, 1))
-
-    without, with_ = rmse(False), rmse(True)
-    assert np.all(np.isfinite(with_)) and np.mean(with_) < np.mean(without)
-    with pytest.raises(ValueError, match="phi"):
-        C.lift_trial(
-            keys[0], z[0], jax.tree.map(lambda a: a[0], subjects), q, C.LiftParams(0.0, 1.0, 70.0)
-        )
-
-
-def test_gradient_wrt_phi_matches_finite_differences(x64, lift_setup):
-    q, subjects, z = lift_setup
-    s = jax.tree.map(lambda a: a[1], subjects)
-    zz = jnp.asarray(z[1], jnp.float64)
-
-    def loss(phi):
-        tr = C.lift_trial(jax.random.PRNGKey(4), zz, s, q, C.LiftParams(phi, 1.0, 70.0), relax=5.0)
-        return jnp.sqrt(jnp.mean((tr.z1 - tr.z2) ** 2))
-
-    g = jax.grad(loss)(0.45)
-    h = 1e-5
-    fd = (loss(0.45 + h) - loss(0.45 - h)) / (2 * h)
-    assert np.isfinite(g)
-    np.testing.assert_allclose(g, fd, rtol=1e-4, atol=1e-8)
-
-
-def test_mjx_arm_tracks_commands():
-    from hrijax.sim import load_nao
-
-    arm = C.lift_arm(load_nao("v5"))
-    assert arm.height_grid[-1] > 350  # mm of lift range
-    env = C.TableLiftEnv()
-    q = C.guided_q_learning(jax.random.PRNGKey(0), env, 200).q
-    s = jax.tree.map(lambda a: a[0], default_lift_subjects())
-    zi = 1e3 * intended_lift(jax.random.PRNGKey(5), s, n_steps=50)
-    tr = jax.jit(lambda k: C.lift_trial(k, zi, s, q, C.LiftParams(0.45, 1.0, 70.0), arm=arm))(
-        jax.random.PRNGKey(6)
-    )
-    err = np.abs(np.asarray(tr.z1) - np.asarray(tr.z2))
-    assert np.isfinite(err).all() and np.sqrt(np.mean(err**2)) < 30.0

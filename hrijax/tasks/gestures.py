@@ -1,0 +1,229 @@
+"""Learning arm gestures from demonstrations (thesis 2.3-2.4, Table 2.1) as a task.
+
+Per gesture: demonstrations of a subject -> motion-capture plates (noisy) -> joint
+angles (eqs. 2.1-2.3) -> moving-average filter (:func:`sample`) -> per-joint DTW to
+the template -> weighted average (eq. 2.8) -> low-pass filter -> optionally the
+generalized angles played on the Nao's right arm in MJX (thesis angle -> Nao joint as
+``hrijax.sim.THESIS_TO_NAO``, joint ranges clip) -> the robot's plates captured the
+same way -> its joint angles (:func:`evaluate`, :func:`play`). Table 2.1 is the MSE
+(rad^2) between the generalized and the executed trajectories (:func:`summarize`).
+
+Angles in rad, the four thesis angles in the order of :data:`JOINTS`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from hrijax import geometry
+from hrijax import soft_dtw as sd
+from hrijax.series import moving_average
+from hrijax.sim import THESIS_TO_NAO, rollout
+from hrijax.sim.mocap import MocapNoise, capture_plate
+from hrijax.sim.subjects import (
+    GESTURES,
+    default_gesture_subjects,
+    perform_gesture,
+    random_gesture_subjects,
+)
+from hrijax.tasks._common import pick_subjects
+
+__all__ = [
+    "JOINTS",
+    "Config",
+    "Outcome",
+    "Played",
+    "Summary",
+    "Trials",
+    "evaluate",
+    "gesture_key",
+    "play",
+    "robot_commands",
+    "sample",
+    "summarize",
+]
+
+JOINTS = ("shoulder_yaw", "shoulder_pitch", "elbow_yaw", "elbow_roll")
+_SITES = ("torso_plate", "RUpperArm_plate", "RLowerArm_plate")
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """The chapter 2 protocol.
+
+    n_steps: samples per demonstration (100 ms each). prefilter_window: the moving
+    average applied to the captured angles; smooth_window: the low-pass filter after
+    averaging (odd, samples). eps: eq. 2.8's sigma^2 floor (rad^2). position_noise
+    (m) and angle_noise_deg: the capture noise of a marker plate. control_dt: the
+    Nao's control period (s).
+    """
+
+    n_steps: int = 100
+    prefilter_window: int = 5
+    smooth_window: int = 5
+    eps: float = 1e-6
+    position_noise: float = 0.001
+    angle_noise_deg: float = 0.5
+    control_dt: float = 0.1
+
+    def validate(self):
+        for w in ("prefilter_window", "smooth_window"):
+            if getattr(self, w) < 1 or getattr(self, w) % 2 == 0:
+                raise ValueError(f"config key {w!r} must be an odd integer >= 1")
+        if self.n_steps < 2 or self.eps < 0:
+            raise ValueError("config keys n_steps >= 2 and eps >= 0 required")
+
+    @property
+    def noise(self) -> MocapNoise:
+        return MocapNoise(self.position_noise, float(np.deg2rad(self.angle_noise_deg)))
+
+
+def gesture_key(seed: int, gesture: str):
+    """The key the thesis reproduction uses for one gesture's demonstrations."""
+    if gesture not in GESTURES:
+        raise ValueError(f"unknown gesture {gesture!r}; known: {sorted(GESTURES)}")
+    return jax.random.fold_in(jax.random.PRNGKey(seed), sorted(GESTURES).index(gesture))
+
+
+def _captured_angles(key, rotations, positions, noise):
+    """Angles from captured torso / upper / lower plates: ``(3, T, 3, 3)`` -> ``(T, 4)``."""
+    keys = jax.random.split(key, 3)
+    tracks = [capture_plate(keys[i], rotations[i], positions[i], noise) for i in range(3)]
+    return geometry.arm_joint_angles(*(t.rotation for t in tracks)).stack()
+
+
+class Trials(NamedTuple):
+    """Captured demonstrations of ``S`` subjects x ``N`` repetitions: ``raw (S, N, T, 4)``
+    joint angles from the plates (eqs. 2.1-2.3) and ``filtered`` (moving average)."""
+
+    raw: jax.Array
+    filtered: jax.Array
+
+
+def sample(
+    key, config: Config, n_subjects: int, n_trials: int, *, gesture: str, subjects=None
+) -> Trials:
+    """``n_trials`` captured demonstrations of ``gesture`` per subject.
+
+    ``subjects``: None (random, drawn with ``fold_in(key, 1)``), ``"default"`` or a
+    stacked ``GestureSubject``; the first ``n_subjects`` are used. Subjects share the
+    repetition and capture-noise draws (common random numbers).
+    """
+    config.validate()
+    if gesture not in GESTURES:
+        raise ValueError(f"unknown gesture {gesture!r}; known: {sorted(GESTURES)}")
+    if n_trials < 1:
+        raise ValueError(f"n_trials must be >= 1, got {n_trials}")
+    subjects = pick_subjects(
+        jax.random.fold_in(key, 1),
+        n_subjects,
+        subjects,
+        default_gesture_subjects,
+        random_gesture_subjects,
+    )
+    k_demo, k_cap = jax.random.split(key)
+    demo_keys = jax.random.split(k_demo, n_trials)
+    cap_keys = jax.random.split(k_cap, n_trials)
+    noise = config.noise
+
+    def one_subject(subject):
+        trials = jax.vmap(lambda k: perform_gesture(k, subject, gesture, config.n_steps))(demo_keys)
+        return jax.vmap(lambda k, r, p: _captured_angles(k, r, p, noise))(
+            cap_keys, trials.rotations, trials.positions
+        )
+
+    raw = jax.vmap(one_subject)(subjects)
+    filtered = jax.vmap(jax.vmap(lambda a: moving_average(a, config.prefilter_window)))(raw)
+    return Trials(raw, filtered)
+
+
+def robot_commands(nao, generalized):
+    """``(T, 4)`` thesis angles -> ``(T, nu)`` Nao commands (right arm, rest at home)."""
+    generalized = np.asarray(generalized)
+    q = np.tile(nao.home, (generalized.shape[0], 1))
+    for j, name in enumerate(JOINTS):
+        q[:, nao.joint_index("R" + THESIS_TO_NAO[name])] = generalized[:, j]
+    q[:, nao.joint_index("RWristYaw")] = 0.0
+    return q
+
+
+class Played(NamedTuple):
+    """``executed (B, T, 4)``: the robot's joint angles from its captured plates;
+    ``clipped (B, 4)``: the share of commanded samples outside the joint ranges."""
+
+    executed: jax.Array
+    clipped: np.ndarray
+
+
+def play(key, config: Config, nao, generalized, *, batch_map=None) -> Played:
+    """Play ``generalized (B, T, 4)`` trajectories on the Nao's right arm in MJX and
+    capture them as the demonstrations were (row ``i`` with ``fold_in(key, i)``).
+
+    ``batch_map(fn, *args)`` runs the vmapped rollout (default ``jax.jit(fn)(*args)``;
+    :func:`hrijax.runner.sharding.sharded_map` spreads it over devices).
+    """
+    gens = np.asarray(generalized)
+    commands = np.stack([robot_commands(nao, g) for g in gens])
+    q0 = jnp.asarray(commands[:, 0])
+    roll = jax.vmap(lambda c, q: rollout(nao, c, q0=q, control_dt=config.control_dt, sites=_SITES))
+    batch_map = batch_map or (lambda fn, *a: jax.jit(fn)(*a))
+    res = batch_map(roll, jnp.asarray(commands, jnp.float32), q0)
+    executed = jnp.stack(
+        [
+            _captured_angles(
+                jax.random.fold_in(key, i),
+                jnp.moveaxis(res.site_rot[i], 1, 0),  # (3 sites, T, 3, 3)
+                jnp.moveaxis(res.site_pos[i], 1, 0),
+                config.noise,
+            )
+            for i in range(len(gens))
+        ]
+    )
+    clipped = ((commands < nao.lower - 1e-9) | (commands > nao.upper + 1e-9)).mean(axis=1)
+    arm = [nao.joint_index("R" + THESIS_TO_NAO[n]) for n in JOINTS]
+    return Played(executed, clipped[:, arm])
+
+
+class Outcome(NamedTuple):
+    """Per subject: ``generalized (S, T, 4)``, the demos ``aligned (S, N, T, 4)`` to the
+    template, the ``template (S, 4)`` index per joint; with a robot, ``executed (S, T,
+    4)`` and ``mse (S, 4)`` (rad^2) per joint (NaN without one)."""
+
+    generalized: jax.Array
+    aligned: jax.Array
+    template: jax.Array
+    executed: jax.Array
+    mse: jax.Array
+
+
+def evaluate(trials: Trials, *, config: Config = Config(), nao=None, key=None) -> Outcome:
+    """Generalize each subject's filtered demos (template -> DTW -> eq. 2.8 -> filter)
+    and, given ``nao`` (and a capture ``key``), play the result on the robot."""
+    gen = jax.vmap(lambda d: sd.generalize(d, smooth_window=config.smooth_window, eps=config.eps))(
+        trials.filtered
+    )
+    if nao is None:
+        nan = jnp.full(gen.trajectory.shape, jnp.nan, gen.trajectory.dtype)
+        return Outcome(gen.trajectory, gen.aligned, gen.template_index, nan, nan[:, 0])
+    if key is None:
+        raise ValueError("evaluate needs a key (the robot's capture noise) with nao")
+    executed = play(key, config, nao, gen.trajectory).executed
+    mse = jnp.mean((executed - gen.trajectory) ** 2, axis=1)
+    return Outcome(gen.trajectory, gen.aligned, gen.template_index, executed, mse)
+
+
+class Summary(NamedTuple):
+    """Table 2.1's measure: ``mse (4,)`` per joint (rad^2), mean over subjects, and its
+    ``std`` across subjects."""
+
+    mse: jax.Array
+    std: jax.Array
+
+
+def summarize(outcome: Outcome) -> Summary:
+    return Summary(jnp.mean(outcome.mse, 0), jnp.std(outcome.mse, 0))

@@ -1,0 +1,85 @@
+"""The cooking task: trials, outcome bookkeeping (eqs. 5.1, 5.2), the Bayesian variant."""
+
+import dataclasses
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from hrijax import intent
+from hrijax.tasks import cooking as T
+
+
+@pytest.fixture(scope="module")
+def trials():
+    config = dataclasses.replace(T.Config(), n_steps=80)
+    return config, T.sample(jax.random.PRNGKey(0), config, 2, 3, setup=1, subjects="default")
+
+
+def test_trials_shapes_and_timing(trials):
+    config, tr = trials
+    chex.assert_shape(tr.paths, (2, 3, 80, 3))
+    chex.assert_shape(tr.bowls, (2, 3, 3, 3))
+    assert np.all(np.asarray(tr.pick) == round(config.hold / config.dt) + 1)  # first moving
+    assert np.all(np.asarray(tr.drop) > np.asarray(tr.pick))
+    # the hand ends above the target bowl (drop height 10 cm, spread 3 cm)
+    end = np.asarray(tr.paths[:, :, -1])
+    bowl = np.take_along_axis(np.asarray(tr.bowls), np.asarray(tr.target)[..., None, None], 2)
+    assert np.all(np.linalg.norm(end - bowl[:, :, 0], axis=-1) < 0.25)
+
+
+def test_evaluate_equals_first_prediction_per_trial(trials):
+    config, tr = trials
+    th = jnp.array([0.1, 0.15])
+    out = T.evaluate(tr, th)
+    chex.assert_shape(out.step, (2, 3, 2))
+    for s in range(2):
+        for n in range(3):
+            fp = intent.first_prediction(
+                tr.paths[s, n], tr.bowls[s, n], th, start=tr.pick[s, n], stop=tr.drop[s, n]
+            )
+            np.testing.assert_array_equal(out.step[s, n], fp.step)
+            np.testing.assert_array_equal(out.bowl[s, n], fp.bowl)
+    made = np.asarray(out.step) >= 0
+    assert np.all(
+        np.asarray(out.step)[made]
+        < np.broadcast_to(np.asarray(tr.drop)[..., None], made.shape)[made]
+    )
+
+
+def test_summarize_outcomes_and_lead():
+    dt = 0.05
+    tr = T.Trials(
+        paths=jnp.zeros((1, 3, 4, 3)),
+        target=jnp.array([[1, 2, 2]]),
+        pick=jnp.array([[20, 20, 20]]),
+        drop=jnp.array([[50, 50, 40]]),
+        bowls=jnp.zeros((1, 3, 3, 3)),
+        dt=jnp.full((1, 3), dt),
+    )
+    step, bowl = jnp.array([[30, -1, 20]]), jnp.array([[1, -1, 0]])
+    out = jax.vmap(jax.vmap(T._score))(step, bowl, tr.target, tr.drop, tr.dt)
+    s = T.summarize(out).per_subject
+    np.testing.assert_allclose([s.correct[0], s.none[0], s.wrong[0]], [100 / 3] * 3, rtol=1e-6)
+    lead = (50 - 30) * dt  # eq. 5.1, correct predictions only
+    np.testing.assert_allclose(s.lead[0], lead, rtol=1e-6)
+    np.testing.assert_allclose(s.lead_pct[0], 100 * lead / (50 * dt), rtol=1e-6)  # eq. 5.2
+
+
+def test_bayes_predictor_runs_and_is_sensible(trials):
+    _, tr = trials
+    out = T.evaluate_bayes(tr, jnp.array([0.9, 0.99]), beta=100.0)
+    chex.assert_shape(out.step, (2, 3, 2))
+    # a stricter posterior threshold never predicts earlier
+    a, b = np.asarray(out.step[..., 0]), np.asarray(out.step[..., 1])
+    both = (a >= 0) & (b >= 0)
+    assert np.all(a[both] <= b[both])
+
+
+def test_sample_errors():
+    with pytest.raises(ValueError, match="setup"):
+        T.sample(jax.random.PRNGKey(0), T.Config(), 2, 2, setup=3)
+    with pytest.raises(ValueError, match="window"):
+        T.sample(jax.random.PRNGKey(0), T.Config(window=1), 2, 2)

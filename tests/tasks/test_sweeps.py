@@ -1,0 +1,60 @@
+"""Sweeps are one line: vmap over a method's parameter equals the per-value loop exactly,
+and the vmapped evaluation is traced once."""
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from hrijax import control as C
+from hrijax.tasks import cooking, table_lift
+
+
+def test_threshold_sweep_equals_loop_and_traces_once():
+    config = cooking.Config(n_steps=60)
+    trials = cooking.sample(jax.random.PRNGKey(1), config, 2, 4, setup=2)
+    thresholds = jnp.linspace(0.02, 0.3, 6)
+
+    @jax.jit
+    @chex.assert_max_traces(n=1)
+    def sweep(th):
+        return jax.vmap(lambda d: cooking.evaluate(trials, d_thresh=d))(th)
+
+    def same(a, b):
+        """Decisions bit-identical; lead times (a division) to the last float32 ulp."""
+        decisions = ("step", "bowl", "correct", "wrong")
+        chex.assert_trees_all_equal(*(tuple(getattr(x, f) for f in decisions) for x in (a, b)))
+        chex.assert_trees_all_close((a.lead, a.lead_pct), (b.lead, b.lead_pct), rtol=1e-6)
+
+    swept = sweep(thresholds)
+    sweep(thresholds + 0.01)  # new values, same shapes: no retrace
+    one = jax.jit(lambda d: cooking.evaluate(trials, d_thresh=d))
+    for k, d in enumerate(thresholds):
+        same(jax.tree.map(lambda a, k=k: a[k], swept), one(d))
+    # the vector form (line fits shared) gives the same outcomes
+    vec = cooking.evaluate(trials, d_thresh=thresholds)
+    same(swept, jax.tree.map(lambda a: jnp.moveaxis(a, -1, 0), vec))
+    summary = jax.vmap(cooking.summarize)(swept)
+    chex.assert_shape(summary.mean.correct, (6,))
+    assert np.asarray(summary.mean.none)[0] > np.asarray(summary.mean.none)[-1]
+
+
+def test_phi_sweep_equals_loop_and_traces_once():
+    config = table_lift.Config(n_steps=40)
+    trials = table_lift.sample(jax.random.PRNGKey(2), config, 2, 2)
+    q = C.guided_q_learning(jax.random.PRNGKey(0), C.TableLiftEnv(), 200).q
+    phis = jnp.array([0.1, 0.45, 0.9])
+
+    @jax.jit
+    @chex.assert_max_traces(n=1)
+    def sweep(ph):
+        return jax.vmap(
+            lambda p: table_lift.evaluate(trials, q, table_lift.LiftParams(p, config.q, config.r))
+        )(ph)
+
+    swept = sweep(phis)
+    sweep(phis * 0.9)
+    one = jax.jit(lambda p: table_lift.evaluate(trials, q, table_lift.LiftParams(p, 1.0, 70.0)))
+    for k, p in enumerate(phis):
+        chex.assert_trees_all_close(jax.tree.map(lambda a, k=k: a[k], swept), one(p), rtol=1e-6)
+    assert not np.allclose(np.asarray(swept.rmse[0]), np.asarray(swept.rmse[2]))  # phi matters

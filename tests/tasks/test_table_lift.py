@@ -1,0 +1,111 @@
+"""The table-lift task: the closed loop (MJX and ideal arm), gradients, the task API."""
+
+import dataclasses
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from hrijax import control as C
+from hrijax.sim.subjects import default_lift_subjects, intended_lift
+from hrijax.tasks import table_lift as T
+
+
+@pytest.fixture(scope="module")
+def lift_setup():
+    env = C.TableLiftEnv()
+    q = C.guided_q_learning(jax.random.PRNGKey(0), env, 200).q
+    subjects = default_lift_subjects()
+    z = jax.vmap(lambda k, s: 1e3 * intended_lift(k, s, n_steps=60))(
+        jax.random.split(jax.random.PRNGKey(2), 5), subjects
+    )
+    return q, subjects, z
+
+
+def test_closed_loop_jit_vmap_and_prediction_helps(lift_setup):
+    q, subjects, z = lift_setup
+    params = T.LiftParams(0.45, 1.0, 70.0)
+    keys = jax.random.split(jax.random.PRNGKey(3), 5)
+
+    def rmse(predict):
+        f = jax.jit(jax.vmap(lambda k, zz, s: T.lift_trial(k, zz, s, q, params, predict=predict)))
+        tr = f(keys, z, subjects)
+        assert tr.z1.shape == (5, 60)
+        return np.sqrt(np.mean((np.asarray(tr.z1) - np.asarray(tr.z2)) ** 2, 1))
+
+    without, with_ = rmse(False), rmse(True)
+    assert np.all(np.isfinite(with_)) and np.mean(with_) < np.mean(without)
+    with pytest.raises(ValueError, match="phi"):
+        T.lift_trial(
+            keys[0], z[0], jax.tree.map(lambda a: a[0], subjects), q, T.LiftParams(0.0, 1.0, 70.0)
+        )
+
+
+def test_gradient_wrt_phi_matches_finite_differences(x64, lift_setup):
+    q, subjects, z = lift_setup
+    s = jax.tree.map(lambda a: a[1], subjects)
+    zz = jnp.asarray(z[1], jnp.float64)
+
+    def loss(phi):
+        tr = T.lift_trial(jax.random.PRNGKey(4), zz, s, q, T.LiftParams(phi, 1.0, 70.0), relax=5.0)
+        return jnp.sqrt(jnp.mean((tr.z1 - tr.z2) ** 2))
+
+    g = jax.grad(loss)(0.45)
+    h = 1e-5
+    fd = (loss(0.45 + h) - loss(0.45 - h)) / (2 * h)
+    assert np.isfinite(g)
+    np.testing.assert_allclose(g, fd, rtol=1e-4, atol=1e-8)
+
+
+def test_mjx_arm_tracks_commands():
+    from hrijax.sim import load_nao
+
+    arm = T.lift_arm(load_nao("v5"))
+    assert arm.height_grid[-1] > 350  # mm of lift range
+    env = C.TableLiftEnv()
+    q = C.guided_q_learning(jax.random.PRNGKey(0), env, 200).q
+    s = jax.tree.map(lambda a: a[0], default_lift_subjects())
+    zi = 1e3 * intended_lift(jax.random.PRNGKey(5), s, n_steps=50)
+    tr = jax.jit(lambda k: T.lift_trial(k, zi, s, q, T.LiftParams(0.45, 1.0, 70.0), arm=arm))(
+        jax.random.PRNGKey(6)
+    )
+    err = np.abs(np.asarray(tr.z1) - np.asarray(tr.z2))
+    assert np.isfinite(err).all() and np.sqrt(np.mean(err**2)) < 30.0
+
+
+def test_sample_evaluate_summarize_match_the_loop(lift_setup):
+    q = lift_setup[0]
+    config = dataclasses.replace(T.Config(), n_steps=40)
+    trials = T.sample(jax.random.PRNGKey(7), config, 2, 3, subjects="default")
+    chex.assert_shape(trials.intended, (2, 3, 40))
+    out = T.evaluate(trials, q, config.params)
+    chex.assert_shape(out.rmse, (2, 3))
+    # one trial by hand: lift_trial with that trial's key, intended lift and subject
+    s1 = jax.tree.map(lambda a: a[1], trials.subjects)
+    tr = T.lift_trial(trials.keys[1, 2], trials.intended[1, 2], s1, q, config.params)
+    ref = jnp.sqrt(jnp.mean((tr.z1 - tr.z2) ** 2))
+    chex.assert_trees_all_close(out.rmse[1, 2], ref, rtol=1e-6)
+    summary = T.summarize(out)
+    chex.assert_trees_all_close(summary.rmse, out.rmse.mean(1))
+    chex.assert_trees_all_close(summary.mean, out.rmse.mean())
+    # the human-human team follows the leader closely but not exactly
+    hh = T.human_human(trials).rmse
+    assert np.all(np.asarray(hh) > 0) and np.all(np.asarray(hh) < np.asarray(out.rmse) * 3)
+
+
+def test_sample_errors():
+    with pytest.raises(ValueError, match="n_subjects"):
+        T.sample(jax.random.PRNGKey(0), T.Config(), 6, 2, subjects="default")
+    with pytest.raises(ValueError, match="phi"):
+        T.sample(jax.random.PRNGKey(0), T.Config(phi=2.0), 2, 2)
+    with pytest.raises(ValueError, match="subjects"):
+        T.sample(jax.random.PRNGKey(0), T.Config(), 2, 2, subjects="thesis")
+
+
+def test_confidence_drop():
+    c = [1.0, 1.0, 0.9, 0.6, 0.4, 0.3, 0.6, 0.8]
+    assert T.confidence_drop(c, 2) == (2, True)
+    assert T.confidence_drop([1.0] * 5, 1) == (None, False)
+    assert T.confidence_drop([1.0, 0.2, 0.1], 0) == (1, False)
