@@ -16,7 +16,7 @@ import numpy as np
 from mujoco import rollout as mj_rollout
 
 from hrijax.sim import load_nao, servo_setpoints, step_period
-from hrijax.sim._mjx import mjx
+from hrijax.sim._mjx import mjx, mjx_promotion
 
 SUBSTEPS = 20  # physics steps per 100 ms control period
 
@@ -34,7 +34,7 @@ def main(batches=(1, 64, 256), n_steps: int = 500):
     @jax.jit
     def mjx_rollout(qpos0, setpoints):
         def one(q0, u):
-            with jax.numpy_rank_promotion("allow"):
+            with mjx_promotion():
                 d = mjx.make_data(nao.mjx).replace(qpos=q0, ctrl=q0)
 
                 def period(dd, uu):

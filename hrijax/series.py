@@ -76,7 +76,7 @@ def time_normalize(x, n_steps: int, *, length=None) -> jax.Array:
     s = jnp.linspace(0.0, 1.0, n_steps) * (L - 1)
     lo = jnp.clip(jnp.floor(s).astype(jnp.int32), 0, T - 1)
     hi = jnp.clip(lo + 1, 0, L - 1)
-    f = (s - lo)[:, None].astype(x.dtype)
+    f = (s - lo.astype(s.dtype))[:, None].astype(x.dtype)
     out = (1 - f) * x[lo] + f * x[hi]
     return out[:, 0] if squeeze else out
 

@@ -4,8 +4,9 @@ import jax
 import numpy as np
 import pytest
 
-# Silent broadcasting becomes an error (as equinox's tests do).
+# Silent broadcasting and silent dtype promotion become errors (as equinox's tests do).
 jax.config.update("jax_numpy_rank_promotion", "raise")
+jax.config.update("jax_numpy_dtype_promotion", "strict")
 
 
 @pytest.fixture

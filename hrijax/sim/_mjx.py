@@ -18,4 +18,14 @@ for _line in _out.getvalue().splitlines():
     if not _line.startswith(("Failed to import warp", "Failed to import mujoco_warp")):
         print(_line, file=sys.stdout)
 
-__all__ = ["mjx"]
+__all__ = ["mjx", "mjx_promotion"]
+
+
+@contextlib.contextmanager
+def mjx_promotion():
+    """MJX broadcasts and promotes dtypes implicitly: run it under the standard rules
+    even where a user (or a test suite) set strict rank or dtype promotion."""
+    import jax
+
+    with jax.numpy_rank_promotion("allow"), jax.numpy_dtype_promotion("standard"):
+        yield

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from hrijax.sim._mjx import mjx
+from hrijax.sim._mjx import mjx, mjx_promotion
 
 __all__ = ["IKResult", "forward_kinematics", "inverse_kinematics", "site_jacobian", "site_pose"]
 
@@ -32,7 +32,7 @@ def _check_q(nao, q):
 
 def _kinematics(nao, q):
     # MJX broadcasts implicitly; keep it working under a user's strict promotion setting
-    with jax.numpy_rank_promotion("allow"):
+    with mjx_promotion():
         data = mjx.make_data(nao.mjx).replace(qpos=q.astype(jnp.result_type(float)))
         return mjx.kinematics(nao.mjx, data)
 

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from hrijax.sim._mjx import mjx
+from hrijax.sim._mjx import mjx, mjx_promotion
 
 __all__ = ["RolloutResult", "default_substeps", "rollout", "servo_setpoints", "step_period"]
 
@@ -128,7 +128,7 @@ def rollout(
         return d, out
 
     # MJX broadcasts implicitly; keep it working under a user's strict promotion setting
-    with jax.numpy_rank_promotion("allow"):
+    with mjx_promotion():
         data = mjx.make_data(nao.mjx).replace(qpos=q0, ctrl=q0)
         data = mjx.forward(nao.mjx, data)
         _, (qpos, qvel, pos, rot) = lax.scan(period, data, u)

@@ -143,7 +143,10 @@ def _sdtw_bary_core(xs, weights, init, gamma, band, n_iter, tol, metric, optimiz
         def step(carry, _):
             z, state = carry
             value, grad = value_and_grad(z, state=state)
-            updates, state = opt.update(grad, state, z, value=value, grad=grad, value_fn=objective)
+            with jax.numpy_dtype_promotion("standard"):  # optax's line search promotes
+                updates, state = opt.update(
+                    grad, state, z, value=value, grad=grad, value_fn=objective
+                )
             return (optax.apply_updates(z, updates), state), value
     else:  # adam: one value+grad per iteration, no line search (cheap under vmap)
         opt = optax.adam(lr)

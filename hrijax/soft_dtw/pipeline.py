@@ -100,7 +100,7 @@ def _weighted_average(aligned, eps):
     present = ~jnp.isnan(aligned)
     x = jnp.where(present, aligned, 0.0)
     count = present.sum(axis=0, keepdims=True)
-    mu = x.sum(axis=0, keepdims=True) / jnp.maximum(count, 1)
+    mu = x.sum(axis=0, keepdims=True) / jnp.maximum(count, 1).astype(x.dtype)
     w = jnp.where(present, 1.0 / ((x - mu) ** 2 + eps), 0.0)
     wsum = w.sum(axis=0)
     mean = (w * x).sum(axis=0) / jnp.where(wsum > 0, wsum, 1.0)

@@ -170,8 +170,8 @@ def _score(step, bowl, target, drop, dt):
     """Outcome of one trial's first prediction(s) ``step, bowl`` (scalars or ``(K,)``)."""
     made = step >= 0
     correct = made & (bowl == target)
-    t_finish = drop * dt  # t = 0 at the trial start
-    lead = jnp.where(correct, (drop - step) * dt, jnp.nan)
+    t_finish = drop.astype(dt.dtype) * dt  # t = 0 at the trial start
+    lead = jnp.where(correct, (drop - step).astype(dt.dtype) * dt, jnp.nan)
     return Outcome(step, bowl, correct, made & ~correct, lead, 100 * lead / t_finish)
 
 

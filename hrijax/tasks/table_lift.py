@@ -53,7 +53,7 @@ from hrijax.control import (
     mix_actions,
 )
 from hrijax.sim import default_substeps, forward_kinematics, servo_setpoints, step_period
-from hrijax.sim._mjx import mjx
+from hrijax.sim._mjx import mjx, mjx_promotion
 from hrijax.sim.subjects import (
     LiftSubject,
     default_lift_subjects,
@@ -212,7 +212,7 @@ def lift_trial(
     if arm is not None:
         substeps = default_substeps(arm.nao, control_dt)
         q0 = jnp.asarray(arm.q_rest, dtype)
-        with jax.numpy_rank_promotion("allow"):
+        with mjx_promotion():
             d0 = mjx.forward(arm.nao.mjx, mjx.make_data(arm.nao.mjx).replace(qpos=q0, ctrl=q0))
         robot0 = (d0, q0)
     else:
@@ -238,7 +238,7 @@ def lift_trial(
         cmd = jnp.clip(cmd + action, 0.0, top)
         if arm is not None:
             d, ctrl = robot
-            with jax.numpy_rank_promotion("allow"):
+            with mjx_promotion():
                 d, ctrl, z2_new = _arm_period(arm, d, ctrl, cmd, substeps)
             robot = (d, ctrl)
         else:

@@ -143,3 +143,54 @@ def test_progress_posterior():
     assert np.argmax(post[-1]) == 2
     with pytest.raises(ValueError, match="model"):
         I.bowl_posterior(path, BOWLS, model="oracle")
+
+
+def _session_reference(plans, contents, valid, ing, pb, b, robot):
+    """The session update written out in numpy (as the thesis' Figs. 5.4/5.5 walk it)."""
+    ok = lambda c, v: np.all(~c[None] | plans, axis=(1, 2)) & v  # noqa: E731
+    if pb >= 0:
+        guess = contents.copy()
+        guess[pb, ing] = True
+        pred_valid = ok(guess, valid)
+    else:
+        pred_valid = valid
+    contents = contents.copy()
+    contents[b, ing] = True
+    new_valid = ok(contents, valid)
+    basis = pred_valid if (pb >= 0 and pred_valid.any()) else new_valid
+    every = np.all(plans | ~basis[:, None, None], axis=0) & basis.any()
+    acts = every & ~contents & robot[None]
+    return contents | acts, new_valid, pred_valid, acts
+
+
+def test_session_step_against_reference(rng):
+    plans = I.enumerate_plans(["FR", "SP"], 3)
+    P = plans.plans
+    robot = np.array([i == "eggs" for i in plans.ingredients])
+    step = jax.jit(lambda st, i, pb, b: I.session_step(P, st, i, pb, b, robot))
+    for _trial in range(10):
+        state = I.session_start(P)
+        contents, valid = np.zeros(P.shape[1:], bool), np.ones(P.shape[0], bool)
+        for _ in range(4):
+            ing = int(rng.integers(P.shape[2]))
+            b = int(rng.integers(3))
+            pb = int(rng.choice([-1, b, (b + 1) % 3]))  # none, right or wrong prediction
+            state, rep = step(state, ing, pb, b)
+            contents, valid, pred_valid, acts = _session_reference(
+                P, contents, valid, ing, pb, b, robot
+            )
+            np.testing.assert_array_equal(state.contents, contents)
+            np.testing.assert_array_equal(state.valid, valid)
+            np.testing.assert_array_equal(rep.predicted_valid, pred_valid)
+            np.testing.assert_array_equal(rep.actions, acts)
+
+
+def test_session_worked_example():
+    """Rice predicted for B2 -> the robot puts the eggs into B2 before the rice lands."""
+    plans = I.enumerate_plans(["FR", "SP"], 3)
+    ing = list(plans.ingredients)
+    robot = np.array([i == "eggs" for i in ing])
+    state = I.session_start(plans.plans)
+    state, rep = I.session_step(plans.plans, state, ing.index("rice"), 1, 1, robot)
+    assert bool(rep.actions[1, ing.index("eggs")]) and int(np.sum(rep.actions)) == 1
+    assert bool(state.contents[1, ing.index("eggs")])

@@ -1,5 +1,6 @@
 """Kalman filter against filterpy and a hand computation; confidence (4.9) recursion."""
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -96,22 +97,11 @@ def test_bad_parameters_rejected():
         K.kf_filter(K.constant_acceleration_model(), np.zeros((4, 2)))
 
 
-def test_vmaps_over_trials_and_parameters(rng):
-    z = jnp.asarray(np.cumsum(rng.normal(size=(6, 40)), 1), jnp.float32)
-    qs = jnp.array([0.1, 1.0, 10.0])
-
-    def run(q, zz):
-        return K.kf_filter(K.constant_acceleration_model(1.0, q, 70.0), zz).predictions
-
-    out = jax.jit(jax.vmap(jax.vmap(run, in_axes=(None, 0)), in_axes=(0, None)))(qs, z)
-    assert out.shape == (3, 6, 40, 1) and np.isfinite(np.asarray(out)).all()
-
-
 def test_batch_filter_equals_vmapped(x64, rng):
     model = K.constant_acceleration_model(1.0, 0.7, 50.0)
     z = np.cumsum(rng.normal(size=(7, 40)), 1) * 3
     z[2, 5:8] = np.nan
-    a = K.kf_filter_batch(model, z)
+    a = K.kf_filter_batch(model, z)  # missing=True: the default
     b = jax.vmap(lambda zz: K.kf_filter(model, zz))(jnp.asarray(z))
     for x, y in zip(a, b, strict=True):
         np.testing.assert_allclose(x, y, rtol=1e-10, atol=1e-10)
@@ -121,3 +111,50 @@ def test_batch_filter_equals_vmapped(x64, rng):
         np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-9)
     with pytest.raises(ValueError, match="NaN"):
         K.kf_filter_batch(model, z, missing=False)
+
+
+def test_result_likelihoods_are_aligned(x64, rng):
+    """KFResult.likelihoods[t] is eq. 4.8 of z_t under the prediction made at t - 1, and
+    log_likelihoods is the marginal log N(z_t; H x, H P H^T + R) (0 where missing)."""
+    from scipy.stats import norm
+
+    model = K.constant_acceleration_model(1.0, 0.5, 70.0)
+    z = np.cumsum(rng.normal(size=40)) * 5
+    z[[7, 20]] = np.nan
+    res = K.kf_filter(model, z)
+    by_hand = K.likelihood(z[1:], res.predictions[:-1, 0], res.pred_variances[:-1, 0, 0])
+    chex.assert_trees_all_close(res.likelihoods[1:], by_hand, rtol=1e-12)
+    assert np.isnan(res.likelihoods[7]) and np.isnan(res.likelihoods[20])
+    s0 = K.kf_init(model, z[0])
+    chex.assert_trees_all_close(res.likelihoods[0], 1.0)  # the first prediction is z0 itself
+    var = np.concatenate([[s0.cov[0, 0]], res.pred_variances[:-1, 0, 0]]) + 70.0
+    mean = np.concatenate([[z[0]], res.predictions[:-1, 0]])
+    ref = np.where(np.isnan(z), 0.0, norm.logpdf(z, mean, np.sqrt(var)))
+    chex.assert_trees_all_close(res.log_likelihoods, ref, rtol=1e-10)
+    # the confidence of eq. 4.9 straight from the result
+    c = K.confidence(res.likelihoods, 0.45)
+    chex.assert_shape(c, (40,))
+    # kf_step reports the same, by name
+    _, step = K.kf_step(model, s0, z[0])
+    chex.assert_trees_all_close(step.log_likelihood, res.log_likelihoods[0])
+    chex.assert_trees_all_close(step.prediction, res.predictions[0])
+
+
+def test_filter_vmaps_over_parameters_like_the_loop(x64, rng):
+    z = jnp.asarray(np.cumsum(rng.normal(size=(6, 40)), 1))
+    qs = jnp.array([0.1, 1.0, 10.0])
+
+    def run(q, zz):
+        return K.kf_filter(K.constant_acceleration_model(1.0, q, 70.0), zz)
+
+    out = jax.jit(jax.vmap(jax.vmap(run, in_axes=(None, 0)), in_axes=(0, None)))(qs, z)
+    for i, q in enumerate(qs):
+        for b in range(6):
+            one = run(q, z[b])
+            chex.assert_trees_all_close(
+                jax.tree.map(lambda a, i=i, b=b: a[i, b], out), one, rtol=1e-10, atol=1e-10
+            )
+    # more process noise: the filter trusts the model less and follows the data more
+    assert float(jnp.mean(jnp.abs(out.innovations[2]))) < float(
+        jnp.mean(jnp.abs(out.innovations[0]))
+    )

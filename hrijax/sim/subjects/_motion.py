@@ -24,7 +24,7 @@ def keyframe_path(keys, s):
     K = keys.shape[0]
     x = jnp.clip(s, 0.0, 1.0) * (K - 1)
     seg = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, K - 2)
-    frac = minimum_jerk(x - seg)[:, None]
+    frac = minimum_jerk(x - seg.astype(x.dtype))[:, None]
     return keys[seg] * (1 - frac) + keys[seg + 1] * frac
 
 
@@ -37,7 +37,7 @@ def monotone_warp(key, T: int, strength, n_modes: int = 3):
     t = jnp.linspace(0.0, 1.0, T)
     a = jax.random.uniform(key, (n_modes,), minval=-1.0, maxval=1.0)
     a = strength * a / jnp.maximum(jnp.sum(jnp.abs(a)), 1e-9)
-    k = jnp.arange(1, n_modes + 1)
+    k = jnp.arange(1, n_modes + 1, dtype=t.dtype)
     return t + jnp.sum(
         a[None, :] * jnp.sin(jnp.pi * k[None, :] * t[:, None]) / (jnp.pi * k[None, :]), -1
     )

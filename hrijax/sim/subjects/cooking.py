@@ -113,7 +113,7 @@ def transfer(
     k_side, k_time, k_tremor = jax.random.split(key, 3)
     dist = jnp.linalg.norm(goal - start)
     duration = dist / subject.speed * jax.random.uniform(k_time, (), minval=0.85, maxval=1.15)
-    t = jnp.arange(n_steps) * dt
+    t = jnp.arange(n_steps, dtype=jnp.result_type(float)) * dt
     s = jnp.clip((t - hold) / duration, 0.0, 1.0)
     sign = jnp.where(jax.random.bernoulli(k_side), 1.0, -1.0)
     bow = sign * subject.curvature * dist

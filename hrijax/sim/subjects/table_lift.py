@@ -88,7 +88,7 @@ def intended_lift(
     """
     k_h, k_hold, k_tremor = jax.random.split(key, 3)
     height = jax.random.uniform(k_h, (), minval=subject.height_min, maxval=subject.height_max)
-    t = jnp.arange(n_steps) * dt
+    t = jnp.arange(n_steps, dtype=jnp.result_type(float)) * dt
     total = n_steps * dt
     t_up = 1.0
     pause = subject.hesitation if irregular else 0.0
