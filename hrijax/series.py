@@ -25,6 +25,14 @@ __all__ = [
 ]
 
 
+def check_window(window, name: str = "window") -> int:
+    """``window`` as an odd int >= 1 (a centred moving average), else ``ValueError``."""
+    window = check_int(window, name, minimum=1)
+    if window % 2 == 0:
+        raise ValueError(f"{name} must be odd so the average is centred, got {window}")
+    return window
+
+
 def moving_average(x, window: int) -> jax.Array:
     """Centred moving average (the thesis' "low pass" / "averaging" filter).
 
@@ -39,9 +47,7 @@ def moving_average(x, window: int) -> jax.Array:
     Returns:
       Array of ``x``'s shape.
     """
-    window = check_int(window, "window", minimum=1)
-    if window % 2 == 0:
-        raise ValueError(f"window must be odd so the average is centred, got {window}")
+    window = check_window(window, "window")
     squeeze = jnp.ndim(x) == 1
     x = as_series(x, "x")
     out = _moving_average(x, window)

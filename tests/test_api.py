@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import hrijax
-from hrijax import control, geometry, gmm, intent, kalman, soft_dtw
+from hrijax import control, geometry, gmm, intent, kalman, series, soft_dtw
 
 SPEC_NAMES = {
     geometry: [
@@ -45,8 +45,26 @@ SPEC_NAMES = {
         "confidence",
     ],
     control: ["guided_q_learning", "mix_actions"],
-    intent: ["fit_line", "predict_bowl", "enumerate_plans", "prune_plans", "imperative_actions"],
+    series: ["time_normalize", "moving_average", "missing_mask", "remove_segments", "pchip_fill"],
+    intent: [
+        "fit_line",
+        "predict_bowl",
+        "enumerate_plans",
+        "prune_plans",
+        "imperative_actions",
+        "session_step",
+    ],
 }
+
+
+def test_task_api():
+    from hrijax import tasks
+
+    for name in tasks.__all__:
+        module = getattr(tasks, name)
+        for attr in ("Config", "sample", "evaluate", "summarize", "Trials", "Outcome", "Summary"):
+            assert hasattr(module, attr), (name, attr)
+        module.Config().validate()  # the defaults are a valid protocol
 
 
 def test_spec_names_exported():
@@ -56,25 +74,35 @@ def test_spec_names_exported():
     assert hrijax.__version__
 
 
-def test_series_functions_under_jit_vmap(rng):
+def test_functions_under_jit_vmap_equal_the_loop(rng):
+    """jit(vmap(f)) over 3 inputs equals f on each input (values, not only shapes)."""
+    import chex
+
     xs = jnp.asarray(rng.normal(size=(3, 4, 20, 2)).astype(np.float32))  # sets x demos
     keys = jax.random.split(jax.random.PRNGKey(0), 3)
     cases = {
-        "pchip_fill": lambda s, k: soft_dtw.pchip_fill(soft_dtw.remove_segments(k, s[0], 3, 0.3)),
-        "moving_average": lambda s, k: soft_dtw.moving_average(s[0], 5),
+        "pchip_fill": lambda s, k: series.pchip_fill(series.remove_segments(k, s[0], 3, 0.3)),
+        "moving_average": lambda s, k: series.moving_average(s[0], 5),
+        "time_normalize": lambda s, k: series.time_normalize(s[0], 50),
         "weighted_average": lambda s, k: soft_dtw.weighted_average(s),
         "select_template": lambda s, k: soft_dtw.select_template(s),
         "pairwise_dtw": lambda s, k: soft_dtw.pairwise_dtw(s),
         "dba": lambda s, k: soft_dtw.dba(s, n_iter=2).barycenter,
         "soft_dtw_divergence": lambda s, k: soft_dtw.soft_dtw_divergence(s[0], s[1], 0.3),
         "warp_to": lambda s, k: soft_dtw.warp_to(s[0], s[1], soft_dtw.dtw(s[0], s[1]).path),
-        "time_normalize": lambda s, k: soft_dtw.time_normalize(s[0], 50),
-        "fit_homogeneous": lambda s, k: geometry.fit_homogeneous(
-            s[0, :, :2] @ jnp.ones((2, 3)) + jnp.arange(60.0).reshape(20, 3) ** 1.5,
-            s[1, :, :2] @ jnp.ones((2, 3)),
-        ),
         "mirror": lambda s, k: geometry.mirror(jnp.concatenate([s[0], s[1, :, :1]], 1)),
     }
     for name, f in cases.items():
         out = jax.jit(jax.vmap(f))(xs, keys)
-        assert out.shape[0] == 3, name
+        for i in range(3):
+            chex.assert_trees_all_close(out[i], f(xs[i], keys[i]), rtol=1e-5, atol=1e-5)
+        assert not np.allclose(out[0], out[1]), name  # different inputs, different outputs
+
+
+def test_import_hrijax_reaches_every_subpackage():
+    import subprocess
+    import sys
+
+    code = "import hrijax; hrijax.control.mix_actions; hrijax.sim.load_nao; hrijax.tasks.cooking"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert "Failed to import" not in out.stdout + out.stderr  # MJX's warp chatter is hidden

@@ -5,7 +5,8 @@ time, so each loop step is a vector operation over the rows ``i`` (and, under
 ``vmap``, over pairs). Costs are laid out "skewed": ``S[k, i] = D[i, k - i]``,
 ``(K, n)`` with ``K = n + m - 1``, cells outside the matrix, the band or the
 lengths set to ``BIG``. Diagonals are carried padded with one leading ``BIG`` so the
-three predecessors are plain slices (see PERF_NOTES.md):
+three predecessors are plain slices (no concatenate inside the loop, which measured
+2-4x slower on XLA CPU; ``benchmarks/bench_dtw.py`` times the kernel):
 
 * up   ``(i-1, j)``   -> ``prev1[:-1]``
 * left ``(i, j-1)``   -> ``prev1[1:]``

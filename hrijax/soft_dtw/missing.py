@@ -12,8 +12,8 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
-from hrijax._checks import as_batch, check_int, check_positive, is_concrete
-from hrijax.series import _moving_average, _pchip_column, _pchip_fill
+from hrijax._checks import as_batch, check_positive, is_concrete
+from hrijax.series import _moving_average, _pchip_column, _pchip_fill, check_window
 from hrijax.soft_dtw import _engine
 from hrijax.soft_dtw.pipeline import (
     DEFAULT_EPS,
@@ -43,7 +43,7 @@ def generalize_interpolated(
     """
     demos = _check_demos(demos)
     check_positive(eps, "eps")
-    smooth_window = check_int(smooth_window, "smooth_window", minimum=1)
+    smooth_window = check_window(smooth_window, "smooth_window")
     filled = jax.vmap(_pchip_fill)(demos)
     b = _engine.band_value(band, demos.shape[1], demos.shape[1])
     return _generalize_core(filled, b, jnp.asarray(eps, demos.dtype), per_dim, smooth_window)
@@ -105,6 +105,6 @@ def generalize_mdtw(
     """
     demos = _check_demos(demos)
     check_positive(eps, "eps")
-    smooth_window = check_int(smooth_window, "smooth_window", minimum=1)
+    smooth_window = check_window(smooth_window, "smooth_window")
     b = _engine.band_value(band, demos.shape[1], demos.shape[1])
     return _mdtw_core(demos, b, jnp.asarray(eps, demos.dtype), per_dim, smooth_window)

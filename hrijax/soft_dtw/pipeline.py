@@ -15,8 +15,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hrijax._checks import as_batch, check_int, check_positive
-from hrijax.series import _moving_average
+from hrijax._checks import as_batch, check_positive
+from hrijax.series import _moving_average, check_window
 from hrijax.soft_dtw import _engine
 from hrijax.soft_dtw.dtw import _dtw_core, _pairwise_core, pairwise_dtw
 
@@ -195,7 +195,7 @@ def generalize(
     """
     demos = as_batch(demos, "demos", min_series=2)
     check_positive(eps, "eps")
-    smooth_window = check_int(smooth_window, "smooth_window", minimum=1)
+    smooth_window = check_window(smooth_window, "smooth_window")
     if smooth_window % 2 == 0:
         raise ValueError(f"smooth_window must be odd, got {smooth_window}")
     T = demos.shape[1]

@@ -32,15 +32,21 @@ def _soft_fwd(D, valid, gamma, ne, me):
     S, ok = _engine.skew(D, valid)
     R = _engine.soft_accumulate(S, gamma)
     value = R[ne + me - 2, ne - 1]
-    return value, (S, R, ok, gamma, ne, me, D.shape)
+    return value, (S, R, ok, gamma, ne, me, D, valid, value)
+
+
+def _gamma_gradient(value, E, D, valid, gamma):
+    """d value / d gamma. Soft-DTW is ``-gamma log sum_A exp(-<A, D> / gamma)`` over all
+    alignments A, so the derivative is ``(value - <E, D>) / gamma`` with ``E`` the
+    expected alignment (= d value / d D)."""
+    return (value - jnp.sum(jnp.where(valid, E * D, 0.0), axis=(-2, -1))) / gamma
 
 
 def _soft_bwd(res, g):
-    S, R, ok, gamma, ne, me, _shape = res
-    E = _engine.soft_backward(S, R, ok, gamma, ne + me - 2, ne - 1)
-    dD = g * _engine.unskew(E)
-    # gamma's gradient is not propagated (it is a hyperparameter here).
-    return dD, None, jnp.zeros_like(gamma), None, None
+    S, R, ok, gamma, ne, me, D, valid, value = res
+    E = _engine.unskew(_engine.soft_backward(S, R, ok, gamma, ne + me - 2, ne - 1))
+    dgamma = g * _gamma_gradient(value, E, D, valid, gamma)
+    return g * E, None, jnp.reshape(dgamma, jnp.shape(gamma)).astype(gamma.dtype), None, None
 
 
 _soft_value.defvjp(_soft_fwd, _soft_bwd)
@@ -56,21 +62,28 @@ def _batched_fwd(D, gamma, n_eff, m_eff):
     R = _engine.soft_accumulate(S, gamma)
     k_t, i_t = n_eff + m_eff - 2, n_eff - 1
     values = R[k_t, jnp.arange(D.shape[0]), i_t]
-    return values, (S, R, gamma, k_t, i_t, D.shape[2])
+    return values, (S, R, gamma, k_t, i_t, D, values)
 
 
 def _batched_bwd(res, g):
-    S, R, gamma, k_t, i_t, m = res
-    E = _engine.soft_backward(S, R, S < _engine.BIG, gamma, k_t, i_t)
-    dD = _engine.unskew_batched(E, m) * g[:, None, None]
-    return dD, jnp.zeros_like(gamma), None, None
+    S, R, gamma, k_t, i_t, D, values = res
+    E = _engine.unskew_batched(
+        _engine.soft_backward(S, R, S < _engine.BIG, gamma, k_t, i_t), D.shape[2]
+    )
+    dgamma = jnp.sum(g * _gamma_gradient(values, E, D, E != 0, gamma))
+    return (
+        E * g[:, None, None],
+        jnp.reshape(dgamma, jnp.shape(gamma)).astype(gamma.dtype),
+        None,
+        None,
+    )
 
 
 _batched_values.defvjp(_batched_fwd, _batched_bwd)
 
 
 def batched_soft_dtw(xs, ys, gamma, n_eff, m_eff, band, metric: str = "sqeuclidean", y_weight=None):
-    """Soft-DTW values of ``B`` pairs at once, ``(B,)``, differentiable in xs and ys.
+    """Soft-DTW values of ``B`` pairs at once, ``(B,)``, differentiable in xs, ys and gamma.
 
     The batched fast path (pairs in the vector dimension) behind the barycenter and
     the all-pairs benchmark. ``xs (B, n, d)``, ``ys (B, m, d)``, ``n_eff``/``m_eff``
@@ -115,7 +128,7 @@ def _prepare(x, y, gamma, band, lengths, metric):
 
 
 def soft_dtw(x, y, gamma, *, band=None, lengths=None, metric: str = "sqeuclidean"):
-    """Soft-DTW value of one pair, differentiable in ``x`` and ``y``.
+    """Soft-DTW value of one pair, differentiable in ``x``, ``y`` and ``gamma``.
 
     Args:
       x: ``(n, d)`` (or ``(n,)``) series, finite.

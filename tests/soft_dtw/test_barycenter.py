@@ -71,10 +71,22 @@ def test_soft_barycenter_ignores_missing_samples(x64, rng):
     holey = demos.copy()
     holey[1, 5:12] = np.nan
     init = demos.mean(0)
-    # missing samples cost nothing: the same objective as giving them zero weight
+    # missing samples cost nothing: the objective equals the one with their cost zeroed
     res = soft_dtw_barycenter(holey, 0.1, init=init, n_iter=5, allow_missing=True)
+    from tslearn.metrics import SoftDTW
+
+    def reference(z):
+        total = 0.0
+        for demo in holey:
+            w = (~np.isnan(demo).any(1)).astype(float)
+            D = ((z[:, None] - np.nan_to_num(demo)[None]) ** 2).sum(-1) * w[None]
+            total += SoftDTW(D, gamma=0.1).compute() / len(holey)
+        return total
+
+    np.testing.assert_allclose(res.losses[0], reference(init), rtol=1e-10)  # at the init
     assert np.isfinite(np.asarray(res.barycenter)).all()
     assert np.all(np.diff(np.asarray(res.losses)) <= 1e-9)
+    assert reference(np.asarray(res.barycenter)) < reference(init)
     with pytest.raises(ValueError, match="init is required"):
         soft_dtw_barycenter(holey, 0.1, allow_missing=True)
     with pytest.raises(ValueError, match="xs contains NaN"):

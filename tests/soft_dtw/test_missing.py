@@ -136,3 +136,7 @@ def test_bad_inputs():
         remove_segments(jax.random.PRNGKey(0), np.zeros(10), 0, 0.2)
     with pytest.raises(ValueError, match="no known sample"):
         generalize_interpolated(np.full((3, 5, 1), np.nan))
+    demos = np.zeros((3, 12, 1))
+    for fn in (generalize_interpolated, generalize_mdtw):
+        with pytest.raises(ValueError, match="smooth_window must be odd"):
+            fn(demos, smooth_window=4)

@@ -1,6 +1,7 @@
 """Soft-DTW against tslearn's SoftDTW on the same cost; gradients; gamma -> 0."""
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from jax.test_util import check_grads
@@ -124,3 +125,22 @@ def test_batched_matches_single_pairs(x64, rng):
             ex, ey = jax.grad(one, argnums=(0, 1))(xs[b], ys[b])
             np.testing.assert_allclose(gx[b], ex, atol=1e-10)
             np.testing.assert_allclose(gy[b], ey, atol=1e-10)
+
+
+def test_gamma_gradient_matches_finite_differences(x64, rng):
+    """d soft-DTW / d gamma = (value - <E, D>) / gamma, checked by central differences
+    for one pair (with a band and lengths) and for the batched path."""
+    from hrijax.soft_dtw.soft import batched_soft_dtw
+
+    x, y = rng.normal(size=(9, 2)), rng.normal(size=(7, 2))
+    for kw in ({}, {"band": 3}, {"lengths": (7, 5)}):
+        f = lambda g, kw=kw: soft_dtw(x, y, g, **kw)  # noqa: E731
+        for gamma in (0.05, 0.5, 2.0):
+            h = 1e-6 * gamma
+            fd = (f(gamma + h) - f(gamma - h)) / (2 * h)
+            np.testing.assert_allclose(jax.grad(f)(gamma), fd, rtol=1e-6, atol=1e-9)
+    xs, ys = jnp.asarray(rng.normal(size=(3, 8, 2))), jnp.asarray(rng.normal(size=(3, 6, 2)))
+    n, m = jnp.full(3, 8), jnp.full(3, 6)
+    total = lambda g: jnp.sum(batched_soft_dtw(xs, ys, g, n, m, 8) * jnp.arange(1.0, 4.0))  # noqa: E731
+    fd = (total(0.3 + 1e-7) - total(0.3 - 1e-7)) / 2e-7
+    np.testing.assert_allclose(jax.grad(total)(0.3), fd, rtol=1e-6)

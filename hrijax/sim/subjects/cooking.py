@@ -61,7 +61,8 @@ class CookSubject(NamedTuple):
 
 
 class Transfer(NamedTuple):
-    """``path (T, 3)`` hand positions; ``moving (T,)`` bool; the ``pick``/``drop`` ends."""
+    """``path (T, 3)`` hand positions (m) and ``moving (T,)`` bool, True while the hand
+    travels: the first True sample is the pick, the step after the last is the drop."""
 
     path: jax.Array
     moving: jax.Array
