@@ -76,16 +76,7 @@ def run_all(config):
     )
     out["rmse_predictive_conf"] = np.asarray(predictive(hand)).tolist()
     # one trial traced for Figs. 4.4/4.5
-    s0 = jax.tree.map(lambda a: a[0], trials.subjects)
-    trace = task.lift_trial(
-        trials.keys[0, 0],
-        trials.intended[0, 0],
-        s0,
-        q_table,
-        hand,
-        arm=arm,
-        obs_noise=config.obs_noise,
-    )
+    trace = task.trace(trials, q_table, hand, arm=arm)
     kf = K.kf_filter(K.constant_acceleration_model(1.0, config.q, config.r), trace.z1_obs)
     out["trace"] = {k: np.asarray(v).tolist() for k, v in trace._asdict().items()}
     out["kf_means"] = np.asarray(kf.means).tolist()
@@ -117,15 +108,7 @@ def run_all(config):
     irr_trials = task.sample(
         k_irr, dataclasses.replace(config, irregular=True), 5, 1, subjects="default"
     )
-    irr = task.lift_trial(
-        irr_trials.keys[0, 0],
-        irr_trials.intended[0, 0],
-        s0,
-        q_table,
-        hand,
-        arm=arm,
-        obs_noise=config.obs_noise,
-    )
+    irr = task.trace(irr_trials, q_table, hand, arm=arm)
     out["irregular"] = {k: np.asarray(v).tolist() for k, v in irr._asdict().items()}
     # tuning phi, q, r by gradient descent on random subjects; evaluated on the defaults
     tune_subjects = random_lift_subjects(jax.random.fold_in(k_tune, 1), config.tune_subjects)

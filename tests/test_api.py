@@ -96,7 +96,8 @@ def test_functions_under_jit_vmap_equal_the_loop(rng):
         out = jax.jit(jax.vmap(f))(xs, keys)
         for i in range(3):
             chex.assert_trees_all_close(out[i], f(xs[i], keys[i]), rtol=1e-5, atol=1e-5)
-        assert not np.allclose(out[0], out[1]), name  # different inputs, different outputs
+        if jnp.issubdtype(out.dtype, jnp.floating):  # different inputs, different outputs
+            assert not np.allclose(out[0], out[1]), name
 
 
 def test_import_hrijax_reaches_every_subpackage():

@@ -154,7 +154,8 @@ def _sdtw_bary_core(xs, weights, init, gamma, band, n_iter, tol, metric, optimiz
         def step(carry, _):
             z, state = carry
             value, grad = jax.value_and_grad(objective)(z)
-            updates, state = opt.update(grad, state, z)
+            with jax.numpy_dtype_promotion("standard"):  # optax's bias correction promotes
+                updates, state = opt.update(grad, state, z)
             return (optax.apply_updates(z, updates), state), value
 
     (z, _), losses = jax.lax.scan(step, (init, opt.init(init)), None, length=n_iter)

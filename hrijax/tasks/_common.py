@@ -5,11 +5,16 @@ from __future__ import annotations
 import jax
 
 
-def pick_subjects(key, n_subjects, subjects, default, random):
-    """The first ``n_subjects`` of ``subjects`` ("default": the thesis' five; None:
-    random ones drawn with ``key``)."""
+def pick_subjects(key, config, n_subjects, n_trials, subjects, generators):
+    """Validate a ``sample`` call; the first ``n_subjects`` of ``subjects``
+    ("default": the thesis' five; None: random ones drawn with ``fold_in(key, 1)``).
+    ``generators``: the task's ``(default_subjects, random_subjects)`` functions."""
+    default, random = generators
+    config.validate()
+    if n_trials < 1:
+        raise ValueError(f"n_trials must be >= 1, got {n_trials}")
     if subjects is None:
-        return random(key, n_subjects)
+        return random(jax.random.fold_in(key, 1), n_subjects)
     if isinstance(subjects, str):
         if subjects != "default":
             raise ValueError(

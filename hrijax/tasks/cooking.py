@@ -108,17 +108,10 @@ def sample(
     five default subjects) or a stacked ``CookSubject``; the first ``n_subjects`` are
     used.
     """
-    config.validate()
     if setup not in SETUPS:
         raise ValueError(f"setup must be one of {sorted(SETUPS)}, got {setup!r}")
-    if n_trials < 1:
-        raise ValueError(f"n_trials must be >= 1, got {n_trials}")
     subjects = pick_subjects(
-        jax.random.fold_in(key, 1),
-        n_subjects,
-        subjects,
-        default_cook_subjects,
-        random_cook_subjects,
+        key, config, n_subjects, n_trials, subjects, (default_cook_subjects, random_cook_subjects)
     )
     bowls = jnp.asarray(SETUPS[setup]["bowls"])
     spots = jnp.asarray(SETUPS[setup]["ingredients"])

@@ -114,17 +114,15 @@ def sample(
     stacked ``GestureSubject``; the first ``n_subjects`` are used. Subjects share the
     repetition and capture-noise draws (common random numbers).
     """
-    config.validate()
     if gesture not in GESTURES:
         raise ValueError(f"unknown gesture {gesture!r}; known: {sorted(GESTURES)}")
-    if n_trials < 1:
-        raise ValueError(f"n_trials must be >= 1, got {n_trials}")
     subjects = pick_subjects(
-        jax.random.fold_in(key, 1),
+        key,
+        config,
         n_subjects,
+        n_trials,
         subjects,
-        default_gesture_subjects,
-        random_gesture_subjects,
+        (default_gesture_subjects, random_gesture_subjects),
     )
     k_demo, k_cap = jax.random.split(key)
     demo_keys = jax.random.split(k_demo, n_trials)

@@ -173,15 +173,8 @@ def sample(key, config: Config, n_subjects: int, n_trials: int, *, subjects=None
     same table poses and noise draws (common random numbers: subjects differ only in
     their own parameters).
     """
-    config.validate()
-    if n_trials < 1:
-        raise ValueError(f"n_trials must be >= 1, got {n_trials}")
     subjects = pick_subjects(
-        jax.random.fold_in(key, 1),
-        n_subjects,
-        subjects,
-        default_reach_subjects,
-        random_reach_subjects,
+        key, config, n_subjects, n_trials, subjects, (default_reach_subjects, random_reach_subjects)
     )
     k_pose, k_reach = jax.random.split(key)
     u = jax.random.uniform(k_pose, (n_trials, 3), minval=-1.0, maxval=1.0)

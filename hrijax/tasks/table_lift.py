@@ -80,6 +80,7 @@ __all__ = [
     "lift_trial",
     "sample",
     "summarize",
+    "trace",
     "tune",
 ]
 
@@ -201,6 +202,7 @@ def lift_trial(
     env = TableLiftEnv() if env is None else env
     intended = jnp.asarray(intended_mm)
     dtype = intended.dtype
+    subject = jax.tree.map(lambda a: jnp.asarray(a, dtype), subject)  # one float width
     model = K.constant_acceleration_model(1.0, params.q, params.r)
     policy_moves = env.moves(dtype)[jnp.argmax(q_table, axis=1)]
     step = env.step
@@ -320,15 +322,8 @@ def sample(key, config: Config, n_subjects: int, n_trials: int, *, subjects=None
         first ``n_subjects`` are used.
     Each trial's key makes its intended lift and, in :func:`evaluate`, its capture noise.
     """
-    config.validate()
-    if n_trials < 1:
-        raise ValueError(f"n_trials must be >= 1, got {n_trials}")
     subjects = pick_subjects(
-        jax.random.fold_in(key, 1),
-        n_subjects,
-        subjects,
-        default_lift_subjects,
-        random_lift_subjects,
+        key, config, n_subjects, n_trials, subjects, (default_lift_subjects, random_lift_subjects)
     )
     keys = jax.random.split(key, n_subjects * n_trials).reshape(n_subjects, n_trials, -1)
 
@@ -387,6 +382,21 @@ def evaluate(
 
     per_subject = jax.vmap(trial, in_axes=(0, 0, None, 0))
     return jax.vmap(per_subject)(trials.keys, trials.intended, trials.subjects, trials.obs_noise)
+
+
+def trace(trials: Trials, q_table, params: LiftParams, subject: int = 0, trial: int = 0, **kw):
+    """The whole :class:`LiftTrace` of one trial of ``trials`` (for figures): the same
+    closed loop :func:`evaluate` runs, keyword arguments as :func:`lift_trial`."""
+    s = jax.tree.map(lambda a: a[subject], trials.subjects)
+    return lift_trial(
+        trials.keys[subject, trial],
+        trials.intended[subject, trial],
+        s,
+        q_table,
+        params,
+        obs_noise=trials.obs_noise[subject, trial],
+        **kw,
+    )
 
 
 class Summary(NamedTuple):
