@@ -138,3 +138,19 @@ def test_missing_data_tiny_run(tmp_path):
     assert cli.main(args) == 0
     text = (tmp_path / "missing_data" / "tables_2_2_2_3.md").read_text()
     assert "| letter_N | 5 | 20 |" in text and "interpolation beats M-DTW" in text
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["task_gmr", "table_lift", "cooking"])
+def test_quick_reproduction_writes_every_table(tmp_path, name, capsys):
+    """The quick configs of the chapter 3-5 experiments run end to end (about 1-2 min
+    each) and write their tables beside the thesis'."""
+    assert cli.main(["reproduce", name, "--quick", "--out", str(tmp_path)]) == 0
+    tables = sorted(p.name for p in (tmp_path / name).glob("*.md"))
+    expected = {
+        "task_gmr": {"calibration.md", "reproduction.md"},
+        "table_lift": {"q_learning.md", "table_4_1.md", "beyond.md"},
+        "cooking": {"table_5_1.md", "table_5_2.md", "bayes_vs_line.md"},
+    }[name]
+    assert expected <= set(tables), tables
+    assert "thesis" in (tmp_path / name / sorted(expected)[0]).read_text()

@@ -5,6 +5,7 @@ import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from hrijax import control as C
 from hrijax.tasks import cooking, table_lift
@@ -58,3 +59,23 @@ def test_phi_sweep_equals_loop_and_traces_once():
     for k, p in enumerate(phis):
         chex.assert_trees_all_close(jax.tree.map(lambda a, k=k: a[k], swept), one(p), rtol=1e-6)
     assert not np.allclose(np.asarray(swept.rmse[0]), np.asarray(swept.rmse[2]))  # phi matters
+
+
+@pytest.mark.slow
+def test_mjx_arm_phi_sweep_equals_loop():
+    """The same sweep through the Nao's arm in MJX (the experiment's Fig. 4.6 sweep)."""
+    from hrijax.sim import load_nao
+
+    config = table_lift.Config(n_steps=30)
+    trials = table_lift.sample(jax.random.PRNGKey(3), config, 2, 2, subjects="default")
+    q = C.guided_q_learning(jax.random.PRNGKey(0), C.TableLiftEnv(), 200).q
+    arm = table_lift.lift_arm(load_nao("v5", chains=("right",)))
+
+    def run(p):
+        return table_lift.evaluate(trials, q, table_lift.LiftParams(p, 1.0, 70.0), arm=arm)
+
+    phis = jnp.array([0.2, 0.9])
+    swept = jax.jit(jax.vmap(run))(phis)
+    one = jax.jit(run)
+    for k, p in enumerate(phis):
+        chex.assert_trees_all_close(jax.tree.map(lambda a, k=k: a[k], swept), one(p), rtol=1e-5)
