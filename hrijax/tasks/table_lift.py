@@ -9,28 +9,8 @@ The task API (as every module of :mod:`hrijax.tasks`):
   on every trial; pure, so ``jax.vmap`` over ``params`` is a phi / Q / R sweep.
 - :func:`summarize` ``(outcome) -> Summary``: RMSE per subject (Table 4.1), spreads.
 
-One trial (:func:`lift_trial`) is one ``lax.scan`` over 100 ms control periods. Each
-period:
-
-1. the human's end ``Z1`` is captured (noise ``obs_noise`` mm, NaN frames allowed);
-2. the Kalman filter (eqs. 4.2-4.7) updates and predicts ``Z1`` one step ahead; the
-   likelihood of the observation under the previous prediction (4.8) feeds the
-   confidence ``C`` with forgetting factor ``phi`` (4.9, two running sums);
-3. proactive action = the move that brings the robot's end level with the human's
-   *predicted* position (``prediction - Z2``: "the predictor estimates the position
-   of the human in the next time-step, which decides the robot's proactive action",
-   4.3); reactive action = the Q policy's move for the observed incline ``Z2 - Z1``;
-   composite = eq. 4.10 (or the reactive action alone, ``predict=False``), rounded
-   to ``step`` mm (2 cm);
-4. the robot's hand (``Z2``) moves: either the Nao's right arm in MJX tracking the
-   commanded height with its shoulder pitch (``arm`` given, one
-   :func:`hrijax.sim.step_period` per period), or an ideal arm that reaches the
-   command (``arm=None``);
-5. the human's hand follows their intended lift and yields to the tilt
-   (:func:`hrijax.sim.subjects.human_hand_step`).
-
-Heights in mm. ``relax > 0`` (mm) gives a smooth variant for gradients: soft state
-memberships for the reactive policy and no rounding of the composite action.
+The closed loop itself (:func:`lift_trial`, :func:`lift_arm`) is
+:mod:`hrijax.tasks.lift_loop`, re-exported here. Heights in mm.
 """
 
 from __future__ import annotations
@@ -50,10 +30,7 @@ from hrijax.control import (
     convergence_iteration,
     epsilon_greedy_q_learning,
     guided_q_learning,
-    mix_actions,
 )
-from hrijax.sim import default_substeps, forward_kinematics, servo_setpoints, step_period
-from hrijax.sim._mjx import mjx, mjx_promotion
 from hrijax.sim.subjects import (
     LiftSubject,
     default_lift_subjects,
@@ -62,6 +39,7 @@ from hrijax.sim.subjects import (
     random_lift_subjects,
 )
 from hrijax.tasks._common import pick_subjects
+from hrijax.tasks.lift_loop import LiftArm, LiftParams, LiftTrace, lift_arm, lift_trial
 
 __all__ = [
     "Config",
@@ -83,181 +61,6 @@ __all__ = [
     "trace",
     "tune",
 ]
-
-
-class LiftParams(NamedTuple):
-    """Tunable (traceable) parameters: forgetting factor ``phi`` in (0, 1], the filter's
-    process noise ``q`` (mm^2/step^4) and measurement noise ``r`` (mm^2)."""
-
-    phi: jax.Array
-    q: jax.Array
-    r: jax.Array
-
-
-class LiftTrace(NamedTuple):
-    """Per period ``(T,)``: human ``z1``, robot ``z2`` (mm), observed ``z1_obs``,
-    one-step ``prediction`` of ``z1``, ``confidence``, ``action`` (mm)."""
-
-    z1: jax.Array
-    z2: jax.Array
-    z1_obs: jax.Array
-    prediction: jax.Array
-    confidence: jax.Array
-    action: jax.Array
-
-
-class LiftArm(NamedTuple):
-    """The Nao's right arm as a 1-D height actuator.
-
-    ``height_grid`` (mm above the rest height, increasing) and ``pitch_grid`` (the
-    right shoulder pitch, rad, giving each height) tabulate the hand's height;
-    ``q_rest`` is the arm's configuration at the table's rest height.
-    """
-
-    nao: object
-    height_grid: np.ndarray
-    pitch_grid: np.ndarray
-    pitch_index: int
-    hand_site: int
-    rest_height: float
-    q_rest: np.ndarray
-
-
-def lift_arm(nao, *, pitch_range=(1.5, -1.2), n_grid: int = 200) -> LiftArm:
-    """Tabulate hand height vs right shoulder pitch (other joints at rest, elbow straight).
-
-    ``pitch_range[0]`` is the rest (table down); heights are mm above it.
-    """
-    j = nao.joint_index("RShoulderPitch")
-    q0 = np.array(nao.home)
-    q0[nao.joint_index("RShoulderRoll")] = 0.0
-    q0[nao.joint_index("RElbowRoll")] = float(nao.lower[nao.joint_index("RElbowRoll")])
-    q0[nao.joint_index("RElbowYaw")] = 0.0
-    pitch = np.linspace(*pitch_range, n_grid)
-    qs = np.tile(q0, (n_grid, 1))
-    qs[:, j] = pitch
-    z = np.asarray(jax.vmap(lambda q: forward_kinematics(nao, q, "RHand"))(jnp.asarray(qs)))[:, 2]
-    if np.any(np.diff(z) <= 0):
-        raise ValueError("pitch_range must make the hand rise monotonically")
-    return LiftArm(nao, 1e3 * (z - z[0]), pitch, j, nao.site_id("RHand"), float(z[0]), qs[0])
-
-
-def _arm_period(arm: LiftArm, d, ctrl, target_mm, substeps):
-    """One control period of the MJX arm towards the height ``target_mm``: the servo
-    setpoints of :func:`hrijax.sim.servo_setpoints` (rate limit, joint ranges)."""
-    pitch = jnp.interp(target_mm, jnp.asarray(arm.height_grid), jnp.asarray(arm.pitch_grid))
-    cmd = ctrl.at[arm.pitch_index].set(pitch)
-    setpoints = servo_setpoints(arm.nao, cmd[None], ctrl, substeps)  # (substeps, nu)
-    d = step_period(arm.nao, d, setpoints)
-    z2 = 1e3 * (d.site_xpos[arm.hand_site, 2] - arm.rest_height)
-    return d, setpoints[-1], z2
-
-
-def _soft_reactive(env: TableLiftEnv, policy_moves, incline, relax):
-    """Reactive move for an incline: hard state lookup, or soft memberships (relax mm)."""
-    if relax <= 0:
-        return policy_moves[env.state(incline)]
-    edges = jnp.asarray(env.edges, incline.dtype)
-    above = jax.nn.sigmoid((incline - edges) / relax)  # P(state > k)
-    member = jnp.concatenate([1 - above[:1], above[:-1] - above[1:], above[-1:]])
-    return jnp.sum(member * policy_moves)
-
-
-def lift_trial(
-    key,
-    intended_mm,
-    subject,
-    q_table,
-    params: LiftParams,
-    *,
-    env: TableLiftEnv | None = None,
-    arm: LiftArm | None = None,
-    predict: bool = True,
-    obs_noise: float = 1.0,
-    relax: float = 0.0,
-    control_dt: float = 0.1,
-    z_max: float | None = None,
-    confidence_kind: str = "thesis",
-) -> LiftTrace:
-    """Run one human-robot lift.
-
-    Args:
-      key: ``jax.random`` key (capture noise). intended_mm: ``(T,)`` the human's
-        intended height (mm), e.g. ``1e3 * intended_lift(...)``.
-      subject: a :class:`~hrijax.sim.subjects.LiftSubject` (its ``compliance`` couples
-        the hands). q_table: ``(S, A)`` learned Q; its greedy policy is the reactive
-        controller. params: :class:`LiftParams`.
-      env: the quantization and action set. arm: :func:`lift_arm` for the MJX Nao, or
-        None for an ideal arm. predict: eq. 4.10 if True, reactive only if False.
-      obs_noise: capture noise std, mm. relax: smooth variant temperature, mm.
-      z_max: the robot's highest reachable height (mm; default the arm's range).
-      confidence_kind: ``"thesis"`` (eq. 4.8 likelihood) or ``"predictive"`` (the
-        p-value of :func:`~hrijax.kalman.predictive_confidence`, R included).
-    """
-    if confidence_kind not in ("thesis", "predictive"):
-        raise ValueError(
-            f"confidence_kind must be 'thesis' or 'predictive', got {confidence_kind!r}"
-        )
-    K.check_phi(params.phi)
-    env = TableLiftEnv() if env is None else env
-    intended = jnp.asarray(intended_mm)
-    dtype = intended.dtype
-    subject = jax.tree.map(lambda a: jnp.asarray(a, dtype), subject)  # one float width
-    model = K.constant_acceleration_model(1.0, params.q, params.r)
-    policy_moves = env.moves(dtype)[jnp.argmax(q_table, axis=1)]
-    step = env.step
-    top = z_max if z_max is not None else (float(arm.height_grid[-1]) if arm else 1e9)
-    T = intended.shape[0]
-    noise = obs_noise * jax.random.normal(key, (T,), dtype)
-    phi = jnp.asarray(params.phi, dtype)
-
-    if arm is not None:
-        substeps = default_substeps(arm.nao, control_dt)
-        q0 = jnp.asarray(arm.q_rest, dtype)
-        with mjx_promotion():
-            d0 = mjx.forward(arm.nao.mjx, mjx.make_data(arm.nao.mjx).replace(qpos=q0, ctrl=q0))
-        robot0 = (d0, q0)
-    else:
-        robot0 = ()
-
-    def period(carry, inp):
-        z1, z2, cmd, kf, prev_pred, prev_var, sums, robot = carry
-        z_int, n = inp
-        z_obs = z1 + n
-        # confidence: likelihood of this observation under last step's prediction (4.8, 4.9)
-        if confidence_kind == "thesis":
-            lik = K.likelihood(z_obs, prev_pred, prev_var)
-        else:
-            lik = K.predictive_confidence(z_obs, prev_pred, prev_var, model.R[0, 0])
-        sums, conf = K.confidence_step(sums, lik, phi)
-        kf, step_out = K.kf_step(model, kf, z_obs)
-        pred, var = step_out.prediction, step_out.pred_variance
-        proactive = pred[0] - z2
-        reactive = _soft_reactive(env, policy_moves, z2 - z_obs, relax)
-        action = mix_actions(conf, proactive, reactive) if predict else reactive
-        if relax <= 0:
-            action = step * jnp.round(action / step)
-        cmd = jnp.clip(cmd + action, 0.0, top)
-        if arm is not None:
-            d, ctrl = robot
-            with mjx_promotion():
-                d, ctrl, z2_new = _arm_period(arm, d, ctrl, cmd, substeps)
-            robot = (d, ctrl)
-        else:
-            z2_new = cmd
-        z1_new = human_hand_step(z_int, z1, z2_new, subject)
-        out = (z1, z2, z_obs, prev_pred, conf, action)
-        carry = (z1_new, z2_new, cmd, kf, pred[0], var[0, 0], sums, robot)
-        return carry, out
-
-    kf0 = K.kf_init(model, intended[0])
-    zero = jnp.zeros((), dtype)
-    carry = (intended[0], zero, zero, kf0, intended[0], model.R[0, 0], (zero, zero), robot0)
-    _, out = lax.scan(period, carry, (intended, noise))
-    return LiftTrace(*out)
-
-
-# --- the task API -------------------------------------------------------------------
 
 
 @dataclasses.dataclass(frozen=True)
