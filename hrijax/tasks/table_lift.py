@@ -304,7 +304,8 @@ def tune(
     @jax.jit
     def step(theta, state):
         value, g = jax.value_and_grad(loss)(theta)
-        updates, state = opt.update(g, state)
+        with jax.numpy_dtype_promotion("standard"):  # optax's bias correction promotes
+            updates, state = opt.update(g, state)
         return optax.apply_updates(theta, updates), state, value
 
     history = []

@@ -144,7 +144,7 @@ def test_missing_data_tiny_run(tmp_path):
 @pytest.mark.parametrize("name", ["task_gmr", "table_lift", "cooking"])
 def test_quick_reproduction_writes_every_table(tmp_path, name, capsys):
     """The quick configs of the chapter 3-5 experiments run end to end (about 1-2 min
-    each) and write their tables beside the thesis'."""
+    each) and write their tables (Tables 4.1 and 5.1 beside the thesis')."""
     assert cli.main(["reproduce", name, "--quick", "--out", str(tmp_path)]) == 0
     tables = sorted(p.name for p in (tmp_path / name).glob("*.md"))
     expected = {
@@ -153,4 +153,6 @@ def test_quick_reproduction_writes_every_table(tmp_path, name, capsys):
         "cooking": {"table_5_1.md", "table_5_2.md", "bayes_vs_line.md"},
     }[name]
     assert expected <= set(tables), tables
-    assert "thesis" in (tmp_path / name / sorted(expected)[0]).read_text()
+    beside = {"table_lift": "table_4_1.md", "cooking": "table_5_1.md"}.get(name)
+    if beside:  # the thesis' numbers beside ours
+        assert "thesis" in (tmp_path / name / beside).read_text()

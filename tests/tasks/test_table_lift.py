@@ -109,3 +109,12 @@ def test_confidence_drop():
     assert T.confidence_drop(c, 2) == (2, True)
     assert T.confidence_drop([1.0] * 5, 1) == (None, False)
     assert T.confidence_drop([1.0, 0.2, 0.1], 0) == (1, False)
+
+
+def test_tune_lowers_the_smooth_loss(lift_setup):
+    q = lift_setup[0]
+    trials = T.sample(jax.random.PRNGKey(8), T.Config(n_steps=40), 2, 2)
+    tuned, history = T.tune(trials, q, T.Config().params, steps=8, lr=0.1)
+    assert len(history) == 8 and np.all(np.isfinite(history))
+    assert history[-1] < history[0]  # Adam on (logit phi, log q, log r) descends
+    assert 0 < float(tuned.phi) <= 1 and float(tuned.q) > 0 and float(tuned.r) > 0
