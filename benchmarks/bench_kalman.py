@@ -111,9 +111,11 @@ def phi_sweep():
     phis = jnp.linspace(0.05, 1.0, 64)
     f = jax.jit(
         jax.vmap(
-            lambda ph: task.evaluate(
-                trials, q_table, task.LiftParams(ph, config.q, config.r), arm=arm
-            ).rmse
+            lambda ph: (
+                task.evaluate(
+                    trials, q_table, task.LiftParams(ph, config.q, config.r), arm=arm
+                ).rmse
+            )
         )
     )
     t0 = time.perf_counter()
