@@ -257,14 +257,13 @@ def new_tables(key, config: Config, nao, n_tables: int) -> Tables:
     return Tables(R, p, g)
 
 
-def reproduce(config: Config, nao, H, path_table, tables: Tables):
-    """Executed right-hand paths ``(B, T, 3)`` and the targets ``(B, T, 3)`` (robot
-    frame) of ``path_table (T, 3)`` at every table of ``tables``: eqs. 3.10-3.12,
-    then H, IK per step (warm-started) and an MJX rollout."""
+def _execute(config: Config, nao, H):
+    """``one(path_table (T, 3), R (3, 3), p (3,)) -> (executed, target)``, each ``(T, 3)``
+    in the robot frame: eqs. 3.10-3.12, then H, IK per step (warm-started), MJX."""
     R_m, p_m = mocap_transform()
     arm = nao.arm_indices("R")
 
-    def one(R_i, p_i):
+    def one(path_table, R_i, p_i):
         R_w, p_w = R_m @ R_i, geometry.from_frame(p_i, R_m, p_m)  # the table as captured
         world = geometry.from_frame(path_table, R_w, p_w)  # eqs. 3.10-3.12
         target = geometry.apply_homogeneous(H, world)  # robot frame via calibration
@@ -277,7 +276,15 @@ def reproduce(config: Config, nao, H, path_table, tables: Tables):
         res = rollout(nao, qs, q0=qs[0], control_dt=config.control_dt)
         return res.site_pos[:, 0], target
 
-    return jax.jit(jax.vmap(one))(tables.R, tables.p)
+    return one
+
+
+def reproduce(config: Config, nao, H, path_table, tables: Tables):
+    """Executed right-hand paths ``(B, T, 3)`` and the targets ``(B, T, 3)`` (robot
+    frame) of ``path_table (T, 3)`` at every table of ``tables``: eqs. 3.10-3.12,
+    then H, IK per step (warm-started) and an MJX rollout. One compiled call."""
+    one = _execute(config, nao, H)
+    return jax.jit(jax.vmap(one, in_axes=(None, 0, 0)))(path_table, tables.R, tables.p)
 
 
 def rms_jerk(path, dt):
@@ -343,10 +350,10 @@ def evaluate(
         paths = jnp.full((S, 1, T, 3), jnp.nan, demos.dtype)
         return Outcome(path, spread, ll, paths, paths, nan, nan)
     nao, H, tables = robot
-    executed, targets = (
-        jnp.stack(a)
-        for a in zip(*(reproduce(config, nao, H, p, tables) for p in path), strict=True)
-    )
+    per_table = jax.vmap(_execute(config, nao, H), in_axes=(None, 0, 0))
+    executed, targets = jax.jit(jax.vmap(per_table, in_axes=(0, None, None)))(
+        path, tables.R, tables.p
+    )  # (S, B, T, 3) each: every subject at every table in one compiled call
     final = jnp.linalg.norm(executed[:, :, -1] - tables.grasp[None], axis=-1)
     jerk = rms_jerk(executed, config.control_dt)
     return Outcome(path, spread, ll, targets, executed, final, jerk)
