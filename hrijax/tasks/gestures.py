@@ -201,7 +201,10 @@ class Outcome(NamedTuple):
 
 def evaluate(trials: Trials, *, config: Config = Config(), nao=None, key=None) -> Outcome:
     """Generalize each subject's filtered demos (template -> DTW -> eq. 2.8 -> filter)
-    and, given ``nao`` (and a capture ``key``), play the result on the robot."""
+    and, given ``nao`` (and a capture ``key``), play the result on the robot.
+
+    Without ``nao`` this is pure array code (jit / vmap it); with ``nao`` it runs
+    eagerly around one jitted, batched MJX rollout (:func:`play`)."""
     gen = jax.vmap(lambda d: sd.generalize(d, smooth_window=config.smooth_window, eps=config.eps))(
         trials.filtered
     )
