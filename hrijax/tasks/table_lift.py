@@ -26,6 +26,7 @@ from jax import lax
 
 from hrijax import kalman as K
 from hrijax.control import (
+    LearningResult,
     TableLiftEnv,
     convergence_iteration,
     epsilon_greedy_q_learning,
@@ -250,8 +251,8 @@ class Policies(NamedTuple):
     (leading axis = runs) and the iteration at which each run's greedy policy settles
     on the optimal one (``-1``: never), ``(runs,)`` each."""
 
-    guided: object
-    epsilon: object
+    guided: LearningResult
+    epsilon: LearningResult
     guided_iterations: jax.Array
     epsilon_iterations: jax.Array
 
