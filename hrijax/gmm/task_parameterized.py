@@ -1,0 +1,255 @@
+"""Task-parameterized GMM and GMR (TP-GMM; Calinon 2016, beyond the thesis).
+
+The thesis learns a task in one frame (the table's, chapter 3). A TP-GMM learns it in
+``P`` frames at once (e.g. the table and the hand's start): every demonstration is
+expressed in each frame's coordinates, ``X^(p) = A_p^-1 (x - b_p)``, and one mixture
+with shared weights and responsibilities holds a Gaussian per frame and component,
+``N(mu_k^(p), S_k^(p))``. EM is that of a GMM on the stacked ``(P * d)`` vector with
+block-diagonal covariances (Calinon 2016, eqs. 2-4). For new frames ``(A_p, b_p)``
+each frame's Gaussian is mapped to the world, ``A_p mu + b_p`` and ``A_p S A_p^T``,
+and the frames are fused by the product of Gaussians (eqs. 5-6)::
+
+    S_k = (sum_p (A_p S_k^(p) A_p^T)^-1)^-1
+    mu_k = S_k sum_p (A_p S_k^(p) A_p^T)^-1 (A_p mu_k^(p) + b_p)
+
+which is a plain :class:`~hrijax.gmm.GMM` that :func:`~hrijax.gmm.gmr` conditions
+(on time, eqs. 3.5-3.9). Input dimensions such as time are carried by every frame
+unchanged (``A`` has an identity block there and ``b`` a zero: :func:`task_frames`).
+
+Reference: S. Calinon (2016), "A tutorial on task-parameterized movement learning and
+retrieval", Intelligent Service Robotics 9(1), 1-29.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from hrijax._checks import check_finite, check_int
+from hrijax.gmm.em import GMM, EMInfo, _log_probs_kn, _m_step, _validate, initialize
+from hrijax.gmm.regression import GMRResult, gmr
+
+__all__ = [
+    "TPGMM",
+    "express_in_frames",
+    "fit_tpgmm",
+    "task_frames",
+    "tp_gmr",
+    "tp_log_likelihood",
+    "tp_product",
+]
+
+
+class TPGMM(NamedTuple):
+    """A task-parameterized mixture: ``weights (K,)`` (sum 1) shared by the frames,
+    local ``means (P, K, d)`` and ``covariances (P, K, d, d)`` in each frame's
+    coordinates."""
+
+    weights: jax.Array
+    means: jax.Array
+    covariances: jax.Array
+
+    @property
+    def n_components(self) -> int:
+        return self.weights.shape[-1]
+
+    @property
+    def n_frames(self) -> int:
+        return self.means.shape[0]
+
+
+def _check_frames(A, b, P, d, dtype):
+    A, b = jnp.asarray(A, dtype), jnp.asarray(b, dtype)
+    if A.shape != (P, d, d) or b.shape != (P, d):
+        raise ValueError(
+            f"frames must be A {(P, d, d)} and b {(P, d)} (one per frame of the model), "
+            f"got A {A.shape} and b {b.shape}"
+        )
+    check_finite(A, "A")
+    check_finite(b, "b")
+    return A, b
+
+
+def task_frames(rotations, origins, *, n_inputs: int = 1):
+    """Frames ``(A (P, n_inputs + k, n_inputs + k), b (P, n_inputs + k))`` from poses.
+
+    Args:
+      rotations: ``(P, k, k)`` each frame's orientation (columns: its axes in the world).
+      origins: ``(P, k)`` each frame's origin in the world (the data's units).
+      n_inputs: leading input dimensions (time) every frame leaves unchanged.
+    """
+    R, p = jnp.asarray(rotations), jnp.asarray(origins)
+    if R.ndim != 3 or R.shape[1] != R.shape[2] or p.shape != R.shape[:2]:
+        raise ValueError(
+            f"rotations must be (P, k, k) and origins (P, k), got {R.shape} and {p.shape}"
+        )
+    n_inputs = check_int(n_inputs, "n_inputs", minimum=0)
+    P, k = p.shape
+    A = jnp.zeros((P, n_inputs + k, n_inputs + k), R.dtype)
+    A = A.at[:, :n_inputs, :n_inputs].set(jnp.eye(n_inputs, dtype=R.dtype))
+    A = A.at[:, n_inputs:, n_inputs:].set(R)
+    b = jnp.concatenate([jnp.zeros((P, n_inputs), p.dtype), p], axis=1)
+    return A, b
+
+
+def express_in_frames(data, A, b):
+    """``(P, N, d)``: world samples ``data (N, d)`` in each frame, ``A_p^-1 (x - b_p)``.
+
+    ``A (P, d, d)`` and ``b (P, d)`` as from :func:`task_frames`; or per sample,
+    ``A (P, N, d, d)`` and ``b (P, N, d)`` (every demonstration has its own frames).
+    """
+    x = jnp.asarray(data)
+    A, b = jnp.asarray(A, x.dtype), jnp.asarray(b, x.dtype)
+    if x.ndim != 2 or A.ndim not in (3, 4) or A.shape[-2:] != (x.shape[1], x.shape[1]):
+        raise ValueError(
+            f"data must be (N, d) with A (P, d, d) or (P, N, d, d); got {x.shape} and {A.shape}"
+        )
+    if A.ndim == 3:
+        A, b = A[:, None], b[:, None]
+    if A.shape[1] not in (1, x.shape[0]) or b.shape[-1] != x.shape[1]:
+        raise ValueError(f"A {A.shape} and b {b.shape} do not match data {x.shape}")
+    diff = x[None] - b  # (P, N, d)
+    return jnp.linalg.solve(A, diff[..., None])[..., 0]
+
+
+def _validate_tp(data, n_components, sample_weight, reg, tol):
+    x = jnp.asarray(data)
+    if x.ndim != 3 or x.shape[0] < 1:
+        raise ValueError(f"data must have shape (P, N, d) (frames, samples, dims), got {x.shape}")
+    P, N, d = x.shape
+    flat, K, w = _validate(
+        jnp.moveaxis(x, 0, 1).reshape(N, P * d), n_components, sample_weight, reg, tol
+    )
+    return jnp.moveaxis(flat.reshape(N, P, d), 1, 0), K, w
+
+
+def _split(stacked: GMM, P: int) -> TPGMM:
+    """A GMM on the stacked ``(P * d)`` vector -> its block-diagonal TP-GMM."""
+    K, Pd = stacked.means.shape
+    d = Pd // P
+    means = jnp.moveaxis(stacked.means.reshape(K, P, d), 1, 0)
+    blocks = stacked.covariances.reshape(K, P, d, P, d)
+    covs = jnp.moveaxis(jnp.diagonal(blocks, axis1=1, axis2=3), -1, 0)  # (P, K, d, d)
+    return TPGMM(stacked.weights, means, covs)
+
+
+def _tp_log_probs_kn(tp: TPGMM, xt):
+    """``(K, N)``: ``log pi_k + sum_p log N(x_n^(p) | mu_k^(p), S_k^(p))``; ``xt (P, d, N)``."""
+    unit = jnp.ones_like(tp.weights)
+    per_frame = jax.vmap(lambda m, c, x: _log_probs_kn(GMM(unit, m, c), x))(
+        tp.means, tp.covariances, xt
+    )
+    return jnp.sum(per_frame, axis=0) + jnp.log(tp.weights)[:, None]
+
+
+def tp_log_likelihood(tp: TPGMM, data, sample_weight=None):
+    """Mean log-likelihood per sample of ``data (P, N, d)`` (the samples in each frame)."""
+    x = jnp.asarray(data)
+    w = jnp.ones(x.shape[1], x.dtype) if sample_weight is None else jnp.asarray(sample_weight)
+    norm = jax.nn.logsumexp(_tp_log_probs_kn(tp, jnp.swapaxes(x, 1, 2)), axis=0)
+    return jnp.sum(w * norm) / jnp.sum(w)
+
+
+def fit_tpgmm(
+    key,
+    data,
+    n_components: int,
+    *,
+    sample_weight=None,
+    init: str | TPGMM = "kmeans++",
+    reg: float = 1e-6,
+    max_iter: int = 100,
+    tol: float = 1e-3,
+    time_dim: int = 0,
+) -> tuple[TPGMM, EMInfo]:
+    """Fit a TP-GMM by EM: one set of responsibilities shared by the frames.
+
+    Args:
+      key: ``jax.random`` key (k-means++ / random initialization).
+      data: ``(P, N, d)`` the same ``N`` samples expressed in each of ``P`` frames
+        (:func:`express_in_frames`), e.g. columns ``(t, x, y)``.
+      n_components: ``K`` (static). sample_weight: optional ``(N,)``, 0 for padding.
+      init: ``"kmeans++"``, ``"time"``, ``"random"`` (as :func:`~hrijax.gmm.fit_gmm`,
+        on the stacked samples) or a :class:`TPGMM` to start from.
+      reg, max_iter, tol, time_dim: as :func:`~hrijax.gmm.fit_gmm` (``reg`` is added
+        to every frame's covariance diagonals; ``time_dim`` indexes frame 0).
+
+    Returns:
+      ``(tpgmm, info)``: the model after the last M-step and its :class:`EMInfo`
+      (mean log-likelihood per sample, non-decreasing).
+    """
+    x, K, w = _validate_tp(data, n_components, sample_weight, reg, tol)
+    max_iter = check_int(max_iter, "max_iter", minimum=1)
+    P, N, d = x.shape
+    w = jnp.ones(N, x.dtype) if w is None else w
+    if isinstance(init, TPGMM):
+        tp0 = TPGMM(*(jnp.asarray(a, x.dtype) for a in init))
+        if tp0.means.shape != (P, K, d) or tp0.covariances.shape != (P, K, d, d):
+            raise ValueError(
+                f"init must have means {(P, K, d)} and covariances {(P, K, d, d)}, got "
+                f"{tp0.means.shape} and {tp0.covariances.shape}"
+            )
+    else:
+        stacked = jnp.moveaxis(x, 0, 1).reshape(N, P * d)
+        tp0 = _split(
+            initialize(key, stacked, K, sample_weight=w, init=init, reg=reg, time_dim=time_dim),
+            P,
+        )
+    return _tp_em(x, w, tp0, reg, tol, max_iter)
+
+
+def _tp_em(x, w, tp0, reg, tol, max_iter):
+    total = jnp.sum(w)
+    xt = jnp.swapaxes(x, 1, 2)  # (P, d, N)
+    steps = jnp.arange(max_iter)
+    m_step = jax.vmap(_m_step, in_axes=(0, None, None, None))
+
+    def cond(state):
+        _, _, it, _, change = state
+        return (it < max_iter) & (change >= tol)
+
+    def body(state):
+        tp, hist, it, prev, _ = state
+        wlp = _tp_log_probs_kn(tp, xt)
+        norm = jax.nn.logsumexp(wlp, axis=0)
+        ll = jnp.sum(w * norm) / total
+        per_frame = m_step(xt, w, jnp.exp(wlp - norm[None]), reg)
+        tp = TPGMM(per_frame.weights[0], per_frame.means, per_frame.covariances)
+        hist = jnp.where(steps >= it, ll, hist)
+        return tp, hist, it + 1, ll, jnp.abs(ll - prev)
+
+    hist = jnp.full((max_iter,), -jnp.inf, x.dtype)
+    inf = jnp.asarray(jnp.inf, x.dtype)
+    tp, hist, it, _, change = lax.while_loop(cond, body, (tp0, hist, jnp.asarray(0), -inf, inf))
+    return tp, EMInfo(hist, it, change < tol)
+
+
+def tp_product(tp: TPGMM, A, b) -> GMM:
+    """The world mixture for new frames: each frame's Gaussians mapped by ``(A_p, b_p)``
+    and fused by the product of Gaussians (Calinon 2016, eqs. 5-6).
+
+    Args:
+      tp: a :class:`TPGMM` with ``P`` frames over ``d`` dims.
+      A: ``(P, d, d)`` and b: ``(P, d)`` the new frames (:func:`task_frames`).
+    """
+    P, K, d = tp.means.shape
+    A, b = _check_frames(A, b, P, d, tp.means.dtype)
+    mu = jnp.einsum("pij,pkj->pki", A, tp.means) + b[:, None]  # (P, K, d)
+    cov = jnp.einsum("pij,pkjl,pml->pkim", A, tp.covariances, A)  # (P, K, d, d)
+    prec = jnp.linalg.inv(cov)
+    cov_k = jnp.linalg.inv(jnp.sum(prec, axis=0))  # (K, d, d)
+    cov_k = 0.5 * (cov_k + jnp.swapaxes(cov_k, -1, -2))
+    mean_k = jnp.einsum("kij,kj->ki", cov_k, jnp.einsum("pkij,pkj->ki", prec, mu))
+    return GMM(tp.weights, mean_k, cov_k)
+
+
+def tp_gmr(tp: TPGMM, A, b, query, in_dims, out_dims, *, covariance: str = "total") -> GMRResult:
+    """GMR in new frames: :func:`tp_product` then :func:`~hrijax.gmm.gmr` (eqs. 3.5-3.9).
+
+    ``query (Q, len(in_dims))`` (or ``(Q,)``) are input values in the world (for time,
+    the same in every frame); the result is in the world's coordinates.
+    """
+    return gmr(tp_product(tp, A, b), query, in_dims, out_dims, covariance=covariance)
