@@ -1,14 +1,14 @@
 """hrijax: learning from and collaborating with humans through their motion, in JAX.
 
-``geometry``, ``series``, ``soft_dtw``, ``gmm``, ``kalman``, ``intent`` and ``control``
-load with the package; ``hrijax.sim`` (the MuJoCo MJX Nao), ``hrijax.tasks`` (the
+``geometry``, ``series``, ``soft_dtw``, ``metrics``, ``gmm``, ``kalman``, ``intent`` and
+``control`` load with the package; ``hrijax.sim`` (the MuJoCo MJX Nao), ``hrijax.tasks`` (the
 thesis' trial protocols, which drive it) and ``hrijax.runner`` load on first use,
 so ``import hrijax`` stays light and ``hrijax.sim`` works without its own import.
 """
 
 import importlib
 
-from hrijax import control, geometry, gmm, intent, kalman, series, soft_dtw
+from hrijax import control, geometry, gmm, intent, kalman, metrics, series, soft_dtw
 
 __version__ = "0.1.0"
 _LAZY = ("runner", "sim", "tasks")
@@ -18,6 +18,7 @@ __all__ = [
     "gmm",
     "intent",
     "kalman",
+    "metrics",
     "runner",
     "series",
     "sim",

@@ -12,7 +12,7 @@ from hrijax.series import (  # re-exported: the series tools' home is hrijax.ser
     time_normalize,
 )
 from hrijax.soft_dtw.barycenter import BarycenterResult, dba, soft_dtw_barycenter
-from hrijax.soft_dtw.dtw import DTWResult, dtw, dtw_distance, pairwise_dtw
+from hrijax.soft_dtw.dtw import DTWResult, dtw, dtw_distance, frechet_distance, pairwise_dtw
 from hrijax.soft_dtw.missing import generalize_interpolated, generalize_mdtw
 from hrijax.soft_dtw.pipeline import (
     GeneralizeResult,
@@ -30,6 +30,7 @@ __all__ = [
     "dba",
     "dtw",
     "dtw_distance",
+    "frechet_distance",
     "generalize",
     "generalize_interpolated",
     "generalize_mdtw",

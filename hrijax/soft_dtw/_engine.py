@@ -86,14 +86,24 @@ def hard_accumulate(S):
     return acc
 
 
-def hard_value(S, k_target, i_target):
-    """Accumulated DTW cost at one cell, without storing the matrix (fast path)."""
+def _frechet_step(s_k, prev1, prev2):
+    """The discrete Frechet recursion: ``max(D(i, j), min(up, left, diag))``."""
+    best = jnp.minimum(jnp.minimum(prev1[..., :-1], prev1[..., 1:]), prev2[..., :-1])
+    new = jnp.minimum(jnp.maximum(s_k, best), BIG)
+    return prev1.at[..., 1:].set(new)
+
+
+def hard_value(S, k_target, i_target, step=_hard_step):
+    """Accumulated cost at one cell, without storing the matrix (fast path).
+
+    ``step``: the recursion, DTW's sum (default) or :func:`_frechet_step`'s max.
+    """
     K, n = S.shape
     prev1, prev2 = _initial(n, S.dtype)
 
     def body(k, carry):
         p1, p2, out = carry
-        new = _hard_step(S[k], p1, p2)
+        new = step(S[k], p1, p2)
         out = jnp.where(k == k_target, new[1 + i_target], out)
         return new, p1, out
 

@@ -12,7 +12,7 @@ import numpy as np
 from hrijax._checks import as_batch, as_series
 from hrijax.soft_dtw import _engine
 
-__all__ = ["DTWResult", "dtw", "dtw_distance", "pairwise_dtw"]
+__all__ = ["DTWResult", "dtw", "dtw_distance", "frechet_distance", "pairwise_dtw"]
 
 
 class DTWResult(NamedTuple):
@@ -102,6 +102,27 @@ def dtw_distance(x, y, *, band=None, lengths=None, metric: str = "euclidean"):
     """DTW distance only (:func:`dtw` without the path; faster, less memory)."""
     x, y, b, ne, me = prepare_pair(x, y, band, lengths, metric)
     return _distance_core(x, y, b, ne, me, metric)
+
+
+@jax.jit
+def _frechet_core(x, y, band, ne, me):
+    n, m = x.shape[0], y.shape[0]
+    D = _engine.pair_cost(x, y, "euclidean")
+    S, _ = _engine.skew(D, _engine.valid_mask(n, m, ne, me, band))
+    return _engine.hard_value(S, ne + me - 2, ne - 1, step=_engine._frechet_step)
+
+
+def frechet_distance(x, y, *, band=None, lengths=None):
+    """Discrete Frechet distance of one pair (Eiter and Mannila 1994), series units.
+
+    The DTW recursion with ``max`` for the sum: ``c(i, j) = max(||x_i - y_j||,
+    min(c(i-1, j), c(i, j-1), c(i-1, j-1)))``, the smallest over monotone couplings
+    of the largest distance between coupled samples (``similaritymeasures.frechet_dist``
+    computes the same). ``x (n, d)``, ``y (m, d)``; ``band`` and ``lengths`` as
+    :func:`dtw`. Jit- and vmap-able (not differentiable in a useful way: a max).
+    """
+    x, y, b, ne, me = prepare_pair(x, y, band, lengths, "euclidean")
+    return _frechet_core(x, y, b, ne, me)
 
 
 def batched_distances(xs, ys, n_eff, m_eff, band, metric: str = "euclidean"):
