@@ -22,7 +22,8 @@ __all__ = ["EXPERIMENTS", "Sources", "checkout_root", "load_experiment", "source
 EXPERIMENTS = {
     "gestures": "Table 2.1: gesture imitation on the simulated Nao (v5 and v3.2)",
     "missing_data": "Tables 2.2/2.3: learning with missing data (gestures and LASA handwriting)",
-    "task_gmr": "Chapter 3: GMM/GMR reaching in the table frame, calibration, mirroring (+ LASA)",
+    "task_gmr": "Chapter 3: GMM/GMR reaching in the table frame, calibration, mirroring, TP-GMM",
+    "lasa": "Beyond ch. 3: LASA benchmark, GMR and TP-GMM vs DMP and ProMP (4 measures)",
     "table_lift": "Chapter 4: table lift with Kalman prediction, confidence and guided Q-learning",
     "cooking": "Chapter 5: cooperative cooking: bowl prediction from hand motion, plan inference",
 }

@@ -14,12 +14,15 @@ environments share ``reset``/``step``):
 Tasks: :mod:`~hrijax.tasks.gestures` (ch. 2, imitation on the Nao),
 :mod:`~hrijax.tasks.reaching` (ch. 3, GMM/GMR in the table frame),
 :mod:`~hrijax.tasks.table_lift` (ch. 4) and :mod:`~hrijax.tasks.cooking` (ch. 5).
-They drive the simulated Nao, so importing one imports MuJoCo MJX.
+They drive the simulated Nao, so importing one imports MuJoCo MJX. Beyond the thesis,
+:mod:`~hrijax.tasks.lasa` is the LASA handwriting benchmark (leave one demonstration
+out; GMR, TP-GMM, DMP, ProMP; no robot): it takes recorded demonstrations, not
+simulated subjects, so it has ``folds`` where the others have ``sample``.
 """
 
 import importlib
 
-__all__ = ["cooking", "gestures", "reaching", "table_lift"]
+__all__ = ["cooking", "gestures", "lasa", "reaching", "table_lift"]
 
 
 def __getattr__(name):
