@@ -62,6 +62,16 @@ def run_sim(config):
     out = jax.block_until_ready(out)
     elapsed = time.perf_counter() - t0
     executed, targets = out.executed[0], out.targets[0]
+    t0 = time.perf_counter()
+    subject = jax.tree.map(lambda a: a[0], subjects)
+    situations = task.new_situations(
+        jax.random.fold_in(k_tab, 1), config, nao, subject, config.n_tables
+    )
+    starts = task.compare_starts(
+        k_gmm, config, trials.demos[0], gmm.n_components, bias, nao, cal.H, situations
+    )
+    starts = jax.block_until_ready(starts)
+    starts_s = time.perf_counter() - t0
     final = 1e3 * out.final_distance[0]
     spread = 1e3 * out.spread[0]
     return {
@@ -84,6 +94,15 @@ def run_sim(config):
         "targets": np.asarray(targets[:5]).tolist(),
         "grasp": np.asarray(tables.grasp[:5]).tolist(),
         "reproduce_s": elapsed,
+        "starts": {
+            "reach_mm": (1e3 * np.asarray(starts.reach_error)).tolist(),
+            "path_mm": (1e3 * np.asarray(starts.path_error)).tolist(),
+            "plan_mm": (1e3 * np.asarray(starts.plan_error)).tolist(),
+            "candidates": int(situations.n_candidates),
+            "executed": np.asarray(starts.executed[:, :3]).tolist(),
+            "reference": np.asarray(situations.reference[:3]).tolist(),
+            "seconds": starts_s,
+        },
     }
 
 
@@ -135,7 +154,71 @@ def _figures(config, store, sim):
     ax.set_zlabel("z (m)")
     ax.set_title("robot hand (solid) vs plan (dashed), new tables (Figs. 3.6/3.7)", fontsize=9)
     out.append(store.save_figure(fig, "reproductions"))
+    st = sim["starts"]
+    fig = plt.figure(figsize=(5, 4))
+    ax = fig.add_subplot(projection="3d")
+    executed = np.asarray(st["executed"])  # (2, 3, T, 3)
+    for i, ref in enumerate(np.asarray(st["reference"])):
+        ax.plot(*ref.T, "k--", lw=0.8, label="subject's reach" if i == 0 else None)
+        ax.plot(*executed[0, i].T, color="C0", lw=1.2, label="table-frame GMM" if i == 0 else None)
+        ax.plot(*executed[1, i].T, color="C1", lw=1.2, label="TP-GMM" if i == 0 else None)
+    ax.set_title("new starts: robot hand vs the subject's reach", fontsize=9)
+    ax.legend(fontsize=7)
+    out.append(store.save_figure(fig, "new_starts"))
     return "\n".join(f"   figure: {p}" for p in out)
+
+
+def _starts_table(config, store, sim):
+    """The thesis' table-frame GMM against the TP-GMM at new tables and new starts."""
+    st = sim["starts"]
+    reach, path, plan = (np.asarray(st[k]) for k in ("reach_mm", "path_mm", "plan_mm"))
+    B = reach.shape[1]
+    rows = []
+    for i, label in enumerate(["table-frame GMM + bias (thesis)", "TP-GMM (table, start)"]):
+        rows.append(
+            [
+                label,
+                float(reach[i].mean()),
+                float(reach[i].std()),
+                f"{100 * np.mean(reach[i] <= 1e3 * config.success_radius):.0f}%",
+                float(path[i].mean()),
+                float(path[i].std()),
+                float(plan[i].mean()),
+                float(plan[i].std()),
+            ]
+        )
+    diff = path[0] - path[1]  # paired, thesis minus TP-GMM
+    half = 1.96 * diff.std(ddof=1) / np.sqrt(B) if B > 1 else float("nan")
+    ratio = path[0].mean() / path[1].mean()
+    winner = (
+        "TP-GMM"
+        if diff.mean() - half > 0
+        else "the table-frame GMM"
+        if diff.mean() + half < 0
+        else "neither (the CI holds 0)"
+    )
+    return store.write_table(
+        "new_starts",
+        [
+            "model",
+            "reach error mean (mm)",
+            "std",
+            f"within {1e3 * config.success_radius:.0f} mm",
+            "path error mean (mm)",
+            "std",
+            "plan error mean (mm)",
+            "std",
+        ],
+        rows,
+        title=f"New tables AND new hand starts ({B} situations, Nao v5, MJX)",
+        note=f"Both models fit the same retargeted demos with K = {sim['K']}; the Nao starts "
+        "at rest with its hand at a new start (a fresh reach of the same subject, "
+        f"retargeted; {B} of {st['candidates']} drawn starts lie in the Nao's workspace). "
+        "Reach error: final hand to grasp point. Path error: RMS over time of the hand "
+        "(executed) or the plan minus the subject's own tremor-free reach from that start. "
+        f"Path error, thesis minus TP-GMM (paired): {diff.mean():.1f} +- {half:.1f} mm "
+        f"(95% CI); the thesis' model's is {ratio:.1f}x the TP-GMM's. Better: {winner}.",
+    )
 
 
 def run(config: Config, store) -> str:
@@ -187,5 +270,6 @@ def run(config: Config, store) -> str:
         "covariance at the grasp point and successful grasps at new table positions.",
     )
     lines.append(indented(path))
+    lines.append(indented(_starts_table(config, store, sim)))
     lines.append(_figures(config, store, sim))
     return "\n".join(lines)

@@ -12,9 +12,11 @@ and the frames are fused by the product of Gaussians (eqs. 5-6)::
     S_k = (sum_p (A_p S_k^(p) A_p^T)^-1)^-1
     mu_k = S_k sum_p (A_p S_k^(p) A_p^T)^-1 (A_p mu_k^(p) + b_p)
 
-which is a plain :class:`~hrijax.gmm.GMM` that :func:`~hrijax.gmm.gmr` conditions
-(on time, eqs. 3.5-3.9). Input dimensions such as time are carried by every frame
-unchanged (``A`` has an identity block there and ``b`` a zero: :func:`task_frames`).
+which is a plain :class:`~hrijax.gmm.GMM` (:func:`tp_product`). To regress on time,
+:func:`tp_gmr` conditions each frame's mixture first and fuses the frames'
+predictions, as Calinon's TP-GMR does. Input dimensions such as time are carried by
+every frame unchanged (``A`` has an identity block there and ``b`` a zero:
+:func:`task_frames`).
 
 Reference: S. Calinon (2016), "A tutorial on task-parameterized movement learning and
 retrieval", Intelligent Service Robotics 9(1), 1-29.
@@ -26,6 +28,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 
 from hrijax._checks import check_finite, check_int
@@ -247,9 +250,47 @@ def tp_product(tp: TPGMM, A, b) -> GMM:
 
 
 def tp_gmr(tp: TPGMM, A, b, query, in_dims, out_dims, *, covariance: str = "total") -> GMRResult:
-    """GMR in new frames: :func:`tp_product` then :func:`~hrijax.gmm.gmr` (eqs. 3.5-3.9).
+    """TP-GMR: GMR in every frame, then the product of the frames' predictions.
 
-    ``query (Q, len(in_dims))`` (or ``(Q,)``) are input values in the world (for time,
-    the same in every frame); the result is in the world's coordinates.
+    As Calinon (2016, section 4) and pbdlib's ``demo_TPGMR01`` do: in each frame ``p``
+    GMR (eqs. 3.5-3.9) gives ``N(m_p(x), C_p(x))`` of the outputs in local
+    coordinates; mapped to the world by the output block of ``(A_p, b_p)`` and fused,
+    ``C = (sum_p (A C_p A^T)^-1)^-1``, ``m = C sum_p (A C_p A^T)^-1 (A m_p + b)``.
+    (The product of the joint Gaussians first, :func:`tp_product`, would count the
+    input, e.g. time, once per frame and narrow every component in time by
+    ``sqrt(P)``: its GMR then steps from component to component.)
+
+    Args:
+      tp: a :class:`TPGMM` with ``P`` frames over ``d`` dims.
+      A: ``(P, d, d)`` and b: ``(P, d)`` the new frames (:func:`task_frames`); only
+        their output block is used: inputs such as time are the same in every frame.
+      query: ``(Q, len(in_dims))`` (or ``(Q,)``) input values.
+      in_dims, out_dims, covariance: as :func:`~hrijax.gmm.gmr`.
+
+    Returns:
+      :class:`~hrijax.gmm.GMRResult` in the world's coordinates (``beta``: frame 0's
+      responsibilities, the same in every frame when the inputs are).
     """
-    return gmr(tp_product(tp, A, b), query, in_dims, out_dims, covariance=covariance)
+    P, K, d = tp.means.shape
+    A, b = _check_frames(A, b, P, d, tp.means.dtype)
+    per_frame = [
+        gmr(
+            GMM(tp.weights, tp.means[p], tp.covariances[p]),
+            query,
+            in_dims,
+            out_dims,
+            covariance=covariance,
+        )
+        for p in range(P)
+    ]
+    o = np.atleast_1d(np.asarray(out_dims))
+    A_o, b_o = A[:, o][:, :, o], b[:, o]  # (P, d_o, d_o), (P, d_o)
+    mean = jnp.stack([r.mean for r in per_frame])  # (P, Q, d_o)
+    cov = jnp.stack([r.covariance for r in per_frame])
+    mu = jnp.einsum("pij,pqj->pqi", A_o, mean) + b_o[:, None]
+    cov = jnp.einsum("pij,pqjl,pml->pqim", A_o, cov, A_o)
+    prec = jnp.linalg.inv(cov)
+    fused = jnp.linalg.inv(jnp.sum(prec, axis=0))
+    fused = 0.5 * (fused + jnp.swapaxes(fused, -1, -2))
+    fused_mean = jnp.einsum("qij,qj->qi", fused, jnp.einsum("pqij,pqj->qi", prec, mu))
+    return GMRResult(fused_mean, fused, per_frame[0].beta)

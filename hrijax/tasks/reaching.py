@@ -59,8 +59,15 @@ __all__ = [
     "mocap_transform",
     "new_tables",
     "reproduce",
+    "Situations",
+    "StartOutcome",
+    "compare_starts",
+    "fit_tp_task",
+    "new_situations",
+    "retarget",
     "rms_jerk",
     "sample",
+    "tp_plan",
     "summarize",
 ]
 
@@ -257,13 +264,15 @@ def new_tables(key, config: Config, nao, n_tables: int) -> Tables:
     return Tables(R, p, g)
 
 
-def _execute(config: Config, nao, H):
-    """``one(path_table (T, 3), R (3, 3), p (3,)) -> (executed, target)``, each ``(T, 3)``
-    in the robot frame: eqs. 3.10-3.12, then H, IK per step (warm-started), MJX."""
+def _execute(config: Config, nao, H, *, from_start: bool = False):
+    """``one(path_table (T, 3), R (3, 3), p (3,)[, q_start (nq,)]) -> (executed,
+    target)``, each ``(T, 3)`` in the robot frame: eqs. 3.10-3.12, then H, IK per step
+    (warm-started), MJX. The robot starts at rest on the path's first IK solution, or,
+    ``from_start``, at ``q_start`` (IK warm-started there)."""
     R_m, p_m = mocap_transform()
     arm = nao.arm_indices("R")
 
-    def one(path_table, R_i, p_i):
+    def one(path_table, R_i, p_i, q_start=None):
         R_w, p_w = R_m @ R_i, geometry.from_frame(p_i, R_m, p_m)  # the table as captured
         world = geometry.from_frame(path_table, R_w, p_w)  # eqs. 3.10-3.12
         target = geometry.apply_homogeneous(H, world)  # robot frame via calibration
@@ -272,8 +281,9 @@ def _execute(config: Config, nao, H):
             sol = inverse_kinematics(nao, tgt, q, joints=arm, max_iter=30)
             return sol.q, sol.q
 
-        _, qs = jax.lax.scan(ik_step, jnp.asarray(nao.home), target)
-        res = rollout(nao, qs, q0=qs[0], control_dt=config.control_dt)
+        q_init = q_start if from_start else jnp.asarray(nao.home)
+        _, qs = jax.lax.scan(ik_step, q_init, target)
+        res = rollout(nao, qs, q0=q_start if from_start else qs[0], control_dt=config.control_dt)
         return res.site_pos[:, 0], target
 
     return one
@@ -379,3 +389,154 @@ def summarize(outcome: Outcome, success_radius: float = 0.02) -> Summary:
         jnp.isnan(d).all(-1), jnp.nan, 100 * jnp.mean(d <= 1e3 * success_radius, -1)
     )
     return Summary(success, jnp.median(d, -1), jnp.percentile(d, 90, axis=-1), spread)
+
+
+# ---- beyond the thesis: new hand starts, and a TP-GMM (frames: table, start) ----
+
+
+def retarget(config: Config, demos_table, bias=None):
+    """The human's left-hand paths ``(..., T, 3)`` (table frame) as the robot's right
+    hand should move: mirrored (y -> -y), ``bias`` ``(3,)`` subtracted, scaled by
+    ``robot_scale`` about the grasp point (the retargeting of :func:`evaluate`)."""
+    d = geometry.mirror(jnp.asarray(demos_table), axis=1)
+    if bias is not None:
+        d = d - jnp.asarray(bias, d.dtype)
+    g = jnp.asarray(GRASP_POINT, d.dtype)
+    return g + config.robot_scale * (d - g)
+
+
+class Situations(NamedTuple):
+    """New situations for the robot: ``tables`` (:class:`Tables`, robot frame), the
+    arm's start ``q_start (B, nq)`` and its hand there ``start (B, 3)`` (robot frame,
+    m), the ``reference (B, T, 3)`` path (robot frame): the demonstrator's own
+    tremor-free reach from that start, retargeted; and ``n_candidates``, how many
+    were drawn to find ``B`` whose start the Nao reaches."""
+
+    tables: Tables
+    q_start: jax.Array
+    start: jax.Array
+    reference: jax.Array
+    n_candidates: int
+
+
+def new_situations(
+    key, config: Config, nao, subject, n: int, *, max_rounds: int = 20, start_tol: float = 0.002
+) -> Situations:
+    """``n`` new table poses (as :func:`new_tables`) each with a new hand start.
+
+    The start comes from a fresh reach of ``subject`` (one ``ReachSubject``, its own
+    start spread) to a table at a random pose (as in :func:`sample`), retargeted
+    (:func:`retarget`, without bias: the true hand, not the marker); the Nao's arm is
+    put there by IK from ``home`` and starts at rest. The reference is that reach
+    without tremor. Candidates are drawn in rounds of ``n`` (one compiled call each,
+    keys ``fold_in(key, round)``) and kept in order while the arm reaches their start
+    within ``start_tol`` (m): a start outside the Nao's workspace would give a
+    reference it cannot follow.
+    """
+    calm = subject._replace(tremor=jnp.zeros_like(jnp.asarray(subject.tremor)))
+    draw = jax.jit(lambda k: _candidates(k, config, nao, calm, n))
+    kept, tried = [], 0
+    for r in range(max_rounds):
+        cand = draw(jax.random.fold_in(key, r))
+        tried += n
+        gap = np.linalg.norm(np.asarray(cand.start - cand.reference[:, 0]), axis=-1)
+        ok = jnp.asarray(np.flatnonzero(gap < start_tol))
+        kept.append(jax.tree.map(lambda a, ok=ok: a[ok], cand))
+        if sum(len(c.start) for c in kept) >= n:
+            break
+    else:
+        found = sum(len(c.start) for c in kept)
+        raise ValueError(
+            f"only {found} of {tried} drawn starts are reachable by the Nao within "
+            f"start_tol={start_tol} m; raise max_rounds (now {max_rounds}) to get n={n}"
+        )
+    joined = jax.tree.map(lambda *a: jnp.concatenate(a)[:n], *kept)
+    return joined._replace(n_candidates=tried)
+
+
+def _candidates(key, config, nao, subject, n):
+    k_tab, k_pose, k_reach = jax.random.split(key, 3)
+    tables = new_tables(k_tab, config, nao, n)
+    u = jax.random.uniform(k_pose, (n, 3), minval=-1.0, maxval=1.0)
+
+    def human(k, uu):
+        R_t, p_t = table_pose(
+            jnp.asarray(HUMAN_TABLE) + 0.05 * jnp.r_[uu[:2], 0.0], jnp.deg2rad(20.0) * uu[2]
+        )
+        return reach(k, subject, R_t, p_t, n_steps=config.n_steps).table
+
+    reference_table = retarget(config, jax.vmap(human)(jax.random.split(k_reach, n), u))
+    reference = jax.vmap(geometry.from_frame)(reference_table, tables.R, tables.p)
+    arm = nao.arm_indices("R")
+    home = jnp.asarray(nao.home)
+    q_start = jax.vmap(lambda tgt: inverse_kinematics(nao, tgt, home, joints=arm, max_iter=100).q)(
+        reference[:, 0]
+    )
+    start = jax.vmap(lambda q: forward_kinematics(nao, q, "RHand"))(q_start)
+    return Situations(tables, q_start, start, reference, jnp.zeros((n,), jnp.int32))
+
+
+def fit_tp_task(key, config: Config, demos_table, n_components: int, bias=None):
+    """TP-GMM of the retargeted demos ``(N, T, 3)`` in two frames, the table and the
+    hand's start (origin at each demo's first sample, the table's axes), on
+    ``(t, x, y, z)``: :func:`hrijax.gmm.fit_tpgmm` with the config's EM settings."""
+    d = retarget(config, demos_table, bias)
+    N, T, _ = d.shape
+    t = jnp.broadcast_to(jnp.linspace(0.0, 1.0, T, dtype=d.dtype)[None, :, None], (N, T, 1))
+    table = jnp.concatenate([t, d], -1)
+    start = jnp.concatenate([t, d - d[:, :1]], -1)
+    data = jnp.stack([table, start]).reshape(2, N * T, 4)
+    kw = dict(init=config.init, reg=config.reg, max_iter=200, tol=1e-6)
+    return G.fit_tpgmm(key, data, n_components, **kw)[0]
+
+
+def tp_plan(tp, start_table, n_steps: int):
+    """The TP-GMR hand path ``(n_steps, 3)`` (table frame) from ``start_table (3,)``
+    (the hand's start in the table frame) to the grasp point."""
+    dtype = tp.means.dtype
+    origins = jnp.stack([jnp.zeros(3, dtype), jnp.asarray(start_table, dtype)])
+    A, b = G.task_frames(jnp.broadcast_to(jnp.eye(3, dtype=dtype), (2, 3, 3)), origins)
+    t = jnp.linspace(0.0, 1.0, n_steps, dtype=dtype)
+    return G.tp_gmr(tp, A, b, t, [0], [1, 2, 3]).mean
+
+
+class StartOutcome(NamedTuple):
+    """Per method (axis 0: the thesis' table-frame GMM, then the TP-GMM) and
+    situation ``B``: ``reach_error (2, B)`` (final hand to grasp point, m),
+    ``path_error (2, B)`` (RMS over time of executed minus reference, m),
+    ``plan_error (2, B)`` (the same for the planned path), ``executed (2, B, T, 3)``."""
+
+    reach_error: jax.Array
+    path_error: jax.Array
+    plan_error: jax.Array
+    executed: jax.Array
+
+
+def compare_starts(
+    key, config: Config, demos_table, n_components: int, bias, nao, H, situations: Situations
+) -> StartOutcome:
+    """The thesis' table-frame GMM (with bias) against the TP-GMM at new tables AND
+    new hand starts, both executed on the Nao from ``situations.q_start``.
+
+    ``demos_table (N, T, 3)``: one subject's demos (as :class:`Trials`' ``demos[s]``);
+    both models have ``n_components`` components. Returns :class:`StartOutcome`.
+    """
+    T = demos_table.shape[1]
+    gmm, _, _ = fit_task(key, config, retarget(config, demos_table, bias), n_components)
+    t = jnp.linspace(0.0, 1.0, T, dtype=demos_table.dtype)
+    table_plan = G.gmr(gmm, t, [0], [1, 2, 3], covariance=config.covariance).mean
+    tp = fit_tp_task(key, config, demos_table, n_components, bias)
+    tabs = situations.tables
+    start_table = jax.vmap(geometry.to_frame)(situations.start, tabs.R, tabs.p)
+    tp_plans = jax.vmap(lambda h: tp_plan(tp, h, T))(start_table)  # (B, T, 3)
+    plans = jnp.stack([jnp.broadcast_to(table_plan, tp_plans.shape), tp_plans])
+    run = jax.vmap(_execute(config, nao, H, from_start=True))
+    executed, targets = jax.jit(jax.vmap(run, in_axes=(0, None, None, None)))(
+        plans, tabs.R, tabs.p, situations.q_start
+    )  # (2, B, T, 3) each
+
+    def rms(a):
+        return jnp.sqrt(jnp.mean(jnp.sum((a - situations.reference[None]) ** 2, -1), -1))
+
+    reach_error = jnp.linalg.norm(executed[:, :, -1] - tabs.grasp[None], axis=-1)
+    return StartOutcome(reach_error, rms(executed), rms(targets), executed)

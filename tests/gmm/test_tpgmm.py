@@ -118,7 +118,25 @@ def test_product_matches_numpy_and_generalizes_to_new_frames(x64, rng):
         mu = S @ sum(np.linalg.solve(c, m) for c, m in zip(covs, mus, strict=True))
         np.testing.assert_allclose(fused.covariances[k], S, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(fused.means[k], mu, rtol=1e-9, atol=1e-12)
-    path = G.tp_gmr(tp, A, b, jnp.linspace(0, 1, T), [0], [1, 2]).mean
+    t = jnp.linspace(0, 1, T)
+    res = G.tp_gmr(tp, A, b, t, [0], [1, 2])
+    for q in (0, T // 3, T - 1):  # GMR per frame, then the product, by hand
+        covs, mus = [], []
+        for p in range(2):
+            r = G.gmr(G.GMM(tp.weights, tp.means[p], tp.covariances[p]), t[q : q + 1], [0], [1, 2])
+            Ao = np.asarray(A[p, 1:, 1:])
+            covs.append(Ao @ np.asarray(r.covariance[0]) @ Ao.T)
+            mus.append(Ao @ np.asarray(r.mean[0]) + np.asarray(b[p, 1:]))
+        S = np.linalg.inv(sum(np.linalg.inv(c) for c in covs))
+        mu = S @ sum(np.linalg.solve(c, m) for c, m in zip(covs, mus, strict=True))
+        np.testing.assert_allclose(res.covariance[q], S, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(res.mean[q], mu, rtol=1e-9, atol=1e-12)
+    path = res.mean
+    # GMR per frame is smoother in time than GMR of the joint product (which counts
+    # time once per frame and steps between components)
+    joint = G.gmr(G.tp_product(tp, A, b), t, [0], [1, 2]).mean
+    wiggle = lambda p: np.abs(np.diff(np.asarray(p), 2, axis=0)).max()  # noqa: E731
+    assert wiggle(path) < 0.5 * wiggle(joint)
     # the new start and goal are outside every demonstration's; the path still joins them
     assert np.linalg.norm(path[0] - start) < 0.1
     assert np.linalg.norm(path[-1] - goal) < 0.1
