@@ -98,6 +98,7 @@ def run_sim(config):
             "reach_mm": (1e3 * np.asarray(starts.reach_error)).tolist(),
             "path_mm": (1e3 * np.asarray(starts.path_error)).tolist(),
             "plan_mm": (1e3 * np.asarray(starts.plan_error)).tolist(),
+            "jerk": np.asarray(starts.jerk).tolist(),
             "candidates": int(situations.n_candidates),
             "executed": np.asarray(starts.executed[:, :3]).tolist(),
             "reference": np.asarray(situations.reference[:3]).tolist(),
@@ -185,6 +186,7 @@ def _starts_table(config, store, sim):
                 float(path[i].std()),
                 float(plan[i].mean()),
                 float(plan[i].std()),
+                float(np.median(st["jerk"][i])),
             ]
         )
     diff = path[0] - path[1]  # paired, thesis minus TP-GMM
@@ -208,6 +210,7 @@ def _starts_table(config, store, sim):
             "std",
             "plan error mean (mm)",
             "std",
+            "RMS jerk median (m/s^3)",
         ],
         rows,
         title=f"New tables AND new hand starts ({B} situations, Nao v5, MJX)",

@@ -399,9 +399,10 @@ def retarget(config: Config, demos_table, bias=None):
     hand should move: mirrored (y -> -y), ``bias`` ``(3,)`` subtracted, scaled by
     ``robot_scale`` about the grasp point (the retargeting of :func:`evaluate`)."""
     d = geometry.mirror(jnp.asarray(demos_table), axis=1)
+    lead = (1,) * (d.ndim - 1)
     if bias is not None:
-        d = d - jnp.asarray(bias, d.dtype)
-    g = jnp.asarray(GRASP_POINT, d.dtype)
+        d = d - jnp.asarray(bias, d.dtype).reshape(*lead, 3)
+    g = jnp.asarray(GRASP_POINT, d.dtype).reshape(*lead, 3)
     return g + config.robot_scale * (d - g)
 
 
@@ -504,11 +505,13 @@ class StartOutcome(NamedTuple):
     """Per method (axis 0: the thesis' table-frame GMM, then the TP-GMM) and
     situation ``B``: ``reach_error (2, B)`` (final hand to grasp point, m),
     ``path_error (2, B)`` (RMS over time of executed minus reference, m),
-    ``plan_error (2, B)`` (the same for the planned path), ``executed (2, B, T, 3)``."""
+    ``plan_error (2, B)`` (the same for the planned path), the executed hand's RMS
+    ``jerk (2, B)`` (m/s^3) and the ``executed (2, B, T, 3)`` paths (robot frame)."""
 
     reach_error: jax.Array
     path_error: jax.Array
     plan_error: jax.Array
+    jerk: jax.Array
     executed: jax.Array
 
 
@@ -539,4 +542,5 @@ def compare_starts(
         return jnp.sqrt(jnp.mean(jnp.sum((a - situations.reference[None]) ** 2, -1), -1))
 
     reach_error = jnp.linalg.norm(executed[:, :, -1] - tabs.grasp[None], axis=-1)
-    return StartOutcome(reach_error, rms(executed), rms(targets), executed)
+    jerk = rms_jerk(executed, config.control_dt)
+    return StartOutcome(reach_error, rms(executed), rms(targets), jerk, executed)

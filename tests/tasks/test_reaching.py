@@ -73,6 +73,57 @@ def test_reproduction_reaches_new_tables(setup):
     np.testing.assert_allclose(out.executed[..., -1, :], out.targets[..., -1, :], atol=0.01)
 
 
+def test_tp_plan_starts_at_the_hand_and_ends_at_the_grasp_point(setup):
+    config = setup[0]
+    trials = tg.sample(jax.random.PRNGKey(5), config, 1, 6, subjects=SUBJECT0)
+    bias = jnp.asarray(config.marker_offset)
+    demos = tg.retarget(config, trials.demos[0], bias)
+    g = np.asarray(GRASP_POINT)
+    np.testing.assert_allclose(demos[:, -1], np.tile(g, (6, 1)), atol=6e-3)  # retargeted
+    tp = tg.fit_tp_task(jax.random.PRNGKey(0), config, trials.demos[0], 3, bias)
+    start = demos[:, 0].mean(0) + jnp.array([0.02, -0.02, 0.01])  # a new start
+    plan = np.asarray(tg.tp_plan(tp, start, config.n_steps))
+    assert np.linalg.norm(plan[0] - np.asarray(start)) < 0.005
+    assert np.linalg.norm(plan[-1] - g) < 0.006
+    # the table-frame GMM starts where the demos did on average, not at the new start
+    gmm, _, _ = tg.fit_task(jax.random.PRNGKey(0), config, demos, 3)
+    from hrijax import gmm as G
+
+    thesis = np.asarray(G.gmr(gmm, jnp.linspace(0, 1, config.n_steps), [0], [1, 2, 3]).mean)
+    assert np.linalg.norm(thesis[0] - np.asarray(start)) > 0.02
+
+
+def test_new_starts_on_the_nao(setup):
+    config, nao, H, _, _ = setup
+    s0 = jax.tree.map(lambda a: a[0], SUBJECT0)
+    sit = tg.new_situations(jax.random.PRNGKey(6), config, nao, s0, 2)
+    assert sit.start.shape == (2, 3) and sit.reference.shape == (2, config.n_steps, 3)
+    assert sit.n_candidates >= 2
+    np.testing.assert_allclose(sit.start, sit.reference[:, 0], atol=2e-3)  # reachable
+    again = tg.new_situations(jax.random.PRNGKey(6), config, nao, s0, 2)
+    np.testing.assert_array_equal(sit.q_start, again.q_start)  # deterministic
+    trials = tg.sample(jax.random.PRNGKey(7), config, 1, 6, subjects=SUBJECT0)
+    out = tg.compare_starts(
+        jax.random.PRNGKey(0),
+        config,
+        trials.demos[0],
+        3,
+        jnp.asarray(config.marker_offset),
+        nao,
+        H,
+        sit,
+    )
+    assert out.reach_error.shape == (2, 2) and out.executed.shape == (2, 2, config.n_steps, 3)
+    assert np.all(np.asarray(out.reach_error) < config.success_radius)
+    # both start at rest at the robot's hand; after the first period (the first sample)
+    # the TP-GMM's is still there, the table-frame GMM's has left for its own start
+    gap = np.linalg.norm(np.asarray(out.executed[:, :, 0] - sit.start[None]), axis=-1)
+    assert np.all(gap[1] < 0.01) and np.all(gap[0] > gap[1])
+    assert np.all(np.asarray(out.path_error[1]) < np.asarray(out.path_error[0]))
+    with pytest.raises(ValueError, match="reachable by the Nao"):
+        tg.new_situations(jax.random.PRNGKey(6), config, nao, s0, 2, start_tol=0.0)
+
+
 def test_config_rejects_bad_values():
     from hrijax.runner.config import apply_overrides
 
