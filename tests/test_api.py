@@ -60,9 +60,11 @@ SPEC_NAMES = {
 def test_task_api():
     from hrijax import tasks
 
+    simulated = ("Config", "sample", "evaluate", "summarize", "Trials", "Outcome", "Summary")
+    recorded = ("Config", "folds", "evaluate", "summarize", "Folds", "Summary")  # LASA
     for name in tasks.__all__:
         module = getattr(tasks, name)
-        for attr in ("Config", "sample", "evaluate", "summarize", "Trials", "Outcome", "Summary"):
+        for attr in recorded if name == "lasa" else simulated:
             assert hasattr(module, attr), (name, attr)
         module.Config().validate()  # the defaults are a valid protocol
 
