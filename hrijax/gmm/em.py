@@ -263,9 +263,21 @@ def fit_gmm(
 
 
 def _em(x, w, gmm0, reg, tol, max_iter):
-    total = jnp.sum(w)
     xt = x.T
+    return run_em(
+        lambda g: _e_step(g, xt), lambda r: _m_step(xt, w, r, reg), gmm0, w, tol, max_iter
+    )
 
+
+def run_em(e_step, m_step, params0, w, tol, max_iter: int):
+    """EM inside one ``lax.while_loop`` (shared by the GMM and the TP-GMM).
+
+    ``e_step(params) -> (log_resp (K, N), log p(x_n) (N,))``; ``m_step(resp (K, N)) ->
+    params``; ``w (N,)`` sample weights. Stops after ``max_iter`` iterations or when the
+    mean log-likelihood per (weighted) sample changes by less than ``tol``.
+    Returns ``(params, EMInfo)``.
+    """
+    total = jnp.sum(w)
     steps = jnp.arange(max_iter)
 
     def cond(state):
@@ -273,15 +285,15 @@ def _em(x, w, gmm0, reg, tol, max_iter):
         return (it < max_iter) & (change >= tol)
 
     def body(state):
-        gmm, hist, it, prev, _ = state
-        log_resp, norm = _e_step(gmm, xt)
+        params, hist, it, prev, _ = state
+        log_resp, norm = e_step(params)
         ll = jnp.sum(w * norm) / total
-        gmm = _m_step(xt, w, jnp.exp(log_resp), reg)
+        params = m_step(jnp.exp(log_resp))
         hist = jnp.where(steps >= it, ll, hist)
-        return gmm, hist, it + 1, ll, jnp.abs(ll - prev)
+        return params, hist, it + 1, ll, jnp.abs(ll - prev)
 
-    hist = jnp.full((max_iter,), -jnp.inf, x.dtype)
-    inf = jnp.asarray(jnp.inf, x.dtype)
-    init = (gmm0, hist, jnp.asarray(0), -inf, inf)
-    gmm, hist, it, _, change = lax.while_loop(cond, body, init)
-    return gmm, EMInfo(hist, it, change < tol)
+    hist = jnp.full((max_iter,), -jnp.inf, w.dtype)
+    inf = jnp.asarray(jnp.inf, w.dtype)
+    init = (params0, hist, jnp.asarray(0), -inf, inf)
+    params, hist, it, _, change = lax.while_loop(cond, body, init)
+    return params, EMInfo(hist, it, change < tol)

@@ -29,10 +29,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 
 from hrijax._checks import check_finite, check_int
-from hrijax.gmm.em import GMM, EMInfo, _log_probs_kn, _m_step, _validate, initialize
+from hrijax.gmm.em import GMM, EMInfo, _log_probs_kn, _m_step, _validate, initialize, run_em
 from hrijax.gmm.regression import GMRResult, gmr
 
 __all__ = [
@@ -205,29 +204,19 @@ def fit_tpgmm(
 
 
 def _tp_em(x, w, tp0, reg, tol, max_iter):
-    total = jnp.sum(w)
     xt = jnp.swapaxes(x, 1, 2)  # (P, d, N)
-    steps = jnp.arange(max_iter)
     m_step = jax.vmap(_m_step, in_axes=(0, None, None, None))
 
-    def cond(state):
-        _, _, it, _, change = state
-        return (it < max_iter) & (change >= tol)
-
-    def body(state):
-        tp, hist, it, prev, _ = state
+    def e_step(tp):
         wlp = _tp_log_probs_kn(tp, xt)
         norm = jax.nn.logsumexp(wlp, axis=0)
-        ll = jnp.sum(w * norm) / total
-        per_frame = m_step(xt, w, jnp.exp(wlp - norm[None]), reg)
-        tp = TPGMM(per_frame.weights[0], per_frame.means, per_frame.covariances)
-        hist = jnp.where(steps >= it, ll, hist)
-        return tp, hist, it + 1, ll, jnp.abs(ll - prev)
+        return wlp - norm[None], norm
 
-    hist = jnp.full((max_iter,), -jnp.inf, x.dtype)
-    inf = jnp.asarray(jnp.inf, x.dtype)
-    tp, hist, it, _, change = lax.while_loop(cond, body, (tp0, hist, jnp.asarray(0), -inf, inf))
-    return tp, EMInfo(hist, it, change < tol)
+    def m(resp):
+        per_frame = m_step(xt, w, resp, reg)
+        return TPGMM(per_frame.weights[0], per_frame.means, per_frame.covariances)
+
+    return run_em(e_step, m, tp0, w, tol, max_iter)
 
 
 def tp_product(tp: TPGMM, A, b) -> GMM:
