@@ -100,6 +100,7 @@ def run_sim(config):
             "plan_mm": (1e3 * np.asarray(starts.plan_error)).tolist(),
             "jerk": np.asarray(starts.jerk).tolist(),
             "candidates": int(situations.n_candidates),
+            "reachable": int(situations.n_reachable),
             "executed": np.asarray(starts.executed[:, :3]).tolist(),
             "reference": np.asarray(situations.reference[:3]).tolist(),
             "seconds": starts_s,
@@ -216,7 +217,8 @@ def _starts_table(config, store, sim):
         title=f"New tables AND new hand starts ({B} situations, Nao v5, MJX)",
         note=f"Both models fit the same retargeted demos with K = {sim['K']}; the Nao starts "
         "at rest with its hand at a new start (a fresh reach of the same subject, "
-        f"retargeted; {B} of {st['candidates']} drawn starts lie in the Nao's workspace). "
+        f"retargeted; {st['reachable']} of {st['candidates']} drawn starts lie in the Nao's "
+        f"workspace, the first {B} are used). "
         "Reach error: final hand to grasp point. Path error: RMS over time of the hand "
         "(executed) or the plan minus the subject's own tremor-free reach from that start. "
         f"Path error, thesis minus TP-GMM (paired): {diff.mean():.1f} +- {half:.1f} mm "

@@ -410,14 +410,16 @@ class Situations(NamedTuple):
     """New situations for the robot: ``tables`` (:class:`Tables`, robot frame), the
     arm's start ``q_start (B, nq)`` and its hand there ``start (B, 3)`` (robot frame,
     m), the ``reference (B, T, 3)`` path (robot frame): the demonstrator's own
-    tremor-free reach from that start, retargeted; and ``n_candidates``, how many
-    were drawn to find ``B`` whose start the Nao reaches."""
+    tremor-free reach from that start, retargeted; ``n_candidates``, how many were
+    drawn, and ``n_reachable``, how many of those the Nao reaches (the first ``B``
+    are kept)."""
 
     tables: Tables
     q_start: jax.Array
     start: jax.Array
     reference: jax.Array
     n_candidates: int
+    n_reachable: int
 
 
 def new_situations(
@@ -451,8 +453,9 @@ def new_situations(
             f"only {found} of {tried} drawn starts are reachable by the Nao within "
             f"start_tol={start_tol} m; raise max_rounds (now {max_rounds}) to get n={n}"
         )
+    found = sum(len(c.start) for c in kept)
     joined = jax.tree.map(lambda *a: jnp.concatenate(a)[:n], *kept)
-    return joined._replace(n_candidates=tried)
+    return joined._replace(n_candidates=tried, n_reachable=found)
 
 
 def _candidates(key, config, nao, subject, n):
@@ -474,7 +477,8 @@ def _candidates(key, config, nao, subject, n):
         reference[:, 0]
     )
     start = jax.vmap(lambda q: forward_kinematics(nao, q, "RHand"))(q_start)
-    return Situations(tables, q_start, start, reference, jnp.zeros((n,), jnp.int32))
+    count = jnp.zeros((n,), jnp.int32)  # placeholders, set by new_situations
+    return Situations(tables, q_start, start, reference, count, count)
 
 
 def fit_tp_task(key, config: Config, demos_table, n_components: int, bias=None):

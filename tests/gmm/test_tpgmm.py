@@ -149,6 +149,12 @@ def test_vmaps_over_data_sets_and_frames(x64, rng):
     tps = fit(X)
     one = G.fit_tpgmm(jax.random.PRNGKey(0), sets[1], 3, init="time")[0]
     np.testing.assert_allclose(tps.means[1], one.means, atol=1e-10)
+    # zero-weight padding leaves the fit unchanged (so data sets of different sizes vmap)
+    padded = jnp.concatenate([sets[1], jnp.zeros((2, 7, 3))], axis=1)
+    w = jnp.r_[jnp.ones(sets[1].shape[1]), jnp.zeros(7)]
+    pad_fit = G.fit_tpgmm(jax.random.PRNGKey(0), padded, 3, init="time", sample_weight=w)[0]
+    np.testing.assert_allclose(pad_fit.means, one.means, atol=1e-8)
+    np.testing.assert_allclose(pad_fit.covariances, one.covariances, atol=1e-8)
     origins = jnp.asarray(rng.normal(size=(4, 2, 2)))
     frames = jax.vmap(lambda o: G.task_frames(jnp.broadcast_to(jnp.eye(2), (2, 2, 2)), o))(origins)
     paths = jax.vmap(lambda A, b: G.tp_gmr(one, A, b, jnp.linspace(0, 1, 9), [0], [1, 2]).mean)(
