@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import hrijax
-from hrijax import control, geometry, gmm, intent, kalman, series, soft_dtw
+from hrijax import control, geometry, gmm, intent, kalman, metrics, series, soft_dtw
 
 SPEC_NAMES = {
     geometry: [
@@ -34,8 +34,21 @@ SPEC_NAMES = {
         "generalize_interpolated",
         "generalize_mdtw",
         "moving_average",
+        "frechet_distance",
     ],
-    gmm: ["fit_gmm", "gmr", "bic", "select_n_components", "time_normalize"],
+    gmm: [
+        "fit_gmm",
+        "gmr",
+        "bic",
+        "select_n_components",
+        "time_normalize",
+        "fit_tpgmm",
+        "tp_product",
+        "tp_gmr",
+        "task_frames",
+        "express_in_frames",
+    ],
+    metrics: ["rmse", "swept_error_area", "dtw_distance", "frechet_distance", "trajectory_errors"],
     kalman: [
         "constant_acceleration_model",
         "kf_init",
@@ -93,6 +106,8 @@ def test_functions_under_jit_vmap_equal_the_loop(rng):
         "soft_dtw_divergence": lambda s, k: soft_dtw.soft_dtw_divergence(s[0], s[1], 0.3),
         "warp_to": lambda s, k: soft_dtw.warp_to(s[0], s[1], soft_dtw.dtw(s[0], s[1]).path),
         "mirror": lambda s, k: geometry.mirror(jnp.concatenate([s[0], s[1, :, :1]], 1)),
+        "frechet_distance": lambda s, k: soft_dtw.frechet_distance(s[0], s[1]),
+        "swept_error_area": lambda s, k: metrics.swept_error_area(s[0], s[1]),
     }
     for name, f in cases.items():
         out = jax.jit(jax.vmap(f))(xs, keys)
