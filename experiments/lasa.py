@@ -203,6 +203,10 @@ def run(config: Config, store) -> str:
             "scikit-learn, time slices for ours).",
         )
         lines.append(f"   table: {path}")
+    else:
+        lines.append(
+            "   (GMR check against scikit-learn + gmr skipped: needs the test or bench extra)"
+        )
     timing = ", ".join(
         f"{LABELS[m]} {c['seconds']['cold']:.1f} s"
         + (f" ({c['seconds']['warm']:.1f} s once compiled)" if "warm" in c["seconds"] else "")
