@@ -271,7 +271,6 @@ def run(config: Config, store) -> str:
     drop, recovers = task.confidence_drop(irr["confidence"], pause_step)
     rows = [
         ["phi sweep: trials x phi values", f"{5 * config.n_trials} x {config.n_phi}"],
-        ["phi sweep: compile / run (s)", f"{sw['compile_s']:.1f} / {sw['run_s']:.1f}"],
         [
             "phi sweep: best phi, its mean RMSE (mm)",
             f"{sw['phi'][best]:.3f}, {sw['rmse'][best]:.2f}",
@@ -286,7 +285,6 @@ def run(config: Config, store) -> str:
             "never" if drop is None else drop,
         ],
         ["irregular trial: confidence recovers above 0.5", recovers],
-        ["Table 4.1 runs (both columns, s)", float(out["table_s"])],
     ]
     path = store.write_table(
         "beyond",
@@ -302,5 +300,9 @@ def run(config: Config, store) -> str:
         f"leaves an error of about step/sqrt(12) = {20 / np.sqrt(12):.1f} mm RMS.",
     )
     lines.append(indented(path))
+    lines.append(
+        f"   time (not in the tables, so reruns give identical files): phi sweep compile "
+        f"{sw['compile_s']:.1f} s, run {sw['run_s']:.1f} s; Table 4.1 runs {out['table_s']:.1f} s"
+    )
     lines.append(_figures(config, store, out))
     return "\n".join(lines)

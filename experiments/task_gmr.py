@@ -262,7 +262,6 @@ def run(config: Config, store) -> str:
             " / ".join(f"{v:.1f}" for v in sim["spread_mm"]),
         ],
         ["bias estimated (mm, table frame)", ", ".join(f"{v:.1f}" for v in sim["bias_mm"])],
-        ["reproduction time, all tables (s)", float(sim["reproduce_s"])],
     ]
     path = store.write_table(
         "reproduction",
@@ -276,5 +275,9 @@ def run(config: Config, store) -> str:
     )
     lines.append(indented(path))
     lines.append(indented(_starts_table(config, store, sim)))
+    lines.append(
+        f"   time (not in the tables): reproduction at {config.n_tables} tables "
+        f"{sim['reproduce_s']:.1f} s; new starts, both models {sim['starts']['seconds']:.1f} s"
+    )
     lines.append(_figures(config, store, sim))
     return "\n".join(lines)
