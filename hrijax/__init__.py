@@ -2,7 +2,8 @@
 
 ``geometry``, ``series``, ``soft_dtw``, ``metrics``, ``gmm``, ``kalman``, ``intent`` and
 ``control`` load with the package; ``hrijax.sim`` (the MuJoCo MJX Nao), ``hrijax.tasks`` (the
-thesis' trial protocols, which drive it) and ``hrijax.runner`` load on first use,
+thesis' trial protocols, which drive it), ``hrijax.io`` (saved models) and
+``hrijax.runner`` load on first use,
 so ``import hrijax`` stays light and ``hrijax.sim`` works without its own import.
 """
 
@@ -11,12 +12,13 @@ import importlib
 from hrijax import control, geometry, gmm, intent, kalman, metrics, series, soft_dtw
 
 __version__ = "0.1.0"
-_LAZY = ("runner", "sim", "tasks")
+_LAZY = ("io", "runner", "sim", "tasks")
 __all__ = [
     "control",
     "geometry",
     "gmm",
     "intent",
+    "io",
     "kalman",
     "metrics",
     "runner",
