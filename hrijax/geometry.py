@@ -28,6 +28,8 @@ __all__ = [
     "fixed_xyz_angles",
     "from_frame",
     "mirror",
+    "PlatePose",
+    "plate_rotation",
     "relative_rotation",
     "rotation_from_fixed_xyz",
     "to_frame",
@@ -292,3 +294,78 @@ def mirror(points, axis: int = 1):
         raise ValueError(f"axis must be 0, 1 or 2, got {axis!r}")
     sign = jnp.ones(3, points.dtype).at[axis].set(-1.0)
     return points * _lift(sign, points.ndim)
+
+
+class PlatePose(NamedTuple):
+    """A rigid marker plate per frame: ``R (T, 3, 3)`` its rotation with respect to the
+    world (this module's convention), ``origin (T, 3)`` where its reference layout's
+    origin lies, ``rms (T,)`` the fit's residual (RMS over the seen markers, metres);
+    all NaN in frames with fewer than three markers seen."""
+
+    R: jax.Array
+    origin: jax.Array
+    rms: jax.Array
+
+
+def plate_rotation(markers, reference) -> PlatePose:
+    """Rotation of a rigid plate per frame from its markers (least squares, Kabsch).
+
+    The plate's frame is the frame of ``reference``: the markers' layout in plate
+    coordinates (e.g. measured once, or one frame's markers). In every frame the
+    rotation ``R`` and origin ``p`` minimize ``sum_k ||R ref_k + p - x_k||^2`` over
+    the markers seen (NaN marks occlusion), by the SVD of their cross-covariance with
+    the sign fixed so ``det R = +1``. ``R`` then feeds :func:`arm_joint_angles` as a
+    plate rotation (eqs. 2.1-2.3).
+
+    Args:
+      markers: ``(T, K, 3)`` captured positions, K >= 3, NaN where a marker is unseen.
+      reference: ``(K, 3)`` the plate's layout (not all on one line).
+
+    Returns:
+      :class:`PlatePose`; frames with fewer than 3 seen markers are NaN.
+    """
+    x = jnp.asarray(markers)
+    ref = jnp.asarray(reference)
+    if x.ndim != 3 or x.shape[-1] != 3 or x.shape[1] < 3:
+        raise ValueError(f"markers must have shape (T, K >= 3, 3), got {x.shape}")
+    if ref.shape != x.shape[1:]:
+        raise ValueError(f"reference must have shape {x.shape[1:]} (K, 3), got {ref.shape}")
+    if not jnp.issubdtype(x.dtype, jnp.floating):
+        x = x.astype(jnp.result_type(float))
+    ref = ref.astype(x.dtype)
+    if is_concrete(ref):
+        r = np.asarray(ref, np.float64)
+        if not np.isfinite(r).all():
+            raise ValueError("reference contains NaN or inf; expected the full layout")
+        if np.linalg.matrix_rank(r - r.mean(0), tol=1e-9) < 2:
+            raise ValueError("reference markers lie on one line: a plate needs 3 non-collinear")
+    if is_concrete(x) and np.isinf(np.asarray(x)).any():
+        raise ValueError("markers contain inf; use NaN for unseen markers")
+    return _kabsch(x, ref)
+
+
+@jax.jit
+def _kabsch(x, ref):
+    seen = ~jnp.isnan(x).any(-1)  # (T, K)
+    w = seen.astype(x.dtype)
+    n = jnp.sum(w, -1)  # (T,)
+    xs = jnp.where(seen[..., None], x, 0.0)
+    cx = jnp.sum(xs * w[..., None], 1) / jnp.maximum(n, 1)[:, None]  # (T, 3)
+    cr = jnp.einsum("tk,kd->td", w, ref) / jnp.maximum(n, 1)[:, None]
+    a = (ref[None] - cr[:, None]) * w[..., None]  # (T, K, 3) reference, centred
+    b = xs - cx[:, None]
+    Hm = jnp.einsum("tki,tkj->tij", a, b)  # cross-covariance
+    U, _, Vt = jnp.linalg.svd(Hm)
+    d = jnp.sign(jnp.linalg.det(jnp.swapaxes(Vt, -1, -2) @ jnp.swapaxes(U, -1, -2)))
+    D = jnp.stack([jnp.ones_like(d), jnp.ones_like(d), d], -1)
+    R = jnp.einsum("tji,tj,tkj->tik", Vt, D, U)  # V diag(1, 1, d) U^T
+    p = cx - jnp.einsum("tij,tj->ti", R, cr)
+    fitted = jnp.einsum("tij,kj->tki", R, ref) + p[:, None]
+    res = jnp.sqrt(jnp.sum(jnp.sum((fitted - xs) ** 2, -1) * w, -1) / jnp.maximum(n, 1))
+    ok = n >= 3
+    nan = jnp.asarray(jnp.nan, x.dtype)
+    return PlatePose(
+        jnp.where(ok[:, None, None], R, nan),
+        jnp.where(ok[:, None], p, nan),
+        jnp.where(ok, res, nan),
+    )

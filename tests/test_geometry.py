@@ -135,3 +135,50 @@ def test_bad_inputs_raise():
         geo.fit_homogeneous(flat, np.zeros((10, 3)))
     with pytest.raises(ValueError, match="axis"):
         geo.mirror(np.zeros(3), axis=3)
+
+
+def test_plate_rotation_matches_scipy_align_vectors(x64, rng):
+    layout = np.array([[0.0, 0.0, 0.0], [0.08, 0.0, 0.0], [0.0, 0.05, 0.0], [0.06, 0.04, 0.01]])
+    T = 12
+    true = Rotation.random(T, random_state=1)
+    origin = rng.normal(0, 0.5, (T, 3))
+    markers = np.einsum("tij,kj->tki", true.as_matrix(), layout) + origin[:, None]
+    markers += rng.normal(0, 5e-4, markers.shape)
+    markers[3, 1] = np.nan  # one marker occluded: three left
+    markers[5, :2] = np.nan  # two occluded: too few
+    pose = geo.plate_rotation(markers, layout)
+    for t in range(T):
+        seen = ~np.isnan(markers[t]).any(-1)
+        if seen.sum() < 3:
+            assert np.isnan(np.asarray(pose.R[t])).all() and np.isnan(float(pose.rms[t]))
+            continue
+        a, b = markers[t, seen], layout[seen]
+        ref, _ = Rotation.align_vectors(a - a.mean(0), b - b.mean(0))
+        np.testing.assert_allclose(pose.R[t], ref.as_matrix(), atol=1e-10)
+        np.testing.assert_allclose(pose.R[t], true[t].as_matrix(), atol=0.05)
+        np.testing.assert_allclose(pose.origin[t], origin[t], atol=0.01)
+        assert float(pose.rms[t]) < 2e-3
+    # a reflected layout is never answered with a reflection
+    assert np.allclose(np.linalg.det(np.asarray(pose.R[~np.isnan(pose.rms)])), 1.0)
+
+
+def test_plate_rotation_feeds_arm_joint_angles(x64):
+    layout = np.array([[0.0, 0.0, 0.0], [0.08, 0.0, 0.0], [0.0, 0.05, 0.0]])
+    rots = Rotation.from_euler("xyz", [[0.1, 0.2, 0.3], [0.2, -0.1, 0.4]]).as_matrix()
+    markers = np.einsum("tij,kj->tki", rots, layout)
+    eye = np.tile(np.eye(3), (2, 1, 1))
+    R = geo.plate_rotation(markers, layout).R
+    direct = geo.arm_joint_angles(eye, rots, eye).stack()
+    np.testing.assert_allclose(geo.arm_joint_angles(eye, R, eye).stack(), direct, atol=1e-9)
+
+
+def test_plate_rotation_errors():
+    layout = np.array([[0.0, 0.0, 0.0], [0.08, 0.0, 0.0], [0.0, 0.05, 0.0]])
+    with pytest.raises(ValueError, match=r"markers must have shape \(T, K >= 3, 3\)"):
+        geo.plate_rotation(np.zeros((4, 2, 3)), layout[:2])
+    with pytest.raises(ValueError, match="reference must have shape"):
+        geo.plate_rotation(np.zeros((4, 3, 3)), layout[:2])
+    with pytest.raises(ValueError, match="one line"):
+        geo.plate_rotation(np.zeros((4, 3, 3)), np.outer(np.arange(3.0), [1.0, 0, 0]))
+    with pytest.raises(ValueError, match="inf"):
+        geo.plate_rotation(np.full((4, 3, 3), np.inf), layout)
