@@ -229,13 +229,19 @@ def tp_product(tp: TPGMM, A, b) -> GMM:
     """
     P, K, d = tp.means.shape
     A, b = _check_frames(A, b, P, d, tp.means.dtype)
-    mu = jnp.einsum("pij,pkj->pki", A, tp.means) + b[:, None]  # (P, K, d)
-    cov = jnp.einsum("pij,pkjl,pml->pkim", A, tp.covariances, A)  # (P, K, d, d)
-    prec = jnp.linalg.inv(cov)
-    cov_k = jnp.linalg.inv(jnp.sum(prec, axis=0))  # (K, d, d)
-    cov_k = 0.5 * (cov_k + jnp.swapaxes(cov_k, -1, -2))
-    mean_k = jnp.einsum("kij,kj->ki", cov_k, jnp.einsum("pkij,pkj->ki", prec, mu))
+    mean_k, cov_k = _fuse(A, b, tp.means, tp.covariances)  # (K, d), (K, d, d)
     return GMM(tp.weights, mean_k, cov_k)
+
+
+def _fuse(A, b, means, covs):
+    """Product over frames of ``N(A_p m + b_p, A_p C A_p^T)`` (eqs. 5-6): ``means (P,
+    n, d)`` and ``covs (P, n, d, d)`` in local coordinates -> ``(n, d)``, ``(n, d, d)``."""
+    mu = jnp.einsum("pij,pnj->pni", A, means) + b[:, None]
+    cov = jnp.einsum("pij,pnjl,pml->pnim", A, covs, A)
+    prec = jnp.linalg.inv(cov)
+    fused = jnp.linalg.inv(jnp.sum(prec, axis=0))
+    fused = 0.5 * (fused + jnp.swapaxes(fused, -1, -2))
+    return jnp.einsum("nij,nj->ni", fused, jnp.einsum("pnij,pnj->ni", prec, mu)), fused
 
 
 def tp_gmr(tp: TPGMM, A, b, query, in_dims, out_dims, *, covariance: str = "total") -> GMRResult:
@@ -262,24 +268,9 @@ def tp_gmr(tp: TPGMM, A, b, query, in_dims, out_dims, *, covariance: str = "tota
     """
     P, K, d = tp.means.shape
     A, b = _check_frames(A, b, P, d, tp.means.dtype)
-    per_frame = [
-        gmr(
-            GMM(tp.weights, tp.means[p], tp.covariances[p]),
-            query,
-            in_dims,
-            out_dims,
-            covariance=covariance,
-        )
-        for p in range(P)
-    ]
+    per_frame = jax.vmap(
+        lambda m, c: gmr(GMM(tp.weights, m, c), query, in_dims, out_dims, covariance=covariance)
+    )(tp.means, tp.covariances)  # every frame's GMR at once: (P, Q, ...)
     o = np.atleast_1d(np.asarray(out_dims))
-    A_o, b_o = A[:, o][:, :, o], b[:, o]  # (P, d_o, d_o), (P, d_o)
-    mean = jnp.stack([r.mean for r in per_frame])  # (P, Q, d_o)
-    cov = jnp.stack([r.covariance for r in per_frame])
-    mu = jnp.einsum("pij,pqj->pqi", A_o, mean) + b_o[:, None]
-    cov = jnp.einsum("pij,pqjl,pml->pqim", A_o, cov, A_o)
-    prec = jnp.linalg.inv(cov)
-    fused = jnp.linalg.inv(jnp.sum(prec, axis=0))
-    fused = 0.5 * (fused + jnp.swapaxes(fused, -1, -2))
-    fused_mean = jnp.einsum("qij,qj->qi", fused, jnp.einsum("pqij,pqj->qi", prec, mu))
-    return GMRResult(fused_mean, fused, per_frame[0].beta)
+    fused_mean, fused = _fuse(A[:, o][:, :, o], b[:, o], per_frame.mean, per_frame.covariance)
+    return GMRResult(fused_mean, fused, per_frame.beta[0])

@@ -120,9 +120,9 @@ def _with_time(paths):
 def _in_frames(paths):
     """``paths (M, T, 2)`` -> ``(2, M*T, 3)``: each demo in its start and goal frame."""
     x = _with_time(paths)
-    start = x - jnp.concatenate([jnp.zeros((paths.shape[0], 1, 1), x.dtype), paths[:, :1]], -1)
-    goal = x - jnp.concatenate([jnp.zeros((paths.shape[0], 1, 1), x.dtype), paths[:, -1:]], -1)
-    return jnp.stack([start, goal]).reshape(2, -1, 3)
+    origins = _with_time(paths[:, jnp.array([0, -1])]).at[..., 0].set(0.0)  # (M, 2, 3)
+    local = x[None] - jnp.moveaxis(origins, 1, 0)[:, :, None]  # (2, M, T, 3)
+    return local.reshape(2, -1, 3)
 
 
 def _one_fold(key, train, held, K: int, method: str, config: Config):

@@ -438,24 +438,22 @@ def new_situations(
     """
     calm = subject._replace(tremor=jnp.zeros_like(jnp.asarray(subject.tremor)))
     draw = jax.jit(lambda k: _candidates(k, config, nao, calm, n))
-    kept, tried = [], 0
+    kept, found = [], 0
     for r in range(max_rounds):
-        cand = draw(jax.random.fold_in(key, r))
-        tried += n
-        gap = np.linalg.norm(np.asarray(cand.start - cand.reference[:, 0]), axis=-1)
+        cand = draw(jax.random.fold_in(key, r))  # (tables, q_start, start, reference)
+        gap = np.linalg.norm(np.asarray(cand[2] - cand[3][:, 0]), axis=-1)
         ok = jnp.asarray(np.flatnonzero(gap < start_tol))
         kept.append(jax.tree.map(lambda a, ok=ok: a[ok], cand))
-        if sum(len(c.start) for c in kept) >= n:
+        found += int(ok.size)
+        if found >= n:
             break
     else:
-        found = sum(len(c.start) for c in kept)
         raise ValueError(
-            f"only {found} of {tried} drawn starts are reachable by the Nao within "
+            f"only {found} of {max_rounds * n} drawn starts are reachable by the Nao within "
             f"start_tol={start_tol} m; raise max_rounds (now {max_rounds}) to get n={n}"
         )
-    found = sum(len(c.start) for c in kept)
     joined = jax.tree.map(lambda *a: jnp.concatenate(a)[:n], *kept)
-    return joined._replace(n_candidates=tried, n_reachable=found)
+    return Situations(*joined, (r + 1) * n, found)
 
 
 def _candidates(key, config, nao, subject, n):
@@ -477,8 +475,7 @@ def _candidates(key, config, nao, subject, n):
         reference[:, 0]
     )
     start = jax.vmap(lambda q: forward_kinematics(nao, q, "RHand"))(q_start)
-    count = jnp.zeros((n,), jnp.int32)  # placeholders, set by new_situations
-    return Situations(tables, q_start, start, reference, count, count)
+    return tables, q_start, start, reference
 
 
 def fit_tp_task(key, config: Config, demos_table, n_components: int, bias=None):
