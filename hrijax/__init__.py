@@ -2,8 +2,8 @@
 
 ``geometry``, ``series``, ``soft_dtw``, ``metrics``, ``gmm``, ``kalman``, ``intent`` and
 ``control`` load with the package; ``hrijax.sim`` (the MuJoCo MJX Nao), ``hrijax.tasks`` (the
-thesis' trial protocols, which drive it), ``hrijax.io`` (saved models) and
-``hrijax.runner`` load on first use,
+thesis' trial protocols, which drive it), ``hrijax.io`` (recordings and saved models), ``hrijax.robot`` (the MJX Nao or a real one behind
+one interface) and ``hrijax.runner`` load on first use,
 so ``import hrijax`` stays light and ``hrijax.sim`` works without its own import.
 """
 
@@ -12,7 +12,7 @@ import importlib
 from hrijax import control, geometry, gmm, intent, kalman, metrics, series, soft_dtw
 
 __version__ = "0.1.0"
-_LAZY = ("io", "runner", "sim", "tasks")
+_LAZY = ("io", "robot", "runner", "sim", "tasks")
 __all__ = [
     "control",
     "geometry",
@@ -21,6 +21,7 @@ __all__ = [
     "io",
     "kalman",
     "metrics",
+    "robot",
     "runner",
     "series",
     "sim",

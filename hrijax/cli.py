@@ -1,11 +1,15 @@
-"""Command line: ``hrijax list``, ``hrijax reproduce [NAMES...]``, ``hrijax demo``."""
+"""Command line: ``hrijax list``, ``hrijax reproduce [NAMES...]``, ``hrijax demo``, and
+for the lab ``hrijax learn-gesture REC... --plates ... --out F`` and ``hrijax replay F``."""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 
 def _reproduce(args) -> int:
@@ -32,6 +36,99 @@ def _reproduce(args) -> int:
     return 0
 
 
+def parse_plates(specs) -> dict:
+    """``["torso=T1,T2,T3,upper=U1,U2,U3", "lower=L1,L2,L3"]`` -> ``{plate: [labels]}``."""
+    plates: dict[str, list[str]] = {}
+    current = None
+    for spec in specs or []:
+        for token in spec.replace(";", ",").split(","):
+            token = token.strip()
+            if not token:
+                continue
+            if "=" in token:
+                current, token = (t.strip() for t in token.split("=", 1))
+                if current in plates:
+                    raise ValueError(f"--plates names plate {current!r} twice")
+                plates[current] = []
+            if current is None:
+                raise ValueError(f"--plates: marker {token!r} before any 'plate=' (e.g. torso=T1,T2,T3)")
+            if token:
+                plates[current].append(token)
+    return plates
+
+
+def _learn_gesture(args) -> int:
+    from hrijax import io
+    from hrijax.tasks import gestures
+
+    plates = parse_plates(args.plates)
+    config = gestures.Config(n_steps=args.n_steps)
+    angles, info = [], []
+    for path in args.recordings:
+        markers = io.read_markers(path, units=args.units)
+        a = gestures.recorded_angles(markers, plates)
+        seen = float((~np.isnan(a).any(axis=1)).mean())
+        angles.append(a)
+        info.append({"file": str(path), "frames": int(a.shape[0]), "rate_hz": markers.rate})
+        print(f"   {path}: {a.shape[0]} frames at {markers.rate:g} Hz, plates seen in {seen:.0%}")
+    result = gestures.learn(angles, config)
+    out = io.save(
+        args.out,
+        result,
+        config={"recordings": info, "plates": plates, "gesture": dataclasses.asdict(config)},
+        units={"trajectory": "rad", "joints": list(gestures.JOINTS)},
+    )
+    print(f"learned {result.trajectory.shape[0]} samples x {len(gestures.JOINTS)} joints -> {out}")
+    return 0
+
+
+def _replay(args) -> int:
+    from hrijax import io, robot
+    from hrijax.tasks import gestures
+
+    learned = io.load(args.model)
+    if not hasattr(learned, "trajectory"):
+        raise ValueError(f"{args.model}: expected a learned gesture (generalized_trajectory)")
+    targets = gestures.arm_targets(learned.trajectory)
+    backend = robot.open_robot(args.robot, period=args.period)
+    arm = robot.SafetyLayer(backend, max_speed_fraction=args.speed)
+    try:
+        played = robot.replay(arm, targets, max_speed_fraction=args.speed)
+    finally:
+        arm.close()
+    limits = arm.limits
+    outside = ((targets < limits.lower) | (targets > limits.upper)).mean(axis=0)
+    err = np.sqrt(np.mean((played.executed - targets) ** 2, axis=0))
+    print(f"replayed {len(targets)} periods of {args.period:g} s on {args.robot}")
+    print(f"   {'joint':<16}{'RMS error (rad)':>16}{'outside range':>15}")
+    for name, e, o in zip(robot.RIGHT_ARM, err, outside, strict=True):
+        print(f"   {name:<16}{e:>16.4f}{o:>15.0%}")
+    print(f"   safety layer: {played.range_clamps} range and {played.speed_clamps} speed clamps")
+    if args.plot:
+        _plot_replay(args.plot, played, targets)
+    return 0
+
+
+def _plot_replay(path, played, targets) -> None:
+    from hrijax import robot
+    from hrijax.runner.store import pyplot
+
+    plt = pyplot()
+    if plt is None:
+        raise ValueError("--plot needs matplotlib: pip install 'hrijax[plot]'")
+    fig, axes = plt.subplots(1, len(robot.RIGHT_ARM), figsize=(15, 3), sharex=True)
+    for j, ax in enumerate(axes):
+        ax.plot(played.times, targets[:, j], "k--", label="learned")
+        ax.plot(played.times, played.executed[:, j], label="executed")
+        ax.set_title(robot.RIGHT_ARM[j])
+        ax.set_xlabel("s")
+    axes[0].set_ylabel("rad")
+    axes[0].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    print(f"   plot -> {path}")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="hrijax", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -45,7 +142,33 @@ def main(argv=None) -> int:
     demo = sub.add_parser("demo", help="generalize synthetic demonstrations, with missing data")
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--draws", type=int, default=10, help="random draws per missing-data cell")
+    learn = sub.add_parser(
+        "learn-gesture", help="learn a gesture from marker recordings (C3D, Vicon CSV, TRC)"
+    )
+    learn.add_argument("recordings", nargs="+", help="two or more recordings of the gesture")
+    learn.add_argument(
+        "--plates",
+        action="append",
+        required=True,
+        metavar="PLATE=M1,M2,M3[,...]",
+        help="markers of the torso, upper and lower plates, e.g. torso=T1,T2,T3,upper=...",
+    )
+    learn.add_argument("--out", required=True, help="the learned gesture (.npz)")
+    learn.add_argument("--n-steps", type=int, default=100, help="samples of the learned gesture")
+    learn.add_argument("--units", default=None, help="length unit, for files that do not say")
+    play = sub.add_parser("replay", help="play a learned gesture on the MJX Nao or a real one")
+    play.add_argument("model", help="a file written by learn-gesture")
+    play.add_argument("--robot", default="mjx", help="'mjx' or a NAOqi URL (tcp://nao.local:9559)")
+    play.add_argument("--period", type=float, default=0.1, help="seconds per sample")
+    play.add_argument("--speed", type=float, default=0.5, help="fraction of max speed, (0, 1]")
+    play.add_argument("--plot", default=None, help="write executed vs learned angles (PNG)")
     args = parser.parse_args(argv)
+    if args.command in ("learn-gesture", "replay"):
+        try:
+            return (_learn_gesture if args.command == "learn-gesture" else _replay)(args)
+        except (ValueError, ImportError, ConnectionError) as err:
+            print(f"hrijax {args.command}: {err}", file=sys.stderr)
+            return 2
     if args.command == "list":
         from hrijax.runner import EXPERIMENTS
 

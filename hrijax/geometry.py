@@ -29,6 +29,8 @@ __all__ = [
     "from_frame",
     "mirror",
     "PlatePose",
+    "plate_frame",
+    "plate_layout",
     "plate_rotation",
     "relative_rotation",
     "rotation_from_fixed_xyz",
@@ -369,3 +371,57 @@ def _kabsch(x, ref):
         jnp.where(ok[:, None], p, nan),
         jnp.where(ok, res, nan),
     )
+
+
+def plate_frame(points):
+    """The plate convention: a frame from a plate's first three markers.
+
+    Origin at marker 1; x from marker 1 towards marker 2; z along
+    ``(m2 - m1) x (m3 - m1)`` (the plate's normal, right-handed); y = z x x, so
+    marker 3 lies on the +y side. The columns of ``R`` are these axes in world
+    coordinates (this module's convention).
+
+    Args:
+      points: ``(..., K >= 3, 3)`` marker positions (only the first three are used).
+
+    Returns:
+      ``(R (..., 3, 3), origin (..., 3))``; NaN where a marker is NaN or the three
+      lie on one line.
+    """
+    p = jnp.asarray(points)
+    if p.ndim < 2 or p.shape[-1] != 3 or p.shape[-2] < 3:
+        raise ValueError(f"points must have shape (..., K >= 3, 3), got {p.shape}")
+    a, b, c = p[..., 0, :], p[..., 1, :], p[..., 2, :]
+    x = b - a
+    z = jnp.cross(x, c - a)
+    nx, nz = jnp.linalg.norm(x, axis=-1, keepdims=True), jnp.linalg.norm(z, axis=-1, keepdims=True)
+    ok = (nx > 1e-9) & (nz > 1e-12 * jnp.maximum(nx, 1.0) ** 2)
+    x = jnp.where(ok, x / jnp.where(ok, nx, 1.0), jnp.nan)
+    z = jnp.where(ok, z / jnp.where(ok, nz, 1.0), jnp.nan)
+    return jnp.stack([x, jnp.cross(z, x), z], axis=-1), a
+
+
+def plate_layout(markers) -> np.ndarray:
+    """A plate's marker layout in its own frame (:func:`plate_frame`), from a recording.
+
+    Per frame with every marker seen, the markers in that frame's
+    :func:`plate_frame`; the median over those frames (robust to a few bad frames).
+    Feed the result to :func:`plate_rotation` as ``reference``.
+
+    Args:
+      markers: ``(T, K >= 3, 3)`` positions (NaN where unseen), metres.
+
+    Returns:
+      ``(K, 3)`` numpy array, metres.
+    """
+    x = np.asarray(markers, np.float64)
+    if x.ndim != 3 or x.shape[-1] != 3 or x.shape[1] < 3:
+        raise ValueError(f"markers must have shape (T, K >= 3, 3), got {x.shape}")
+    full = ~np.isnan(x).any(axis=(1, 2))
+    if not full.any():
+        raise ValueError("markers: no frame sees every marker of the plate; cannot fix its layout")
+    R, origin = (np.asarray(v) for v in plate_frame(x[full]))
+    local = np.einsum("tji,tkj->tki", R, x[full] - origin[:, None])  # R^T (x - o)
+    if np.isnan(local).all(axis=(1, 2)).all():
+        raise ValueError("markers: the plate's first three markers lie on one line")
+    return np.nanmedian(local, axis=0)

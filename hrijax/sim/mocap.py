@@ -17,7 +17,14 @@ import numpy as np
 from hrijax._checks import check_positive
 from hrijax.series import missing_mask
 
-__all__ = ["MocapNoise", "PlateTrack", "capture_plate", "small_rotation"]
+__all__ = [
+    "PLATE_LAYOUT",
+    "MocapNoise",
+    "PlateTrack",
+    "capture_plate",
+    "plate_markers",
+    "small_rotation",
+]
 
 
 class MocapNoise(NamedTuple):
@@ -96,3 +103,51 @@ def capture_plate(key, rotation, position, noise: MocapNoise = DEFAULT_NOISE) ->
         pos = jnp.where(lost[:, None], jnp.nan, pos)
         rot = jnp.where(lost[:, None, None], jnp.nan, rot)
     return PlateTrack(rot, pos)
+
+
+#: a four-marker plate (metres, in the plate's frame of :func:`hrijax.geometry.plate_frame`:
+#: marker 1 at the origin, marker 2 on +x, marker 3 on the +y side, all in z = 0)
+PLATE_LAYOUT = np.array(
+    [[0.0, 0.0, 0.0], [0.08, 0.0, 0.0], [0.01, 0.05, 0.0], [0.07, 0.045, 0.0]]
+)
+
+
+def plate_markers(
+    key, rotation, position, layout=PLATE_LAYOUT, noise: MocapNoise = DEFAULT_NOISE
+) -> jax.Array:
+    """The markers of a plate over ``T`` frames, as a marker-based system records them.
+
+    Marker ``k`` is at ``R layout_k + p`` plus white Gaussian noise
+    (``noise.position_std`` per coordinate); occlusion drops each marker on its own,
+    in patches (``noise.dropout_*``), as NaN. ``angle_std`` is not used: the rotation
+    noise of a marker system comes from its markers.
+
+    Args:
+      key: ``jax.random`` key. rotation: ``(T, 3, 3)``. position: ``(T, 3)`` metres.
+      layout: ``(K, 3)`` the markers in the plate's frame (default :data:`PLATE_LAYOUT`).
+
+    Returns:
+      ``(T, K, 3)`` marker positions, metres.
+    """
+    rotation = jnp.asarray(rotation)
+    position = jnp.asarray(position)
+    layout = jnp.asarray(layout, rotation.dtype)
+    T = rotation.shape[0]
+    if rotation.shape != (T, 3, 3) or position.shape != (T, 3):
+        raise ValueError(
+            f"rotation must be (T, 3, 3) and position (T, 3), got {rotation.shape}, "
+            f"{position.shape}"
+        )
+    if layout.ndim != 2 or layout.shape[-1] != 3 or layout.shape[0] < 3:
+        raise ValueError(f"layout must have shape (K >= 3, 3), got {layout.shape}")
+    check_positive(noise.position_std, "noise.position_std", allow_zero=True)
+    k_pos, k_drop = jax.random.split(key)
+    x = jnp.einsum("tij,kj->tki", rotation, layout) + position[:, None]
+    x = x + noise.position_std * jax.random.normal(k_pos, x.shape, x.dtype)
+    if noise.dropout_fraction > 0:
+        keys = jax.random.split(k_drop, layout.shape[0])
+        lost = jax.vmap(
+            lambda k: missing_mask(k, T, noise.dropout_length, noise.dropout_fraction)
+        )(keys).T  # (T, K)
+        x = jnp.where(lost[..., None], jnp.nan, x)
+    return x

@@ -47,16 +47,17 @@ def default_substeps(nao, control_dt: float) -> int:
     return n
 
 
-def servo_setpoints(nao, q_targets, ctrl0, substeps: int):
+def servo_setpoints(nao, q_targets, ctrl0, substeps: int, speed_fraction=1.0):
     """Rate-limited servo setpoints for every physics step, ``(T * substeps, nu)``.
 
     Commands are clipped to the joint ranges (the model enforces the ranges this way,
     not by limit constraints); each step the setpoint moves towards the current command
-    by at most ``velocity_limit * timestep``. Depends only on the commands, so MJX and
-    C MuJoCo can be driven by the very same setpoints.
+    by at most ``speed_fraction * velocity_limit * timestep`` (``speed_fraction`` as
+    NAOqi's ``fractionMaxSpeed``, may be traced). Depends only on the commands, so MJX
+    and C MuJoCo can be driven by the very same setpoints.
     """
     dt = float(nao.mj.opt.timestep)
-    vmax = jnp.asarray(nao.velocity_limit * dt, q_targets.dtype)
+    vmax = jnp.asarray(nao.velocity_limit * dt, q_targets.dtype) * speed_fraction
     lo = jnp.asarray(nao.lower, q_targets.dtype)
     hi = jnp.asarray(nao.upper, q_targets.dtype)
     cmd = jnp.repeat(jnp.clip(q_targets, lo[None], hi[None]), substeps, axis=0)

@@ -35,6 +35,10 @@ from hrijax.tasks._common import pick_subjects
 
 __all__ = [
     "JOINTS",
+    "PLATES",
+    "arm_targets",
+    "learn",
+    "recorded_angles",
     "Config",
     "Outcome",
     "Played",
@@ -49,6 +53,8 @@ __all__ = [
 ]
 
 JOINTS = ("shoulder_yaw", "shoulder_pitch", "elbow_yaw", "elbow_roll")
+#: the three marker plates of the chapter 2 set-up (section 2.2.1), in eq. 2.1-2.3 order
+PLATES = ("torso", "upper", "lower")
 _SITES = ("torso_plate", "RUpperArm_plate", "RLowerArm_plate")
 
 
@@ -228,3 +234,114 @@ class Summary(NamedTuple):
 
 def summarize(outcome: Outcome) -> Summary:
     return Summary(jnp.mean(outcome.mse, 0), jnp.std(outcome.mse, 0))
+
+
+# ---------------------------------------------------------------- real recordings
+
+
+def recorded_angles(markers, plates: dict, *, layouts: dict | None = None) -> np.ndarray:
+    """The four arm angles of a marker recording (eqs. 2.1-2.3), NaN where unseen.
+
+    Each plate's rotation per frame is fitted to its markers
+    (:func:`hrijax.geometry.plate_rotation`); its frame is
+    :func:`hrijax.geometry.plate_frame` of its first three markers, their layout taken
+    from the recording (:func:`hrijax.geometry.plate_layout`) unless given.
+
+    Args:
+      markers: :class:`hrijax.io.Markers` (e.g. from :func:`hrijax.io.read_markers`).
+      plates: ``{"torso": [labels], "upper": [...], "lower": [...]}``, >= 3 each.
+      layouts: optional ``{plate: (K, 3)}`` layouts in metres (e.g. from a
+        calibration recording).
+
+    Returns:
+      ``(T, 4)`` radians in :data:`JOINTS` order; rows with a plate unseen are NaN.
+    """
+    if set(plates) != set(PLATES):
+        raise ValueError(f"plates must name the markers of {PLATES}, got {sorted(plates)}")
+    layouts = layouts or {}
+    rotations = []
+    for name in PLATES:
+        labels = plates[name]
+        labels = [s for s in labels.split(",") if s] if isinstance(labels, str) else list(labels)
+        if len(labels) < 3:
+            raise ValueError(f"plate {name!r} needs >= 3 markers, got {labels}")
+        x = markers.select(labels)
+        try:
+            ref = layouts[name] if name in layouts else geometry.plate_layout(x)
+        except ValueError as err:
+            raise ValueError(f"{markers.path or 'markers'}: plate {name!r}: {err}") from None
+        rotations.append(geometry.plate_rotation(x, ref).R)
+    return np.asarray(geometry.arm_joint_angles(*rotations, allow_missing=True).stack())
+
+
+def _resample_with_gaps(x: np.ndarray, n_steps: int) -> np.ndarray:
+    """Linear resampling to ``n_steps`` samples; a sample next to a gap stays NaN."""
+    T = x.shape[0]
+    s = np.linspace(0.0, T - 1.0, n_steps)
+    lo = np.floor(s).astype(int)
+    hi = np.minimum(lo + 1, T - 1)
+    f = (s - lo)[:, None]
+    out = (1 - f) * x[lo] + f * x[hi]
+    return np.where(f == 0, x[lo], out)
+
+
+def _nan_moving_average(x: np.ndarray, window: int) -> np.ndarray:
+    """Centred moving average over the seen samples; missing samples stay missing."""
+    seen = ~np.isnan(x)
+    h = window // 2
+    pad = lambda a: np.concatenate([np.zeros((1, a.shape[1])), np.cumsum(a, 0)])  # noqa: E731
+    cv, cn = pad(np.where(seen, x, 0.0)), pad(seen.astype(float))
+    t = np.arange(x.shape[0])
+    lo, hi = np.clip(t - h, 0, x.shape[0]), np.clip(t + h + 1, 0, x.shape[0])
+    return np.where(seen, (cv[hi] - cv[lo]) / np.maximum(cn[hi] - cn[lo], 1), np.nan)
+
+
+def learn(recordings, config: Config = Config()):
+    """Generalize recorded demonstrations of one gesture (sections 2.4-2.5).
+
+    Each recording's angles are resampled to ``config.n_steps`` (time normalization),
+    pre-filtered (``prefilter_window``, over the seen samples), then generalized:
+    :func:`hrijax.soft_dtw.generalize` when nothing is missing, otherwise the
+    thesis' modified DTW (:func:`hrijax.soft_dtw.generalize_mdtw`).
+
+    Args:
+      recordings: a sequence of ``(T_i, 4)`` angle arrays (rad; NaN where unseen),
+        e.g. :func:`recorded_angles` of each file; at least 2.
+
+    Returns:
+      :class:`hrijax.soft_dtw.GeneralizeResult` with ``trajectory (n_steps, 4)``.
+    """
+    config.validate()
+    if len(recordings) < 2:
+        raise ValueError(f"learning a gesture needs >= 2 recordings, got {len(recordings)}")
+    demos = []
+    for i, rec in enumerate(recordings):
+        a = np.asarray(rec, np.float64)
+        if a.ndim != 2 or a.shape[1] != len(JOINTS) or a.shape[0] < 2:
+            raise ValueError(f"recording {i} must have shape (T >= 2, 4), got {a.shape}")
+        if np.isinf(a).any():
+            raise ValueError(f"recording {i} contains inf")
+        seen = ~np.isnan(a).any(axis=1)
+        if seen.mean() < 0.5:
+            raise ValueError(
+                f"recording {i}: only {seen.mean():.0%} of its frames see all three plates"
+            )
+        demos.append(_nan_moving_average(_resample_with_gaps(a, config.n_steps), config.prefilter_window))
+    demos = np.stack(demos)
+    kw = {"smooth_window": config.smooth_window, "eps": config.eps}
+    if np.isnan(demos).any():
+        return sd.generalize_mdtw(demos, **kw)
+    return sd.generalize(demos, **kw)
+
+
+def arm_targets(generalized) -> np.ndarray:
+    """``(T, 4)`` thesis angles -> ``(T, 5)`` right-arm targets in
+    :data:`hrijax.robot.RIGHT_ARM` order (``THESIS_TO_NAO``; wrist yaw 0), rad."""
+    g = np.asarray(generalized, np.float64)
+    if g.ndim != 2 or g.shape[1] != len(JOINTS):
+        raise ValueError(f"generalized must have shape (T, 4), got {g.shape}")
+    names = ("ShoulderPitch", "ShoulderRoll", "ElbowYaw", "ElbowRoll", "WristYaw")
+    out = np.zeros((g.shape[0], len(names)))
+    for j, joint in enumerate(JOINTS):
+        out[:, names.index(THESIS_TO_NAO[joint])] = g[:, j]
+    return out
