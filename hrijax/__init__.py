@@ -1,10 +1,11 @@
 """hrijax: learning from and collaborating with humans through their motion, in JAX.
 
 ``geometry``, ``series``, ``soft_dtw``, ``metrics``, ``gmm``, ``kalman``, ``intent`` and
-``control`` load with the package; ``hrijax.sim`` (the MuJoCo MJX Nao), ``hrijax.tasks`` (the
-thesis' trial protocols, which drive it), ``hrijax.io`` (recordings and saved models), ``hrijax.robot`` (the MJX Nao or a real one behind
-one interface) and ``hrijax.runner`` load on first use,
-so ``import hrijax`` stays light and ``hrijax.sim`` works without its own import.
+``control`` load with the package; ``hrijax.sim`` (the MuJoCo MJX Nao), ``hrijax.tasks``
+(the thesis' trial protocols, which drive it), ``hrijax.io`` (recordings and saved
+models), ``hrijax.robot`` (the MJX Nao or a real one behind one interface) and
+``hrijax.runner`` load on first use, so ``import hrijax`` stays light and ``hrijax.sim``
+works without its own import.
 """
 
 import importlib

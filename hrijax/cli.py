@@ -13,6 +13,11 @@ import numpy as np
 
 
 def _reproduce(args) -> int:
+    from hrijax.runner import distributed
+
+    processes = distributed.initialize(
+        args.num_processes, args.process_id, args.coordinator, cluster=args.cluster
+    )
     from hrijax.runner import (
         EXPERIMENTS,
         ResultStore,
@@ -21,18 +26,29 @@ def _reproduce(args) -> int:
         load_experiment,
         parse_set,
     )
+    from hrijax.runner.report import write_index
 
     names = args.names or list(EXPERIMENTS)
     overrides = parse_set(args.set)
+    runs = []
     for name in names:
         module, path = load_experiment(name)
         config = load_config(module.Config, path, quick=args.quick, overrides=overrides)
-        store = ResultStore(Path(args.out), name, config_to_dict(config), force=args.force)
-        print(f"== {name}: {EXPERIMENTS[name]}  ->  {store.dir}")
+        store = ResultStore(
+            Path(args.out), name, config_to_dict(config), force=args.force, process=processes
+        )
+        where = f" (process {processes.index} of {processes.count})" if processes.count > 1 else ""
+        print(f"== {name}: {EXPERIMENTS[name]}  ->  {store.dir}{where}")
         t0 = time.perf_counter()
         summary = module.run(config, store)
+        seconds = time.perf_counter() - t0
         print(summary)
-        print(f"   ({time.perf_counter() - t0:.1f} s)")
+        print(f"   ({seconds:.1f} s)")
+        runs.append((name, store, seconds))
+        distributed.barrier(f"hrijax-{name}")
+    if processes.index == 0:
+        print(f"index: {write_index(Path(args.out), runs, quick=args.quick, processes=processes)}")
+    distributed.shutdown()
     return 0
 
 
@@ -51,7 +67,9 @@ def parse_plates(specs) -> dict:
                     raise ValueError(f"--plates names plate {current!r} twice")
                 plates[current] = []
             if current is None:
-                raise ValueError(f"--plates: marker {token!r} before any 'plate=' (e.g. torso=T1,T2,T3)")
+                raise ValueError(
+                    f"--plates: marker {token!r} before any 'plate=' (e.g. torso=T1,T2,T3)"
+                )
             if token:
                 plates[current].append(token)
     return plates
@@ -139,6 +157,13 @@ def main(argv=None) -> int:
     rep.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key")
     rep.add_argument("--out", default="results", help="output folder (default: results)")
     rep.add_argument("--force", action="store_true", help="recompute finished cells")
+    multi = rep.add_argument_group("several processes (jax.distributed; --out on a shared disk)")
+    multi.add_argument("--num-processes", type=int, default=None, metavar="N")
+    multi.add_argument("--process-id", type=int, default=None, metavar="I")
+    multi.add_argument("--coordinator", default=None, metavar="HOST:PORT", help="process 0's")
+    multi.add_argument(
+        "--cluster", action="store_true", help="take N, I and the coordinator from SLURM/MPI"
+    )
     demo = sub.add_parser("demo", help="generalize synthetic demonstrations, with missing data")
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--draws", type=int, default=10, help="random draws per missing-data cell")
@@ -177,10 +202,14 @@ def main(argv=None) -> int:
         return 0
     if args.command == "reproduce":
         from hrijax.runner.config import ConfigError
+        from hrijax.runner.distributed import DistributedArgsError
 
         try:
             return _reproduce(args)
-        except ConfigError as err:  # a bad name, key or value: the message is enough
+        except (
+            ConfigError,
+            DistributedArgsError,
+        ) as err:  # a bad name, key or value: the message is enough
             print(f"hrijax reproduce: {err}", file=sys.stderr)
             return 2  # anything else raised inside a run is a bug: its traceback shows
     if args.draws < 1:

@@ -60,7 +60,9 @@ class Markers(NamedTuple):
             return hits[0]
         where = f" in {self.path}" if self.path else ""
         if hits:
-            raise ValueError(f"marker {label!r} is ambiguous{where}: {[self.labels[i] for i in hits]}")
+            raise ValueError(
+                f"marker {label!r} is ambiguous{where}: {[self.labels[i] for i in hits]}"
+            )
         raise ValueError(f"no marker {label!r}{where}; labels: {list(self.labels)}")
 
     def select(self, labels) -> np.ndarray:
@@ -107,7 +109,9 @@ def read_markers(path, *, units: str | None = None) -> Markers:
         raise ValueError(f"{path}: the file says units {file_units!r}, units= says {units!r}")
     unit = file_units or units
     if not unit:
-        raise ValueError(f"{path}: the file does not state its length unit; pass units='mm' (or 'm')")
+        raise ValueError(
+            f"{path}: the file does not state its length unit; pass units='mm' (or 'm')"
+        )
     labels = tuple(str(s).strip() for s in labels)
     unlabeled = [s for s in labels if not s or re.fullmatch(r"\*\d+", s)]  # Vicon: "*12"
     if len(labels) != raw.shape[1] or (labels and len(unlabeled) == len(labels)):
@@ -165,7 +169,8 @@ def _check_c3d_layout(path: Path) -> None:
     data_end = (data_block - 1) * 512 + frames * (4 * n_points + n_analog) * word
     if data_block < 2 or size < params_end or size < data_end:
         raise ValueError(
-            f"{path}: truncated C3D file ({size} bytes; its header needs {max(params_end, data_end)})"
+            f"{path}: truncated C3D file ({size} bytes; its header needs "
+            f"{max(params_end, data_end)})"
         )
 
 
@@ -251,7 +256,9 @@ def _read_vicon_csv(path: Path):
     n_cols = sum(1 for c in header[2:] if c.strip())
     if n_cols == 0 or n_cols % 3:
         raise ValueError(f"{path}, line {i + 4}: expected X,Y,Z columns per marker")
-    labels = [label_row[2 + 3 * m] if 2 + 3 * m < len(label_row) else "" for m in range(n_cols // 3)]
+    labels = [
+        label_row[2 + 3 * m] if 2 + 3 * m < len(label_row) else "" for m in range(n_cols // 3)
+    ]
     units = {u.strip() for u in unit_row[2 : 2 + n_cols] if u.strip()}
     if len(units) > 1:
         raise ValueError(f"{path}, line {i + 5}: mixed units {sorted(units)}")

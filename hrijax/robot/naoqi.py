@@ -61,7 +61,9 @@ class NaoqiBackend:
         try:
             import qi
         except ImportError as err:
-            raise ImportError("a real Nao needs the qi package: pip install 'hrijax[robot]'") from err
+            raise ImportError(
+                "a real Nao needs the qi package: pip install 'hrijax[robot]'"
+            ) from err
         session = qi.Session()
         try:
             session.connect(url)
@@ -75,7 +77,9 @@ class NaoqiBackend:
         t = self._clock() - self._t0
         q = np.asarray(self.motion.getAngles(list(self.joint_names), True), np.float64)
         if q.shape != (len(self.joint_names),):
-            raise RuntimeError(f"ALMotion.getAngles returned {q.shape} angles, expected {len(self.joint_names)}")
+            raise RuntimeError(
+                f"ALMotion.getAngles returned {q.shape} angles, expected {len(self.joint_names)}"
+            )
         if self._last is None or t <= self._last[0]:
             dq = np.zeros_like(q)
         else:
@@ -87,7 +91,9 @@ class NaoqiBackend:
         q = np.asarray(q_target, np.float64)
         if q.shape != (len(self.joint_names),):
             raise ValueError(f"q_target must have shape ({len(self.joint_names)},), got {q.shape}")
-        self.motion.setAngles(list(self.joint_names), [float(v) for v in q], float(max_speed_fraction))
+        self.motion.setAngles(
+            list(self.joint_names), [float(v) for v in q], float(max_speed_fraction)
+        )
         wait = self._next - self._clock()
         if wait > 0:
             self._sleep(wait)

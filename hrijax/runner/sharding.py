@@ -1,4 +1,4 @@
-"""Sweeps split over ``jax.devices()`` (several GPUs, hosts, or CPU host devices).
+"""Sweeps split over this process's ``jax.local_devices()`` (GPUs or CPU host devices).
 
 ``sharded_map(fn, *args)`` runs a batched function with the leading (sweep) axis of
 its arguments laid out across all devices via ``jax.sharding``; XLA partitions the
@@ -19,13 +19,15 @@ __all__ = ["sharded_map"]
 
 
 def sharded_map(fn, *args, devices=None):
-    """``jit(fn)(*args)`` with every arg's leading axis sharded across ``devices``.
+    """``jit(fn)(*args)`` with every arg's leading axis sharded across ``devices``
+    (default: this process's local devices; across processes the results store
+    deals out the cells, :mod:`hrijax.runner.distributed`).
 
     ``fn`` must treat the leading axis as a batch (e.g. a ``jax.vmap``-ed function) and
     return arrays with that leading axis. The batch is padded (by repeating its last
     element) to a multiple of the device count and the padding is dropped again.
     """
-    devices = list(jax.devices() if devices is None else devices)
+    devices = list(jax.local_devices() if devices is None else devices)
     leaves = jax.tree.leaves(args)
     if not leaves:
         raise ValueError("sharded_map needs at least one array argument")

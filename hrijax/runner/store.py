@@ -8,6 +8,7 @@ import json
 import os
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 __all__ = ["ResultStore", "indented", "markdown_table", "progress", "pyplot", "write_atomic"]
@@ -47,12 +48,38 @@ class ResultStore:
     A cell counts as finished only if it was written with the same config, so a rerun
     with the same config skips it and a changed config recomputes it; ``force``
     recomputes everything.
+
+    Several processes (``process=(index, count)``, e.g. from ``jax.distributed``) share
+    one store on a shared file system: the cells are dealt out round-robin in the order
+    the experiment asks for them, each process computes its own and waits for the
+    others' files (``wait_s`` at most). Every process writes the tables and figures
+    (atomically, from the same cells, so the same bytes).
+    ``outputs`` lists what was written, ``(kind, path, caption)``.
     """
 
-    def __init__(self, root: Path, experiment: str, config: dict, *, force: bool = False):
+    def __init__(
+        self,
+        root: Path,
+        experiment: str,
+        config: dict,
+        *,
+        force: bool = False,
+        process: tuple[int, int] = (0, 1),
+        wait_s: float = 6 * 3600.0,
+    ):
         self.dir = Path(root) / experiment
         self.config = config
         self.force = force
+        index, count = (int(v) for v in process)
+        if not (count >= 1 and 0 <= index < count):
+            raise ValueError(
+                f"process must be (index, count) with 0 <= index < count, got {process}"
+            )
+        self.process = (index, count)
+        self.wait_s = float(wait_s)
+        self.outputs: list[tuple[str, Path, str]] = []
+        self._visits = 0
+        self._started = time.time()
         (self.dir / "cells").mkdir(parents=True, exist_ok=True)
 
     def _cell_path(self, name: str) -> Path:
@@ -70,37 +97,65 @@ class ResultStore:
         write_atomic(self._cell_path(name), json.dumps({"config": self.config, "result": result}))
 
     def cell(self, name: str, compute):
-        """``load_cell(name)`` if finished, else ``compute()`` saved and returned."""
+        """``load_cell(name)`` if finished, else ``compute()`` saved and returned (or,
+        when another process owns the cell, its result once written)."""
+        index, count = self.process
+        owner = self._visits % count
+        self._visits += 1
+        if count > 1 and owner != index:
+            return self._wait_for(name, owner)
         done = self.load_cell(name)
         if done is not None:
             return done
         result = compute()
         self.save_cell(name, result)
-        return result
+        return json.loads(json.dumps(result))  # as a rerun or another process sees it
+
+    def _wait_for(self, name: str, owner: int):
+        path = self._cell_path(name)
+        deadline = time.monotonic() + self.wait_s
+        while True:
+            fresh = path.exists() and (not self.force or path.stat().st_mtime >= self._started - 1)
+            if fresh:
+                stored = json.loads(path.read_text())
+                if stored.get("config") == self.config:
+                    return stored["result"]
+            if time.monotonic() > deadline:
+                raise TimeoutError(
+                    f"cell {name!r} of {self.dir} (process {owner}'s) not written in "
+                    f"{self.wait_s:g} s"
+                )
+            time.sleep(0.2)
 
     def write_table(self, stem: str, header, rows, *, title: str = "", note: str = "") -> Path:
+        """``<stem>.csv`` and ``<stem>.md`` (with ``title`` and ``note``); returns the .md."""
+        path = self.dir / f"{stem}.md"
+        self.outputs.append(("table", path, title or stem.replace("_", " ")))
         buf = io.StringIO()
         csv.writer(buf).writerows([header, *rows])
         write_atomic(self.dir / f"{stem}.csv", buf.getvalue())
         md = (f"## {title}\n\n" if title else "") + markdown_table(header, rows)
         if note:
             md += "\n" + note.strip() + "\n"
-        path = self.dir / f"{stem}.md"
         write_atomic(path, md)
         return path
 
     def figure_path(self, stem: str) -> Path:
         return self.dir / f"{stem}.png"
 
-    def save_figure(self, fig, stem: str) -> Path:
-        """Write a matplotlib figure as ``<stem>.png`` (atomically) and close it."""
+    def save_figure(self, fig, stem: str, *, caption: str = "") -> Path:
+        """Write a matplotlib figure as ``<stem>.png`` (atomically) and close it;
+        ``caption`` (default: the figure's first axes title) goes to the run's index."""
+        path = self.figure_path(stem)
+        if not caption and fig.axes and fig.axes[0].get_title():
+            caption = fig.axes[0].get_title()
+        self.outputs.append(("figure", path, caption or stem.replace("_", " ")))
         buf = io.BytesIO()
         fig.tight_layout()
         fig.savefig(buf, format="png", dpi=110)
         import matplotlib.pyplot as plt
 
         plt.close(fig)
-        path = self.figure_path(stem)
         write_atomic(path, buf.getvalue())
         return path
 
@@ -122,10 +177,20 @@ def pyplot():
     return plt
 
 
+_PROGRESS_START: dict[int, tuple[float, int]] = {}  # n -> (time, i) of the first call
+
+
 def progress(i: int, n: int, label: str = "") -> None:
-    """A one-line progress bar on stderr."""
+    """A one-line progress bar on stderr with the time left (ETA) at the rate so far."""
     width = 30
+    now = time.monotonic()
+    t0, i0 = _PROGRESS_START.setdefault(n, (now, i))
+    eta = ""
+    if i0 < i < n:
+        eta = f" ETA {(now - t0) / (i - i0) * (n - i):.0f} s"
     done = int(width * i / max(n, 1))
     end = "\n" if i >= n else ""
-    sys.stderr.write(f"\r  [{'#' * done}{'.' * (width - done)}] {i}/{n} {label}{end}")
+    if i >= n:
+        _PROGRESS_START.pop(n, None)
+    sys.stderr.write(f"\r  [{'#' * done}{'.' * (width - done)}] {i}/{n}{eta} {label}{end}")
     sys.stderr.flush()

@@ -107,9 +107,7 @@ def capture_plate(key, rotation, position, noise: MocapNoise = DEFAULT_NOISE) ->
 
 #: a four-marker plate (metres, in the plate's frame of :func:`hrijax.geometry.plate_frame`:
 #: marker 1 at the origin, marker 2 on +x, marker 3 on the +y side, all in z = 0)
-PLATE_LAYOUT = np.array(
-    [[0.0, 0.0, 0.0], [0.08, 0.0, 0.0], [0.01, 0.05, 0.0], [0.07, 0.045, 0.0]]
-)
+PLATE_LAYOUT = np.array([[0.0, 0.0, 0.0], [0.08, 0.0, 0.0], [0.01, 0.05, 0.0], [0.07, 0.045, 0.0]])
 
 
 def plate_markers(
@@ -146,8 +144,8 @@ def plate_markers(
     x = x + noise.position_std * jax.random.normal(k_pos, x.shape, x.dtype)
     if noise.dropout_fraction > 0:
         keys = jax.random.split(k_drop, layout.shape[0])
-        lost = jax.vmap(
-            lambda k: missing_mask(k, T, noise.dropout_length, noise.dropout_fraction)
-        )(keys).T  # (T, K)
+        lost = jax.vmap(lambda k: missing_mask(k, T, noise.dropout_length, noise.dropout_fraction))(
+            keys
+        ).T  # (T, K)
         x = jnp.where(lost[..., None], jnp.nan, x)
     return x

@@ -326,7 +326,9 @@ def learn(recordings, config: Config = Config()):
             raise ValueError(
                 f"recording {i}: only {seen.mean():.0%} of its frames see all three plates"
             )
-        demos.append(_nan_moving_average(_resample_with_gaps(a, config.n_steps), config.prefilter_window))
+        demos.append(
+            _nan_moving_average(_resample_with_gaps(a, config.n_steps), config.prefilter_window)
+        )
     demos = np.stack(demos)
     kw = {"smooth_window": config.smooth_window, "eps": config.eps}
     if np.isnan(demos).any():

@@ -25,7 +25,10 @@ def _recording(seed=0, n_steps=60, dropout=0.1):
     trial = perform_gesture(jax.random.PRNGKey(seed), subject, "sweep", n_steps)
     noise = MocapNoise(position_std=0.5e-3, dropout_fraction=dropout, dropout_length=4)
     keys = jax.random.split(jax.random.PRNGKey(100 + seed), 3)
-    xs = [plate_markers(keys[i], trial.rotations[i], trial.positions[i], noise=noise) for i in range(3)]
+    xs = [
+        plate_markers(keys[i], trial.rotations[i], trial.positions[i], noise=noise)
+        for i in range(3)
+    ]
     markers = Markers(np.concatenate([np.asarray(x, np.float64) for x in xs], 1), LABELS, 10.0)
     return markers, np.asarray(trial.angles)[:, TRUE_ANGLES]
 
@@ -129,7 +132,9 @@ def test_plate_convention_recovers_the_layout_and_rotation():
 def test_simulated_mocap_to_c3d_to_angles_equals_the_in_memory_path(tmp_path, recording):
     markers, truth = recording
     in_memory = gestures.recorded_angles(markers, PLATES)
-    from_file = gestures.recorded_angles(read_markers(write_markers(tmp_path / "r.c3d", markers)), PLATES)
+    from_file = gestures.recorded_angles(
+        read_markers(write_markers(tmp_path / "r.c3d", markers)), PLATES
+    )
     np.testing.assert_array_equal(np.isnan(from_file), np.isnan(in_memory))
     np.testing.assert_allclose(from_file, in_memory, atol=2e-5)  # float32 C3D, float32 SVD
     seen = ~np.isnan(in_memory).any(axis=1)

@@ -85,7 +85,9 @@ def test_mjx_backend_equals_a_rollout_of_the_same_commands(nao):
     for row in targets:
         backend.command(row)
         got.append(backend.read()[1])
-    np.testing.assert_allclose(np.stack(got), np.asarray(ref.qpos)[:, nao.arm_indices("R")], atol=1e-5)
+    np.testing.assert_allclose(
+        np.stack(got), np.asarray(ref.qpos)[:, nao.arm_indices("R")], atol=1e-5
+    )
     assert backend.read()[0] == pytest.approx(0.8)
 
 
@@ -123,7 +125,10 @@ def test_safety_layer_clamps_ranges_and_speeds_before_the_backend(nao):
     slow = robot.SafetyLayer(_naoqi(nao)[0], max_speed_fraction=0.1)
     q0 = slow.read()[1]
     step = slow.safe(q0 + 10.0, 1.0) - q0  # the layer's cap wins over the call's
-    np.testing.assert_allclose(np.abs(step), np.minimum(0.1 * lim.velocity * 0.1, np.abs(np.clip(q0 + 10, lim.lower, lim.upper) - q0)))
+    np.testing.assert_allclose(
+        np.abs(step),
+        np.minimum(0.1 * lim.velocity * 0.1, np.abs(np.clip(q0 + 10, lim.lower, lim.upper) - q0)),
+    )
 
 
 def test_bad_commands_raise_before_anything_is_sent(nao):

@@ -99,6 +99,9 @@ def test_gestures_quick_run_and_resume(tmp_path, capsys):
     assert table.read_text() == first
     again = [p.stat().st_mtime_ns for p in sorted((tmp_path / "gestures" / "cells").iterdir())]
     assert again == mtimes and cells == ["human_knock.json", "human_sweep.json", "robot_v5.json"]
+    index = (tmp_path / "index.md").read_text()  # the run's report page links every output
+    assert "[Table 2.1, Nao v5](gestures/table_2_1_v5.md)" in index
+    assert "(gestures/sweep_shoulder_yaw.png)" in index and "jax " in index
 
 
 def test_missing_data_grid_layout_matches_the_thesis():
