@@ -3,6 +3,7 @@
 >>> from hrijax import robot
 >>> arm = robot.SafetyLayer(robot.MjxBackend())          # or NaoqiBackend.connect(url)
 >>> played = robot.replay(arm, q_targets)                # (T, 5) right-arm angles, rad
+>>> lifted = robot.drive_lift(arm, controller, lift_arm, observe_human, 100)  # ch. 4
 
 See :mod:`hrijax.robot.backend` for the protocol. ``qi`` is imported only by
 :meth:`NaoqiBackend.connect`.
@@ -16,6 +17,7 @@ from hrijax.robot.backend import (
     joint_limits,
     replay,
 )
+from hrijax.robot.lift import Lift, drive_lift
 from hrijax.robot.mjx import RIGHT_ARM, MjxBackend
 from hrijax.robot.naoqi import NaoqiBackend
 
@@ -34,10 +36,12 @@ __all__ = [
     "RIGHT_ARM",
     "Backend",
     "JointLimits",
+    "Lift",
     "MjxBackend",
     "NaoqiBackend",
     "Replay",
     "SafetyLayer",
+    "drive_lift",
     "joint_limits",
     "open_robot",
     "replay",

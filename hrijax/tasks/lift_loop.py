@@ -39,7 +39,18 @@ from hrijax.sim import default_substeps, forward_kinematics, servo_setpoints, st
 from hrijax.sim._mjx import mjx, mjx_promotion
 from hrijax.sim.subjects import human_hand_step
 
-__all__ = ["LiftArm", "LiftParams", "LiftTrace", "lift_arm", "lift_trial"]
+__all__ = [
+    "LiftArm",
+    "LiftCommand",
+    "LiftController",
+    "LiftParams",
+    "LiftTrace",
+    "arm_height",
+    "height_pitch",
+    "lift_arm",
+    "lift_controller",
+    "lift_trial",
+]
 
 
 class LiftParams(NamedTuple):
@@ -102,12 +113,94 @@ def lift_arm(nao, *, pitch_range=(1.5, -1.2), n_grid: int = 200) -> LiftArm:
 def _arm_period(arm: LiftArm, d, ctrl, target_mm, substeps):
     """One control period of the MJX arm towards the height ``target_mm``: the servo
     setpoints of :func:`hrijax.sim.servo_setpoints` (rate limit, joint ranges)."""
-    pitch = jnp.interp(target_mm, jnp.asarray(arm.height_grid), jnp.asarray(arm.pitch_grid))
-    cmd = ctrl.at[arm.pitch_index].set(pitch)
+    cmd = ctrl.at[arm.pitch_index].set(height_pitch(arm, target_mm))
     setpoints = servo_setpoints(arm.nao, cmd[None], ctrl, substeps)  # (substeps, nu)
     d = step_period(arm.nao, d, setpoints)
     z2 = 1e3 * (d.site_xpos[arm.hand_site, 2] - arm.rest_height)
     return d, setpoints[-1], z2
+
+
+def height_pitch(arm: LiftArm, height_mm):
+    """The right shoulder pitch (rad) that puts the hand ``height_mm`` above rest."""
+    return jnp.interp(height_mm, jnp.asarray(arm.height_grid), jnp.asarray(arm.pitch_grid))
+
+
+def arm_height(arm: LiftArm, pitch):
+    """The hand's height (mm above rest) at right shoulder ``pitch`` (rad), by the table."""
+    return jnp.interp(pitch, jnp.asarray(arm.pitch_grid[::-1]), jnp.asarray(arm.height_grid[::-1]))
+
+
+class LiftCommand(NamedTuple):
+    """One period's output of the controller: ``target`` the robot's commanded height
+    (mm), the ``action`` (mm) that moved it, the ``confidence`` (4.9) and the
+    ``prediction`` (mm) that this period's observation was scored against."""
+
+    target: jax.Array
+    action: jax.Array
+    confidence: jax.Array
+    prediction: jax.Array
+
+
+class LiftController(NamedTuple):
+    """The thesis' table-lift controller as two pure functions of the observations:
+    ``init(z1_start) -> state`` and ``step(state, z1_obs, z2) -> (state, LiftCommand)``
+    (heights in mm; jit-able). :func:`lift_trial` runs it in a ``lax.scan``;
+    :func:`hrijax.robot.drive_lift` runs it on any robot backend."""
+
+    init: object
+    step: object
+
+
+def lift_controller(
+    q_table,
+    params: LiftParams,
+    *,
+    env: TableLiftEnv | None = None,
+    predict: bool = True,
+    relax: float = 0.0,
+    z_max: float = 1e9,
+    confidence_kind: str = "thesis",
+    dtype=None,
+) -> LiftController:
+    """Steps 2-3 of a period (module docstring): the Kalman filter and confidence on
+    the observed human height ``z1_obs``, then the mixed action (eq. 4.10, or reactive
+    only) added to the commanded height, clipped to ``[0, z_max]``. Args as
+    :func:`lift_trial`."""
+    if confidence_kind not in ("thesis", "predictive"):
+        raise ValueError(
+            f"confidence_kind must be 'thesis' or 'predictive', got {confidence_kind!r}"
+        )
+    K.check_phi(params.phi)
+    env = TableLiftEnv() if env is None else env
+    dtype = jnp.result_type(float) if dtype is None else dtype
+    model = K.constant_acceleration_model(1.0, params.q, params.r)
+    policy_moves = env.moves(dtype)[jnp.argmax(q_table, axis=1)]
+    phi = jnp.asarray(params.phi, dtype)
+
+    def init(z1_start):
+        z1_start = jnp.asarray(z1_start, dtype)
+        zero = jnp.zeros((), dtype)
+        return (zero, K.kf_init(model, z1_start), z1_start, model.R[0, 0], (zero, zero))
+
+    def step(state, z_obs, z2):
+        cmd, kf, prev_pred, prev_var, sums = state
+        # confidence: likelihood of this observation under last step's prediction (4.8, 4.9)
+        if confidence_kind == "thesis":
+            lik = K.likelihood(z_obs, prev_pred, prev_var)
+        else:
+            lik = K.predictive_confidence(z_obs, prev_pred, prev_var, model.R[0, 0])
+        sums, conf = K.confidence_step(sums, lik, phi)
+        kf, step_out = K.kf_step(model, kf, z_obs)
+        pred, var = step_out.prediction, step_out.pred_variance
+        proactive = pred[0] - z2
+        reactive = _soft_reactive(env, policy_moves, z2 - z_obs, relax)
+        action = mix_actions(conf, proactive, reactive) if predict else reactive
+        if relax <= 0:
+            action = env.step * jnp.round(action / env.step)
+        cmd = jnp.clip(cmd + action, 0.0, z_max)
+        return (cmd, kf, pred[0], var[0, 0], sums), LiftCommand(cmd, action, conf, prev_pred)
+
+    return LiftController(init, step)
 
 
 def _soft_reactive(env: TableLiftEnv, policy_moves, incline, relax):
@@ -151,22 +244,23 @@ def lift_trial(
       confidence_kind: ``"thesis"`` (eq. 4.8 likelihood) or ``"predictive"`` (the
         p-value of :func:`~hrijax.kalman.predictive_confidence`, R included).
     """
-    if confidence_kind not in ("thesis", "predictive"):
-        raise ValueError(
-            f"confidence_kind must be 'thesis' or 'predictive', got {confidence_kind!r}"
-        )
-    K.check_phi(params.phi)
     env = TableLiftEnv() if env is None else env
     intended = jnp.asarray(intended_mm)
     dtype = intended.dtype
     subject = jax.tree.map(lambda a: jnp.asarray(a, dtype), subject)  # one float width
-    model = K.constant_acceleration_model(1.0, params.q, params.r)
-    policy_moves = env.moves(dtype)[jnp.argmax(q_table, axis=1)]
-    step = env.step
     top = z_max if z_max is not None else (float(arm.height_grid[-1]) if arm else 1e9)
+    controller = lift_controller(
+        q_table,
+        params,
+        env=env,
+        predict=predict,
+        relax=relax,
+        z_max=top,
+        confidence_kind=confidence_kind,
+        dtype=dtype,
+    )
     T = intended.shape[0]
     noise = obs_noise * jax.random.normal(key, (T,), dtype)
-    phi = jnp.asarray(params.phi, dtype)
 
     if arm is not None:
         substeps = default_substeps(arm.nao, control_dt)
@@ -178,37 +272,22 @@ def lift_trial(
         robot0 = ()
 
     def period(carry, inp):
-        z1, z2, cmd, kf, prev_pred, prev_var, sums, robot = carry
+        z1, z2, state, robot = carry
         z_int, n = inp
         z_obs = z1 + n
-        # confidence: likelihood of this observation under last step's prediction (4.8, 4.9)
-        if confidence_kind == "thesis":
-            lik = K.likelihood(z_obs, prev_pred, prev_var)
-        else:
-            lik = K.predictive_confidence(z_obs, prev_pred, prev_var, model.R[0, 0])
-        sums, conf = K.confidence_step(sums, lik, phi)
-        kf, step_out = K.kf_step(model, kf, z_obs)
-        pred, var = step_out.prediction, step_out.pred_variance
-        proactive = pred[0] - z2
-        reactive = _soft_reactive(env, policy_moves, z2 - z_obs, relax)
-        action = mix_actions(conf, proactive, reactive) if predict else reactive
-        if relax <= 0:
-            action = step * jnp.round(action / step)
-        cmd = jnp.clip(cmd + action, 0.0, top)
+        state, c = controller.step(state, z_obs, z2)
         if arm is not None:
             d, ctrl = robot
             with mjx_promotion():
-                d, ctrl, z2_new = _arm_period(arm, d, ctrl, cmd, substeps)
+                d, ctrl, z2_new = _arm_period(arm, d, ctrl, c.target, substeps)
             robot = (d, ctrl)
         else:
-            z2_new = cmd
+            z2_new = c.target
         z1_new = human_hand_step(z_int, z1, z2_new, subject)
-        out = (z1, z2, z_obs, prev_pred, conf, action)
-        carry = (z1_new, z2_new, cmd, kf, pred[0], var[0, 0], sums, robot)
-        return carry, out
+        out = (z1, z2, z_obs, c.prediction, c.confidence, c.action)
+        return (z1_new, z2_new, state, robot), out
 
-    kf0 = K.kf_init(model, intended[0])
     zero = jnp.zeros((), dtype)
-    carry = (intended[0], zero, zero, kf0, intended[0], model.R[0, 0], (zero, zero), robot0)
+    carry = (intended[0], zero, controller.init(intended[0]), robot0)
     _, out = lax.scan(period, carry, (intended, noise))
     return LiftTrace(*out)

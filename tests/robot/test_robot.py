@@ -1,5 +1,6 @@
 """Robot backends: the MJX Nao, a NAOqi Nao (fake session), the safety layer."""
 
+import jax
 import numpy as np
 import pytest
 
@@ -161,3 +162,29 @@ def test_batched_mjx_backend(nao):
     assert played.executed.shape == (5, 2, 5)
     np.testing.assert_allclose(played.executed[:, 1], np.tile(targets[:1], (5, 1)), atol=2e-3)
     assert np.abs(played.executed[-1, 0] - played.executed[-1, 1]).max() > 0.1
+
+
+def test_the_table_lift_controller_runs_unchanged_on_both_backends(nao):
+    from hrijax import control as C
+    from hrijax.tasks import lift_loop as L
+
+    arm = L.lift_arm(nao)
+    q = C.guided_q_learning(jax.random.PRNGKey(0), C.TableLiftEnv(), 200).q
+    controller = L.lift_controller(
+        q, L.LiftParams(0.45, 1.0, 70.0), z_max=float(arm.height_grid[-1])
+    )
+
+    def human(t):  # lifts 150 mm in 2 s after 0.5 s, then holds
+        return 150.0 * float(np.clip((t - 0.5) / 2.0, 0.0, 1.0))
+
+    rest = {n: float(arm.q_rest[nao.joint_index(n)]) for n in robot.RIGHT_ARM}
+    motion, clock = FakeMotion(rest), FakeClock()
+    real = robot.NaoqiBackend(FakeSession(motion), clock=clock, sleep=clock.sleep)
+    sim = robot.MjxBackend(nao, q0=arm.q_rest)
+    for backend in (real, sim):
+        lift = robot.drive_lift(robot.SafetyLayer(backend), controller, arm, human, 40)
+        assert lift.z2.shape == (40,) and np.isfinite(lift.target).all()
+        assert abs(lift.z2[-1] - 150.0) < 25.0, lift.z2  # the robot's end follows the human's
+        assert lift.z2[5] < 20.0 < lift.z2[25]
+    sent = np.array([c[2] for c in motion.calls if c[0] == "setAngles"])
+    assert sent.shape == (40, 5) and (np.ptp(sent[:, 1:], axis=0) < 1e-12).all()  # pitch only
