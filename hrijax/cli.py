@@ -1,5 +1,6 @@
 """Command line: ``hrijax list``, ``hrijax reproduce [NAMES...]``, ``hrijax demo``, and
-for the lab ``hrijax learn-gesture REC... --plates ... --out F`` and ``hrijax replay F``."""
+for the lab ``hrijax learn-gesture REC... --plates ... --out F``, ``hrijax replay F`` and
+``hrijax learn-reach REC... --table ... --hand H --out F``."""
 
 from __future__ import annotations
 
@@ -100,6 +101,38 @@ def _learn_gesture(args) -> int:
     return 0
 
 
+def _learn_reach(args) -> int:
+    import jax
+
+    from hrijax import io
+    from hrijax.tasks import reaching
+
+    config = reaching.Config(n_steps=args.n_steps, n_components=args.components)
+    paths = []
+    for path in args.recordings:
+        markers = io.read_markers(path, units=args.units)
+        paths.append(reaching.recorded_reach(markers, args.table, args.hand))
+        seen = float((~np.isnan(paths[-1]).any(axis=1)).mean())
+        print(f"   {path}: {len(paths[-1])} frames at {markers.rate:g} Hz, seen in {seen:.0%}")
+    gmm, _, demos = reaching.learn(jax.random.PRNGKey(args.seed), paths, config)
+    out = io.save(
+        args.out,
+        gmm,
+        config={
+            "recordings": [str(p) for p in args.recordings],
+            "table": args.table,
+            "hand": args.hand,
+            "reaching": dataclasses.asdict(config),
+            "seed": args.seed,
+        },
+        units={"inputs": "t in [0, 1]", "outputs": "m, the table's frame"},
+    )
+    end = np.asarray(demos[:, -1]).mean(0)
+    print(f"learned a {gmm.weights.shape[0]}-component GMM on (t, x, y, z) -> {out}")
+    print(f"   mean end point in the table frame: {np.round(1e3 * end, 1)} mm")
+    return 0
+
+
 def _replay(args) -> int:
     from hrijax import io, robot
     from hrijax.tasks import gestures
@@ -181,6 +214,17 @@ def main(argv=None) -> int:
     learn.add_argument("--out", required=True, help="the learned gesture (.npz)")
     learn.add_argument("--n-steps", type=int, default=100, help="samples of the learned gesture")
     learn.add_argument("--units", default=None, help="length unit, for files that do not say")
+    reach = sub.add_parser(
+        "learn-reach", help="learn a reaching task (GMM in the table's frame) from recordings"
+    )
+    reach.add_argument("recordings", nargs="+", help="two or more recorded reaches")
+    reach.add_argument("--table", required=True, help="the table's markers, e.g. T1,T2,T3,T4")
+    reach.add_argument("--hand", required=True, help="the hand's marker")
+    reach.add_argument("--out", required=True, help="the fitted GMM (.npz)")
+    reach.add_argument("--components", type=int, default=0, help="K (0: by BIC, default)")
+    reach.add_argument("--n-steps", type=int, default=100, help="samples per reach")
+    reach.add_argument("--seed", type=int, default=0, help="the EM initialization's seed")
+    reach.add_argument("--units", default=None, help="length unit, for files that do not say")
     play = sub.add_parser("replay", help="play a learned gesture on the MJX Nao or a real one")
     play.add_argument("model", help="a file written by learn-gesture")
     play.add_argument("--robot", default="mjx", help="'mjx' or a NAOqi URL (tcp://nao.local:9559)")
@@ -188,9 +232,10 @@ def main(argv=None) -> int:
     play.add_argument("--speed", type=float, default=0.5, help="fraction of max speed, (0, 1]")
     play.add_argument("--plot", default=None, help="write executed vs learned angles (PNG)")
     args = parser.parse_args(argv)
-    if args.command in ("learn-gesture", "replay"):
+    lab = {"learn-gesture": _learn_gesture, "learn-reach": _learn_reach, "replay": _replay}
+    if args.command in lab:
         try:
-            return (_learn_gesture if args.command == "learn-gesture" else _replay)(args)
+            return lab[args.command](args)
         except (ValueError, ImportError, ConnectionError) as err:
             print(f"hrijax {args.command}: {err}", file=sys.stderr)
             return 2

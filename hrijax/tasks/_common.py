@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import jax
+import numpy as np
 
 
 def pick_subjects(key, config, n_subjects, n_trials, subjects, generators):
@@ -25,3 +26,14 @@ def pick_subjects(key, config, n_subjects, n_trials, subjects, generators):
     if not 1 <= n_subjects <= have:
         raise ValueError(f"n_subjects must lie in 1..{have} for these subjects, got {n_subjects}")
     return jax.tree.map(lambda a: a[:n_subjects], subjects)
+
+
+def resample_with_gaps(x: np.ndarray, n_steps: int) -> np.ndarray:
+    """A recording ``(T, d)`` linearly resampled to ``n_steps`` samples (time
+    normalization) on the host; a sample interpolated from a NaN neighbour stays NaN."""
+    T = x.shape[0]
+    s = np.linspace(0.0, T - 1.0, n_steps)
+    lo = np.floor(s).astype(int)
+    hi = np.minimum(lo + 1, T - 1)
+    f = (s - lo)[:, None]
+    return np.where(f == 0, x[lo], (1 - f) * x[lo] + f * x[hi])

@@ -31,7 +31,7 @@ from hrijax.sim.subjects import (
     perform_gesture,
     random_gesture_subjects,
 )
-from hrijax.tasks._common import pick_subjects
+from hrijax.tasks._common import pick_subjects, resample_with_gaps
 
 __all__ = [
     "JOINTS",
@@ -274,17 +274,6 @@ def recorded_angles(markers, plates: dict, *, layouts: dict | None = None) -> np
     return np.asarray(geometry.arm_joint_angles(*rotations, allow_missing=True).stack())
 
 
-def _resample_with_gaps(x: np.ndarray, n_steps: int) -> np.ndarray:
-    """Linear resampling to ``n_steps`` samples; a sample next to a gap stays NaN."""
-    T = x.shape[0]
-    s = np.linspace(0.0, T - 1.0, n_steps)
-    lo = np.floor(s).astype(int)
-    hi = np.minimum(lo + 1, T - 1)
-    f = (s - lo)[:, None]
-    out = (1 - f) * x[lo] + f * x[hi]
-    return np.where(f == 0, x[lo], out)
-
-
 def _nan_moving_average(x: np.ndarray, window: int) -> np.ndarray:
     """Centred moving average over the seen samples; missing samples stay missing."""
     seen = ~np.isnan(x)
@@ -327,7 +316,7 @@ def learn(recordings, config: Config = Config()):
                 f"recording {i}: only {seen.mean():.0%} of its frames see all three plates"
             )
         demos.append(
-            _nan_moving_average(_resample_with_gaps(a, config.n_steps), config.prefilter_window)
+            _nan_moving_average(resample_with_gaps(a, config.n_steps), config.prefilter_window)
         )
     demos = np.stack(demos)
     kw = {"smooth_window": config.smooth_window, "eps": config.eps}

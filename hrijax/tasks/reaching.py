@@ -33,6 +33,7 @@ import numpy as np
 
 from hrijax import geometry
 from hrijax import gmm as G
+from hrijax.series import pchip_fill
 from hrijax.sim import forward_kinematics, inverse_kinematics, rollout
 from hrijax.sim.subjects import (
     GRASP_POINT,
@@ -41,9 +42,11 @@ from hrijax.sim.subjects import (
     reach,
     table_pose,
 )
-from hrijax.tasks._common import pick_subjects
+from hrijax.tasks._common import pick_subjects, resample_with_gaps
 
 __all__ = [
+    "learn",
+    "recorded_reach",
     "HUMAN_TABLE",
     "MOCAP_FROM_ROBOT",
     "Calibration",
@@ -545,3 +548,58 @@ def compare_starts(
     reach_error = jnp.linalg.norm(executed[:, :, -1] - tabs.grasp[None], axis=-1)
     jerk = rms_jerk(executed, config.control_dt)
     return StartOutcome(reach_error, rms(executed), rms(targets), jerk, executed)
+
+
+# ---------------------------------------------------------------- real recordings
+
+
+def recorded_reach(markers, table, hand: str, *, layout=None) -> np.ndarray:
+    """A recorded reach in the table's frame (eqs. 3.1-3.2): ``(T, 3)`` metres.
+
+    The table's frame is :func:`hrijax.geometry.plate_frame` of its first three
+    markers (origin on marker 1, x towards marker 2, z its normal), fitted per frame to
+    all of them (:func:`hrijax.geometry.plate_rotation`); ``hand`` is the hand's marker.
+    Frames where the hand or the table is unseen are NaN.
+
+    Args:
+      markers: :class:`hrijax.io.Markers`. table: >= 3 labels (a list or "A,B,C").
+      hand: one label. layout: optional ``(K, 3)`` table layout (default: from the
+        recording, :func:`hrijax.geometry.plate_layout`).
+    """
+    labels = [s for s in table.split(",") if s] if isinstance(table, str) else list(table)
+    if len(labels) < 3:
+        raise ValueError(f"the table needs >= 3 markers, got {labels}")
+    x = markers.select(labels)
+    try:
+        ref = geometry.plate_layout(x) if layout is None else layout
+    except ValueError as err:
+        raise ValueError(f"{markers.path or 'markers'}: table: {err}") from None
+    pose = geometry.plate_rotation(x, ref)
+    return np.asarray(geometry.to_frame(markers.select([hand])[:, 0], pose.R, pose.origin))
+
+
+def learn(key, recordings, config: Config = Config(), n_components: int | None = None):
+    """Fit the chapter 3 model to recorded reaches: each ``(T_i, 3)`` path (table frame,
+    metres; NaN where unseen) is resampled to ``config.n_steps``, its gaps filled by
+    PCHIP (:func:`hrijax.series.pchip_fill`), and :func:`fit_task` fits the GMM on
+    ``(t, x, y, z)`` (K by BIC when ``n_components`` is 0).
+
+    Returns:
+      ``(gmm, selection, demos (N, n_steps, 3))``.
+    """
+    config.validate()
+    if len(recordings) < 2:
+        raise ValueError(f"learning a reach needs >= 2 recordings, got {len(recordings)}")
+    demos = []
+    for i, rec in enumerate(recordings):
+        a = np.asarray(rec, np.float64)
+        if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] < 2:
+            raise ValueError(f"recording {i} must have shape (T >= 2, 3), got {a.shape}")
+        if np.isinf(a).any():
+            raise ValueError(f"recording {i} contains inf")
+        if np.isnan(a).any(axis=1).mean() > 0.5:
+            raise ValueError(f"recording {i}: the hand or the table is unseen in most frames")
+        demos.append(np.asarray(pchip_fill(resample_with_gaps(a, config.n_steps))))
+    demos = jnp.asarray(np.stack(demos))
+    gmm, selection, _ = fit_task(key, config, demos, n_components)
+    return gmm, selection, demos

@@ -1,6 +1,7 @@
 """Marker recordings: C3D (written by ezc3d here), Vicon CSV, TRC; plates; learning."""
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -190,3 +191,37 @@ def test_learn_gesture_and_replay_commands(tmp_path, recording, capsys):
     assert main(["learn-gesture", str(files[0]), "--plates", "torso=T1", "--out", str(out)]) == 2
     assert "plates must name" in capsys.readouterr().err
     assert main(["replay", str(out), "--robot", "nao.local"]) == 2
+
+
+def test_learn_reach_from_recordings_of_a_moving_table(tmp_path, capsys):
+    """Simulated reaches in the table's frame, exported as markers with the table
+    moved per demo: its plate and the hand marker give back the table-frame demos;
+    learn-reach fits and saves the GMM."""
+    from hrijax import io
+    from hrijax.tasks import reaching
+
+    config = reaching.Config(n_steps=40)
+    trials = reaching.sample(jax.random.PRNGKey(0), config, 1, 4, subjects="default")
+    corners = np.array([[0.0, 0.0, 0.0], [0.6, 0.0, 0.0], [0.0, 0.4, 0.0], [0.6, 0.4, 0.0]])
+    files = []
+    for i in range(4):
+        local = np.asarray(trials.demos[0, i])  # the hand in the table's frame
+        yaw, shift = 0.3 * (i - 1.5), np.array([0.5 + 0.05 * i, -0.1 * i, 0.7])
+        R = np.asarray(geometry.rotation_from_fixed_xyz(np.array([0.0, 0.0, yaw])))
+        world = local @ R.T + shift  # a different table pose per demo
+        table = corners @ R.T + shift  # (4, 3)
+        table = np.broadcast_to(table, (40, 4, 3)).copy()
+        table[10:14, 0] = np.nan  # one corner occluded for a while
+        positions = np.concatenate([table, world[:, None]], axis=1)
+        rec = Markers(positions, ("T1", "T2", "T3", "T4", "hand"), 10.0)
+        files.append(write_markers(tmp_path / f"reach{i}.{FORMATS[i % 3]}", rec))
+        got = reaching.recorded_reach(read_markers(files[-1]), "T1,T2,T3,T4", "hand")
+        np.testing.assert_allclose(got, local, atol=1e-4)  # float32 C3D, the SVD
+    out = tmp_path / "reach.npz"
+    argv = ["learn-reach", *map(str, files), "--table", "T1,T2,T3,T4", "--hand", "hand"]
+    assert main([*argv, "--out", str(out), "--components", "3"]) == 0
+    assert "3-component GMM" in capsys.readouterr().out
+    model = io.load(out, "gmm")
+    assert model.means.shape == (3, 4) and np.isfinite(model.covariances).all()
+    assert main([*argv[:-1], "nose", "--out", str(out)]) == 2
+    assert "no marker 'nose'" in capsys.readouterr().err
