@@ -1,7 +1,6 @@
 """Marker recordings: C3D (written by ezc3d here), Vicon CSV, TRC; plates; learning."""
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
