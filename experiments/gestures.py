@@ -104,11 +104,18 @@ def _figures(config, store, human, robots):
 
 def run(config: Config, store) -> str:
     human = {
-        g: store.cell(f"human_{g}", lambda g=g: human_part(config, g)) for g in config.gestures
+        g: store.cell(
+            f"human_{g}", lambda g=g: human_part(config, g), ignore=("gestures", "versions")
+        )
+        for g in config.gestures
     }
     generalized = {g: human[g]["generalized"] for g in config.gestures}
     robots = {
-        v: store.cell(f"robot_{v.replace('.', '')}", lambda v=v: robot_part(config, v, generalized))
+        v: store.cell(
+            f"robot_{v.replace('.', '')}",
+            lambda v=v: robot_part(config, v, generalized),
+            ignore=("versions",),
+        )
         for v in config.versions
     }
     thesis = _thesis_table()

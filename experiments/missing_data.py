@@ -168,6 +168,12 @@ def _damage(key, demos, gap, fraction, draws):
     return remove(keys, demos)
 
 
+# a cell is one (gap, fraction) of one data set: the grid's extent and the other data
+# set's settings do not change it
+GRID_KEYS = ("gap_lengths", "fractions", "knock_gap50_fractions")
+OTHER_DATA = {"gestures": ("lasa_shapes", "lasa_steps", "lasa_draws"), "lasa": ("draws",)}
+
+
 def run_grid(config, store, label, series: dict, draws: int, evaluator):
     """All cells of one data set; returns ``{cell: {method: errors(draws,)}}`` and timing."""
     names = list(series)
@@ -191,7 +197,7 @@ def run_grid(config, store, label, series: dict, draws: int, evaluator):
             times.append(time.perf_counter() - t0)
             return {m: e.tolist() for m, e in errs.items()}  # (S, draws) per method
 
-        out = store.cell(cell, compute)
+        out = store.cell(cell, compute, ignore=GRID_KEYS + OTHER_DATA[label])
         for s, name in enumerate(names):
             results[(name, gap, f)] = {m: np.asarray(out[m][s]) for m in METHODS}
         progress(i + 1, len(combos), label)

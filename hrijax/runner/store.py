@@ -47,7 +47,8 @@ class ResultStore:
 
     A cell counts as finished only if it was written with the same config, so a rerun
     with the same config skips it and a changed config recomputes it; ``force``
-    recomputes everything.
+    recomputes everything. A cell that does not depend on some keys says so
+    (``cell(name, compute, ignore=("versions",))``): changing those keeps it.
 
     Several processes (``process=(index, count)``, e.g. from ``jax.distributed``) share
     one store on a shared file system: the cells are dealt out round-robin in the order
@@ -85,41 +86,58 @@ class ResultStore:
     def _cell_path(self, name: str) -> Path:
         return self.dir / "cells" / f"{name}.json"
 
-    def load_cell(self, name: str):
+    def cell_key(self, ignore=()) -> dict:
+        """The config a cell is keyed by: the experiment's, less the keys in ``ignore``."""
+        unknown = set(ignore) - set(self.config)
+        if unknown:
+            raise ValueError(f"ignore names keys the config lacks: {sorted(unknown)}")
+        return {k: v for k, v in self.config.items() if k not in ignore}
+
+    def _read_cell(self, path: Path, key: dict):
+        try:
+            stored = json.loads(path.read_text())
+        except (OSError, ValueError):  # unreadable: recompute it (writes are atomic)
+            return None
+        if not isinstance(stored, dict) or stored.get("config") != key or "result" not in stored:
+            return None
+        return stored["result"]
+
+    def load_cell(self, name: str, ignore=()):
         """The stored result of a finished cell, or None (missing, stale or forced)."""
         path = self._cell_path(name)
         if self.force or not path.exists():
             return None
-        stored = json.loads(path.read_text())
-        return stored["result"] if stored.get("config") == self.config else None
+        return self._read_cell(path, self.cell_key(ignore))
 
-    def save_cell(self, name: str, result) -> None:
-        write_atomic(self._cell_path(name), json.dumps({"config": self.config, "result": result}))
+    def save_cell(self, name: str, result, ignore=()) -> None:
+        data = json.dumps({"config": self.cell_key(ignore), "result": result})
+        write_atomic(self._cell_path(name), data)
 
-    def cell(self, name: str, compute):
+    def cell(self, name: str, compute, *, ignore=()):
         """``load_cell(name)`` if finished, else ``compute()`` saved and returned (or,
-        when another process owns the cell, its result once written)."""
+        when another process owns the cell, its result once written). ``ignore``: the
+        config keys the cell does not depend on."""
         index, count = self.process
         owner = self._visits % count
         self._visits += 1
         if count > 1 and owner != index:
-            return self._wait_for(name, owner)
-        done = self.load_cell(name)
+            return self._wait_for(name, owner, ignore)
+        done = self.load_cell(name, ignore)
         if done is not None:
             return done
         result = compute()
-        self.save_cell(name, result)
+        self.save_cell(name, result, ignore)
         return json.loads(json.dumps(result))  # as a rerun or another process sees it
 
-    def _wait_for(self, name: str, owner: int):
+    def _wait_for(self, name: str, owner: int, ignore=()):
         path = self._cell_path(name)
         deadline = time.monotonic() + self.wait_s
         while True:
             fresh = path.exists() and (not self.force or path.stat().st_mtime >= self._started - 1)
             if fresh:
-                stored = json.loads(path.read_text())
-                if stored.get("config") == self.config:
-                    return stored["result"]
+                done = self._read_cell(path, self.cell_key(ignore))
+                if done is not None:
+                    return done
             if time.monotonic() > deadline:
                 raise TimeoutError(
                     f"cell {name!r} of {self.dir} (process {owner}'s) not written in "

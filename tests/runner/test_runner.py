@@ -68,6 +68,32 @@ def test_store_resumes_and_invalidates(tmp_path):
     assert not list(tmp_path.glob("*.tmp"))
 
 
+def test_a_config_change_invalidates_only_the_cells_it_affects(tmp_path):
+    calls = []
+
+    def compute(name):
+        calls.append(name)
+        return name
+
+    def run(config):
+        s = ResultStore(tmp_path, "exp", config)
+        s.cell("model", lambda: compute("model"), ignore=("plot_color", "n_tables"))
+        s.cell("tables", lambda: compute("tables"), ignore=("plot_color",))
+
+    run({"seed": 0, "n_tables": 5, "plot_color": "red"})
+    run({"seed": 0, "n_tables": 5, "plot_color": "blue"})  # presentation only: nothing
+    assert calls == ["model", "tables"]
+    run({"seed": 0, "n_tables": 9, "plot_color": "blue"})  # only the cell that uses it
+    assert calls == ["model", "tables", "tables"]
+    run({"seed": 1, "n_tables": 9, "plot_color": "blue"})
+    assert calls[3:] == ["model", "tables"]
+    (tmp_path / "exp" / "cells" / "model.json").write_text('{"config": {"seed"')  # torn
+    run({"seed": 1, "n_tables": 9, "plot_color": "blue"})
+    assert calls[5:] == ["model"]  # an unreadable cell is recomputed, not a crash
+    with pytest.raises(ValueError, match="lacks"):
+        ResultStore(tmp_path, "exp", {"seed": 0}).cell("x", lambda: 1, ignore=("nope",))
+
+
 def test_cli_list_and_errors(capsys, tmp_path):
     assert cli.main(["list"]) == 0
     assert "gestures" in capsys.readouterr().out
@@ -99,6 +125,11 @@ def test_gestures_quick_run_and_resume(tmp_path, capsys):
     assert table.read_text() == first
     again = [p.stat().st_mtime_ns for p in sorted((tmp_path / "gestures" / "cells").iterdir())]
     assert again == mtimes and cells == ["human_knock.json", "human_sweep.json", "robot_v5.json"]
+    # adding a robot version keeps the demos' cells and the other robot's
+    more = [*args[:-1], 'gestures=["sweep", "knock"]', "--set", 'versions=["v5", "v3.2"]']
+    assert cli.main(more) == 0
+    after = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "gestures" / "cells").iterdir()}
+    assert [after[c] for c in cells] == mtimes and "robot_v32.json" in after
     index = (tmp_path / "index.md").read_text()  # the run's report page links every output
     assert "[Table 2.1, Nao v5](gestures/table_2_1_v5.md)" in index
     assert "(gestures/sweep_shoulder_yaw.png)" in index and "jax " in index
