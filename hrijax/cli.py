@@ -5,6 +5,7 @@ for the lab ``hrijax learn-gesture REC... --plates ... --out F``, ``hrijax repla
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import sys
 import time
@@ -21,17 +22,38 @@ def _reproduce(args) -> int:
     )
     from hrijax.runner import (
         EXPERIMENTS,
-        ResultStore,
-        config_to_dict,
-        load_config,
-        load_experiment,
         parse_set,
     )
     from hrijax.runner.report import write_index
+    from hrijax.runner.store import lock_store
 
     names = args.names or list(EXPERIMENTS)
     overrides = parse_set(args.set)
     runs = []
+
+    def waiting(pid):
+        print(f"{args.out} is in use by another hrijax run (pid {pid}); waiting for it")
+
+    # one run per results folder at a time (processes of one distributed run share it)
+    lock = lock_store(Path(args.out), on_wait=waiting) if processes.count == 1 else None
+    with lock or contextlib.nullcontext():
+        _run_experiments(args, names, overrides, processes, runs)
+    if processes.index == 0:
+        print(f"index: {write_index(Path(args.out), runs, quick=args.quick, processes=processes)}")
+    distributed.shutdown()
+    return 0
+
+
+def _run_experiments(args, names, overrides, processes, runs) -> None:
+    from hrijax.runner import (
+        EXPERIMENTS,
+        ResultStore,
+        config_to_dict,
+        distributed,
+        load_config,
+        load_experiment,
+    )
+
     for name in names:
         module, path = load_experiment(name)
         config = load_config(module.Config, path, quick=args.quick, overrides=overrides)
@@ -47,10 +69,6 @@ def _reproduce(args) -> int:
         print(f"   ({seconds:.1f} s)")
         runs.append((name, store, seconds))
         distributed.barrier(f"hrijax-{name}")
-    if processes.index == 0:
-        print(f"index: {write_index(Path(args.out), runs, quick=args.quick, processes=processes)}")
-    distributed.shutdown()
-    return 0
 
 
 def parse_plates(specs) -> dict:
@@ -251,12 +269,15 @@ def main(argv=None) -> int:
 
         try:
             return _reproduce(args)
-        except (
-            ConfigError,
-            DistributedArgsError,
-        ) as err:  # a bad name, key or value: the message is enough
+        except (ConfigError, DistributedArgsError) as err:  # a bad name, key or value
             print(f"hrijax reproduce: {err}", file=sys.stderr)
             return 2  # anything else raised inside a run is a bug: its traceback shows
+        except KeyboardInterrupt:  # every file is written atomically: nothing half-done
+            print(
+                "\nhrijax reproduce: interrupted; finished cells are kept, rerun to resume",
+                file=sys.stderr,
+            )
+            return 130
     if args.draws < 1:
         parser.error("--draws must be >= 1")
     from hrijax import demo as demo_module

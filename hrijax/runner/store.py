@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -11,15 +12,28 @@ import tempfile
 import time
 from pathlib import Path
 
-__all__ = ["ResultStore", "indented", "markdown_table", "progress", "pyplot", "write_atomic"]
+__all__ = [
+    "ResultStore",
+    "StoreBusy",
+    "indented",
+    "lock_store",
+    "markdown_table",
+    "progress",
+    "pyplot",
+    "remove_stale_temporaries",
+    "write_atomic",
+]
 
 
 def write_atomic(path: Path, data: str | bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file and ``os.replace``."""
+    """Write ``data`` to ``path`` via a temporary file and ``os.replace``: a reader (or
+    a rerun after a crash) sees the old file or the new one, never half of one. The
+    temporary's name carries the writer's pid (``.<name>.<pid>.<random>.tmp``)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     mode = "wb" if isinstance(data, bytes) else "w"
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    prefix = f".{path.name}.{os.getpid()}."
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=prefix, suffix=".tmp")
     try:
         with os.fdopen(fd, mode) as f:
             f.write(data)
@@ -31,6 +45,74 @@ def write_atomic(path: Path, data: str | bytes) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_temporaries(folder: Path) -> list[Path]:
+    """Delete the temporaries :func:`write_atomic` left behind when its process was
+    killed mid-write (their pid no longer runs on this host); returns them."""
+    removed = []
+    for tmp in Path(folder).rglob(".*.tmp"):
+        parts = tmp.name.rsplit(".", 3)  # [".name", pid, random, "tmp"]
+        if len(parts) == 4 and parts[1].isdigit() and not _alive(int(parts[1])):
+            tmp.unlink(missing_ok=True)
+            removed.append(tmp)
+    return removed
+
+
+class StoreBusy(RuntimeError):
+    """Another ``hrijax reproduce`` holds the results folder."""
+
+
+@contextlib.contextmanager
+def lock_store(root: Path, *, timeout: float | None = None, on_wait=None):
+    """Hold ``<root>/.hrijax.lock`` (an exclusive ``flock``) for a run, so two runs on one
+    results folder take turns instead of interleaving (the second resumes the first's
+    cells). ``timeout`` None waits as long as it takes; ``on_wait(pid)`` is called once
+    when another process holds it. Raises :class:`StoreBusy` after ``timeout`` s."""
+    import fcntl
+
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    path = root / ".hrijax.lock"
+    with open(path, "a+") as f:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        told = False
+        while True:
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                f.seek(0)
+                holder = f.read().strip() or "?"
+                if not told and on_wait is not None:
+                    on_wait(holder)
+                    told = True
+                if deadline is not None and time.monotonic() > deadline:
+                    raise StoreBusy(
+                        f"{root} is in use by another hrijax run (pid {holder})"
+                    ) from None
+                time.sleep(0.2)
+        f.seek(0)
+        f.truncate()
+        f.write(str(os.getpid()))
+        f.flush()
+        try:
+            yield path
+        finally:
+            f.seek(0)
+            f.truncate()
+            f.flush()
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def markdown_table(header, rows, floatfmt: str = ".4f") -> str:
@@ -82,6 +164,7 @@ class ResultStore:
         self._visits = 0
         self._started = time.time()
         (self.dir / "cells").mkdir(parents=True, exist_ok=True)
+        remove_stale_temporaries(self.dir)
 
     def _cell_path(self, name: str) -> Path:
         return self.dir / "cells" / f"{name}.json"

@@ -71,12 +71,14 @@ def _files(root):
     for dirpath, _, names in os.walk(root):
         for name in names:
             path = os.path.join(dirpath, name)
-            out[os.path.relpath(path, root)] = open(path, "rb").read()
+            if name != ".hrijax.lock":
+                out[os.path.relpath(path, root)] = open(path, "rb").read()
     return out
 
 
-def test_two_processes_give_the_single_process_results(tmp_path):
-    """Two ``jax.distributed`` CPU processes (gloo) on this machine share one store."""
+def test_two_processes_and_two_devices_give_the_single_process_results(tmp_path):
+    """Two ``jax.distributed`` CPU processes (gloo) on this machine share one store; one
+    process with 2 host devices shards the robot rollouts: the same bytes as one."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -117,4 +119,19 @@ def test_two_processes_give_the_single_process_results(tmp_path):
     assert len([f for f in single if "cells" in f]) == 3
     for name, data in single.items():  # cells, tables and figures: the same bytes
         assert merged[name] == data, name
+    # and with the sweep sharded over 2 host devices in one process
+    flags = {**env, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    sharded = subprocess.run(
+        [*base, "--out", str(tmp_path / "sharded")],
+        env=flags,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert sharded.returncode == 0, sharded.stderr[-2000:]
+    assert "2 local device(s)" in (tmp_path / "sharded" / "index.md").read_text()
+    on_two = _files(tmp_path / "sharded")
+    on_two.pop("index.md")
+    for name, data in single.items():
+        assert on_two[name] == data, name
     assert json.loads(single["gestures/cells/robot_v5.json"])["result"]
