@@ -17,16 +17,58 @@ def is_concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
+def real_float(x, name: str):
+    """``x`` as a real floating JAX array: integers and half precision become the
+    default float; complex, bool and non-numeric input is a ``TypeError`` naming ``name``."""
+    try:
+        x = jax.numpy.asarray(x)
+    except (TypeError, ValueError) as err:
+        raise TypeError(f"{name} must be a real numeric array, got {type(x).__name__}") from err
+    kind = x.dtype.kind
+    if kind == "c":
+        raise TypeError(f"{name} must be real, got complex dtype {x.dtype}")
+    if kind not in "iuf":
+        raise TypeError(f"{name} must be a real numeric array, got dtype {x.dtype}")
+    if kind != "f" or x.dtype.itemsize < 4:
+        x = x.astype(jax.numpy.result_type(float))
+    return x
+
+
+def as_float(x, name: str, shape=None, *, allow_nan: bool = False, allow_empty: bool = False):
+    """Validate an array at the public boundary; returns it as a real float array.
+
+    ``shape``: a tuple of sizes, ``None`` for any size, and an optional leading
+    ``...`` for any batch dimensions (``(..., 3, 3)``). Raises ``ValueError`` naming
+    ``name`` on a wrong shape, an empty array (unless ``allow_empty``), NaN (unless
+    ``allow_nan``) or inf, and ``TypeError`` on complex, bool or non-numeric input.
+    """
+    x = real_float(x, name)
+    if shape is not None:
+        batch = bool(shape) and shape[0] is Ellipsis
+        core = tuple(shape[1:]) if batch else tuple(shape)
+        rank_ok = x.ndim >= len(core) if batch else x.ndim == len(core)
+        tail = x.shape[x.ndim - len(core) :] if rank_ok else ()
+        if not rank_ok or any(s is not None and s != t for s, t in zip(core, tail, strict=True)):
+            form = ", ".join(
+                "..." if s is Ellipsis else ("n" if s is None else str(s)) for s in shape
+            )
+            raise ValueError(f"{name} must have shape ({form}), got {x.shape}")
+    if x.size == 0 and not allow_empty:
+        raise ValueError(f"{name} is empty (shape {x.shape})")
+    check_finite(x, name, allow_nan=allow_nan)
+    return x
+
+
 def _as_float_array(x, name, ndim, form, allow_nan, minimum, what):
-    x = jax.numpy.asarray(x)
+    x = real_float(x, name)
     if x.ndim == ndim - 1:
         x = x[..., None]
     if x.ndim != ndim:
         raise ValueError(f"{name} must be {form}, got shape {x.shape}")
     if x.shape[0] < minimum:
         raise ValueError(f"{name} must hold at least {minimum} {what}, got {x.shape[0]}")
-    if not jax.numpy.issubdtype(x.dtype, jax.numpy.floating):
-        x = x.astype(jax.numpy.result_type(float))
+    if x.size == 0:
+        raise ValueError(f"{name} is empty (shape {x.shape})")
     check_finite(x, name, allow_nan=allow_nan)
     return x
 

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hrijax._checks import is_concrete
+from hrijax._checks import as_float, is_concrete, real_float
 
 __all__ = [
     "ArmAngles",
@@ -41,9 +41,11 @@ _GIMBAL_TOL = 1e-6  # |cos(beta)| below this is treated as beta = +-90 deg
 
 
 def _check_rotation(R, name: str, atol: float = 1e-4, allow_nan: bool = False):
-    R = jnp.asarray(R)
+    R = real_float(R, name)
     if R.ndim < 2 or R.shape[-2:] != (3, 3):
         raise ValueError(f"{name} must have shape (..., 3, 3), got {R.shape}")
+    if R.size == 0:
+        raise ValueError(f"{name} is empty (shape {R.shape})")
     if is_concrete(R):
         a = np.asarray(R, dtype=np.float64)
         if allow_nan:  # missing frames (all NaN) are skipped; the others are checked
@@ -63,11 +65,9 @@ def _check_rotation(R, name: str, atol: float = 1e-4, allow_nan: bool = False):
     return R
 
 
-def _check_points(p, name: str):
-    p = jnp.asarray(p)
-    if p.ndim < 1 or p.shape[-1] != 3:
-        raise ValueError(f"{name} must have shape (..., 3), got {p.shape}")
-    return p
+def _check_points(p, name: str, *, allow_nan: bool = True):
+    """Points ``(..., 3)``; NaN (a missing sample) passes through unless refused."""
+    return as_float(p, name, (..., 3), allow_nan=allow_nan)
 
 
 def fixed_xyz_angles(R, *, allow_missing: bool = False):
@@ -122,9 +122,7 @@ def rotation_from_fixed_xyz(angles):
     Returns:
       ``(..., 3, 3)`` rotation matrices.
     """
-    angles = jnp.asarray(angles)
-    if angles.ndim < 1 or angles.shape[-1] != 3:
-        raise ValueError(f"angles must have shape (..., 3), got {angles.shape}")
+    angles = as_float(angles, "angles", (..., 3))
     g, b, a = angles[..., 0], angles[..., 1], angles[..., 2]
     cg, sg, cb, sb, ca, sa = jnp.cos(g), jnp.sin(g), jnp.cos(b), jnp.sin(b), jnp.cos(a), jnp.sin(a)
     row0 = jnp.stack([ca * cb, ca * sb * sg - sa * cg, ca * sb * cg + sa * sg], -1)
@@ -150,6 +148,13 @@ def relative_rotation(R_parent, R_child, *, allow_missing: bool = False):
     """
     R_parent = _check_rotation(R_parent, "R_parent", allow_nan=allow_missing)
     R_child = _check_rotation(R_child, "R_child", allow_nan=allow_missing)
+    try:
+        np.broadcast_shapes(R_parent.shape[:-2], R_child.shape[:-2])
+    except ValueError:
+        raise ValueError(
+            f"R_parent {R_parent.shape} and R_child {R_child.shape} have batch shapes that "
+            "do not broadcast"
+        ) from None
     return jnp.swapaxes(R_parent, -1, -2) @ R_child
 
 
@@ -183,6 +188,14 @@ def arm_joint_angles(R_torso, R_upper, R_lower, *, allow_missing: bool = False) 
     Returns:
       :class:`ArmAngles`; ``.stack()`` gives ``(..., 4)`` radians.
     """
+    R_torso = _check_rotation(R_torso, "R_torso", allow_nan=allow_missing)
+    R_upper = _check_rotation(R_upper, "R_upper", allow_nan=allow_missing)
+    R_lower = _check_rotation(R_lower, "R_lower", allow_nan=allow_missing)
+    if not R_torso.shape == R_upper.shape == R_lower.shape:
+        raise ValueError(
+            f"R_torso, R_upper and R_lower must share one shape, got {R_torso.shape}, "
+            f"{R_upper.shape}, {R_lower.shape}"
+        )
     kw = {"allow_missing": allow_missing}
     upper = fixed_xyz_angles(relative_rotation(R_torso, R_upper, **kw), **kw)
     lower = fixed_xyz_angles(relative_rotation(R_upper, R_lower, **kw), **kw)
@@ -209,7 +222,7 @@ def to_frame(p_world, R_frame, p_frame):
     """
     p_world = _check_points(p_world, "p_world")
     R_frame = _check_rotation(R_frame, "R_frame")
-    p_frame = _check_points(p_frame, "p_frame")
+    p_frame = _check_points(p_frame, "p_frame", allow_nan=False)
     p_world, R_frame, p_frame = _frame_args(p_world, R_frame, p_frame)
     return jnp.einsum("...ji,...j->...i", R_frame, p_world - p_frame)
 
@@ -221,7 +234,7 @@ def from_frame(p_local, R_frame, p_frame):
     """
     p_local = _check_points(p_local, "p_local")
     R_frame = _check_rotation(R_frame, "R_frame")
-    p_frame = _check_points(p_frame, "p_frame")
+    p_frame = _check_points(p_frame, "p_frame", allow_nan=False)
     p_local, R_frame, p_frame = _frame_args(p_local, R_frame, p_frame)
     return jnp.einsum("...ij,...j->...i", R_frame, p_local) + p_frame
 
@@ -256,8 +269,8 @@ def fit_homogeneous(A, B):
     Returns:
       ``(4, 4)`` matrix acting on row vectors; apply with :func:`apply_homogeneous`.
     """
-    A = _check_points(A, "A")
-    B = _check_points(B, "B")
+    A = _check_points(A, "A", allow_nan=False)
+    B = _check_points(B, "B", allow_nan=False)
     if A.ndim != 2 or B.shape != A.shape:
         raise ValueError(f"A and B must both have shape (n, 3), got {A.shape} and {B.shape}")
     if A.shape[0] < 4:
@@ -273,9 +286,7 @@ def fit_homogeneous(A, B):
 def apply_homogeneous(H, p):
     """Apply a ``(4, 4)`` row-vector transform from :func:`fit_homogeneous` to ``(..., 3)``."""
     p = _check_points(p, "p")
-    H = jnp.asarray(H)
-    if H.shape != (4, 4):
-        raise ValueError(f"H must have shape (4, 4), got {H.shape}")
+    H = as_float(H, "H", (4, 4))
     q = _homogeneous(p) @ H
     return q[..., :3] / q[..., 3:]
 
@@ -292,7 +303,7 @@ def mirror(points, axis: int = 1):
       axis: 0, 1 or 2, the coordinate whose sign flips.
     """
     points = _check_points(points, "points")
-    if axis not in (0, 1, 2):
+    if isinstance(axis, bool) or axis not in (0, 1, 2):
         raise ValueError(f"axis must be 0, 1 or 2, got {axis!r}")
     sign = jnp.ones(3, points.dtype).at[axis].set(-1.0)
     return points * _lift(sign, points.ndim)
@@ -326,14 +337,12 @@ def plate_rotation(markers, reference) -> PlatePose:
     Returns:
       :class:`PlatePose`; frames with fewer than 3 seen markers are NaN.
     """
-    x = jnp.asarray(markers)
-    ref = jnp.asarray(reference)
-    if x.ndim != 3 or x.shape[-1] != 3 or x.shape[1] < 3:
+    x = as_float(markers, "markers", (None, None, 3), allow_nan=True)
+    ref = real_float(reference, "reference")
+    if x.shape[1] < 3:
         raise ValueError(f"markers must have shape (T, K >= 3, 3), got {x.shape}")
     if ref.shape != x.shape[1:]:
         raise ValueError(f"reference must have shape {x.shape[1:]} (K, 3), got {ref.shape}")
-    if not jnp.issubdtype(x.dtype, jnp.floating):
-        x = x.astype(jnp.result_type(float))
     ref = ref.astype(x.dtype)
     if is_concrete(ref):
         r = np.asarray(ref, np.float64)
@@ -388,14 +397,15 @@ def plate_frame(points):
       ``(R (..., 3, 3), origin (..., 3))``; NaN where a marker is NaN or the three
       lie on one line.
     """
-    p = jnp.asarray(points)
-    if p.ndim < 2 or p.shape[-1] != 3 or p.shape[-2] < 3:
+    p = as_float(points, "points", (..., None, 3), allow_nan=True)
+    if p.shape[-2] < 3:
         raise ValueError(f"points must have shape (..., K >= 3, 3), got {p.shape}")
     a, b, c = p[..., 0, :], p[..., 1, :], p[..., 2, :]
     x = b - a
     z = jnp.cross(x, c - a)
     nx, nz = jnp.linalg.norm(x, axis=-1, keepdims=True), jnp.linalg.norm(z, axis=-1, keepdims=True)
-    ok = (nx > 1e-9) & (nz > 1e-12 * jnp.maximum(nx, 1.0) ** 2)
+    nc = jnp.linalg.norm(c - a, axis=-1, keepdims=True)
+    ok = (nx > 0) & (nz > 1e-6 * nx * nc)  # relative: a plate of any size
     x = jnp.where(ok, x / jnp.where(ok, nx, 1.0), jnp.nan)
     z = jnp.where(ok, z / jnp.where(ok, nz, 1.0), jnp.nan)
     return jnp.stack([x, jnp.cross(z, x), z], axis=-1), a

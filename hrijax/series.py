@@ -101,6 +101,8 @@ def missing_mask(key, n_samples: int, gap_length: int, fraction: float) -> jax.A
     """
     n_samples = check_int(n_samples, "n_samples", minimum=1)
     gap_length = check_int(gap_length, "gap_length", minimum=1)
+    if gap_length > n_samples:
+        raise ValueError(f"gap_length={gap_length} is longer than the series ({n_samples} samples)")
     if not 0.0 <= float(fraction) < 1.0:
         raise ValueError(f"fraction must lie in [0, 1), got {fraction!r}")
     n_miss = int(round(float(fraction) * n_samples))

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from hrijax._checks import check_int, check_positive
+from hrijax._checks import check_finite, check_int, check_positive, is_concrete, real_float
 
 __all__ = [
     "LearningResult",
@@ -178,5 +178,10 @@ def convergence_iteration(greedy, optimal):
 
 def mix_actions(confidence, proactive, reactive):
     """Eq. 4.10: ``a = C * a_proactive + (1 - C) * a_reactive`` (C in [0, 1])."""
-    c = jnp.asarray(confidence)
-    return c * jnp.asarray(proactive) + (1.0 - c) * jnp.asarray(reactive)
+    c = real_float(confidence, "confidence")
+    if is_concrete(c) and not np.all((np.asarray(c) >= 0) & (np.asarray(c) <= 1)):
+        raise ValueError(f"confidence must lie in [0, 1], got {confidence!r}")
+    proactive, reactive = real_float(proactive, "proactive"), real_float(reactive, "reactive")
+    check_finite(proactive, "proactive")
+    check_finite(reactive, "reactive")
+    return c * proactive + (1.0 - c) * reactive

@@ -14,9 +14,10 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 
-from hrijax._checks import check_finite, check_int, check_positive, is_concrete
+from hrijax._checks import as_float, check_finite, check_int, check_positive, is_concrete
 
 __all__ = [
     "GMM",
@@ -65,9 +66,23 @@ def _precision_cholesky(cov):
 
 
 def gaussian_log_pdf(x, mean, cov):
-    """``log N(x | mean, cov)`` for ``x (N, d)``, one Gaussian: ``(N,)`` (Cholesky)."""
+    """``log N(x | mean, cov)`` for ``x (N, d)`` (or ``(d,)``), one Gaussian: ``(N,)``
+    (or ``()``) by Cholesky. ``cov`` must be symmetric positive definite."""
+    mean = as_float(mean, "mean", (None,))
+    d = mean.shape[0]
+    cov = as_float(cov, "cov", (d, d))
+    single = jnp.ndim(x) == 1
+    x = as_float(x, "x", (d,) if single else (None, d))
+    if is_concrete(cov) and not np.all(np.linalg.eigvalsh(np.asarray(cov, np.float64)) > 0):
+        raise ValueError("cov must be symmetric positive definite")
     one = GMM(jnp.ones(1, mean.dtype), mean[None], cov[None])
-    return _log_probs_kn(one, jnp.asarray(x).T)[0]
+    out = _log_probs_kn(one, jnp.atleast_2d(x).T)[0]
+    return out[0] if single else out
+
+
+def _samples(gmm: GMM, x, name: str = "x"):
+    """``x (N, d)`` validated against the mixture's dimension."""
+    return as_float(x, name, (None, gmm.means.shape[-1]))
 
 
 def _log_probs_kn(gmm: GMM, xt):
@@ -94,14 +109,18 @@ def _e_step(gmm: GMM, xt):
 
 def responsibilities(gmm: GMM, x):
     """E-step: ``(log_resp (N, K), log p(x_n) (N,))`` by log-sum-exp (eq. 3.4)."""
-    log_resp, norm = _e_step(gmm, jnp.asarray(x).T)
+    log_resp, norm = _e_step(gmm, _samples(gmm, x).T)
     return log_resp.T, norm
 
 
 def log_likelihood(gmm: GMM, x, sample_weight=None):
     """Mean log-likelihood per sample, ``sum_n w_n log p(x_n) / sum_n w_n``."""
-    x = jnp.asarray(x)
-    w = jnp.ones(x.shape[0], x.dtype) if sample_weight is None else jnp.asarray(sample_weight)
+    x = _samples(gmm, x)
+    if sample_weight is None:
+        w = jnp.ones(x.shape[0], x.dtype)
+    else:
+        w = as_float(sample_weight, "sample_weight", (x.shape[0],))
+        check_positive(w, "sample_weight", allow_zero=True)
     _, norm = _e_step(gmm, x.T)
     return jnp.sum(w * norm) / jnp.sum(w)
 
@@ -194,12 +213,7 @@ def initialize(
 
 
 def _validate(data, n_components, sample_weight, reg, tol):
-    x = jnp.asarray(data)
-    if x.ndim != 2 or x.shape[0] < 1:
-        raise ValueError(f"data must have shape (N, d) with N >= 1, got {x.shape}")
-    if not jnp.issubdtype(x.dtype, jnp.floating):
-        x = x.astype(jnp.result_type(float))
-    check_finite(x, "data")
+    x = as_float(data, "data", (None, None))
     K = check_int(n_components, "n_components", minimum=1)
     w = None
     if sample_weight is not None:

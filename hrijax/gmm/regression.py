@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hrijax._checks import check_finite
+from hrijax._checks import check_finite, real_float
 from hrijax.gmm.em import GMM, _log_probs_kn
 
 __all__ = ["GMRResult", "gmr"]
@@ -65,7 +65,7 @@ def gmr(gmm: GMM, query, in_dims, out_dims, *, covariance: str = "total") -> GMR
         raise ValueError(f"in_dims {in_dims!r} and out_dims {out_dims!r} must be disjoint")
     if covariance not in COVARIANCES:
         raise ValueError(f"covariance must be one of {COVARIANCES}, got {covariance!r}")
-    q = jnp.asarray(query)
+    q = real_float(query, "query")
     if q.ndim == 1 and i.size == 1:
         q = q[:, None]
     if q.ndim != 2 or q.shape[1] != i.size:

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hrijax._checks import check_int
+from hrijax._checks import as_float, check_int
 from hrijax.gmm.em import GMM, fit_gmm, log_likelihood
 
 __all__ = ["Selection", "bic", "n_parameters", "select_n_components"]
@@ -29,9 +29,7 @@ def n_parameters(n_components: int, dim: int) -> int:
 
 def bic(gmm: GMM, data) -> jax.Array:
     """``-2 log L + p log N`` (Schwarz), as scikit-learn's ``GaussianMixture.bic``."""
-    x = jnp.asarray(data, gmm.means.dtype)
-    if x.ndim != 2 or x.shape[1] != gmm.means.shape[1]:
-        raise ValueError(f"data must have shape (N, {gmm.means.shape[1]}), got {x.shape}")
+    x = as_float(data, "data", (None, gmm.means.shape[1])).astype(gmm.means.dtype)
     n = x.shape[0]
     p = n_parameters(gmm.n_components, x.shape[1])
     return -2.0 * log_likelihood(gmm, x) * n + p * jnp.log(n)

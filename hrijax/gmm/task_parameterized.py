@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hrijax._checks import check_finite, check_int
+from hrijax._checks import as_float, check_int, check_positive
 from hrijax.gmm.em import GMM, EMInfo, _log_probs_kn, _m_step, _validate, initialize, run_em
 from hrijax.gmm.regression import GMRResult, gmr
 
@@ -64,14 +64,12 @@ class TPGMM(NamedTuple):
 
 
 def _check_frames(A, b, P, d, dtype):
-    A, b = jnp.asarray(A, dtype), jnp.asarray(b, dtype)
+    A, b = as_float(A, "A").astype(dtype), as_float(b, "b").astype(dtype)
     if A.shape != (P, d, d) or b.shape != (P, d):
         raise ValueError(
             f"frames must be A {(P, d, d)} and b {(P, d)} (one per frame of the model), "
             f"got A {A.shape} and b {b.shape}"
         )
-    check_finite(A, "A")
-    check_finite(b, "b")
     return A, b
 
 
@@ -83,7 +81,7 @@ def task_frames(rotations, origins, *, n_inputs: int = 1):
       origins: ``(P, k)`` each frame's origin in the world (the data's units).
       n_inputs: leading input dimensions (time) every frame leaves unchanged.
     """
-    R, p = jnp.asarray(rotations), jnp.asarray(origins)
+    R, p = as_float(rotations, "rotations"), as_float(origins, "origins")
     if R.ndim != 3 or R.shape[1] != R.shape[2] or p.shape != R.shape[:2]:
         raise ValueError(
             f"rotations must be (P, k, k) and origins (P, k), got {R.shape} and {p.shape}"
@@ -103,8 +101,8 @@ def express_in_frames(data, A, b):
     ``A (P, d, d)`` and ``b (P, d)`` as from :func:`task_frames`; or per sample,
     ``A (P, N, d, d)`` and ``b (P, N, d)`` (every demonstration has its own frames).
     """
-    x = jnp.asarray(data)
-    A, b = jnp.asarray(A, x.dtype), jnp.asarray(b, x.dtype)
+    x = as_float(data, "data", allow_nan=True)  # a missing sample stays missing
+    A, b = as_float(A, "A").astype(x.dtype), as_float(b, "b").astype(x.dtype)
     if x.ndim != 2 or A.ndim not in (3, 4) or A.shape[-2:] != (x.shape[1], x.shape[1]):
         raise ValueError(
             f"data must be (N, d) with A (P, d, d) or (P, N, d, d); got {x.shape} and {A.shape}"
@@ -118,8 +116,8 @@ def express_in_frames(data, A, b):
 
 
 def _validate_tp(data, n_components, sample_weight, reg, tol):
-    x = jnp.asarray(data)
-    if x.ndim != 3 or x.shape[0] < 1:
+    x = as_float(data, "data")
+    if x.ndim != 3:
         raise ValueError(f"data must have shape (P, N, d) (frames, samples, dims), got {x.shape}")
     P, N, d = x.shape
     flat, K, w = _validate(
@@ -149,8 +147,13 @@ def _tp_log_probs_kn(tp: TPGMM, xt):
 
 def tp_log_likelihood(tp: TPGMM, data, sample_weight=None):
     """Mean log-likelihood per sample of ``data (P, N, d)`` (the samples in each frame)."""
-    x = jnp.asarray(data)
-    w = jnp.ones(x.shape[1], x.dtype) if sample_weight is None else jnp.asarray(sample_weight)
+    P, d = tp.means.shape[0], tp.means.shape[-1]
+    x = as_float(data, "data", (P, None, d))
+    if sample_weight is None:
+        w = jnp.ones(x.shape[1], x.dtype)
+    else:
+        w = as_float(sample_weight, "sample_weight", (x.shape[1],))
+        check_positive(w, "sample_weight", allow_zero=True)
     norm = jax.nn.logsumexp(_tp_log_probs_kn(tp, jnp.swapaxes(x, 1, 2)), axis=0)
     return jnp.sum(w * norm) / jnp.sum(w)
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from hrijax._checks import check_positive
+from hrijax._checks import as_float, check_positive
 
 __all__ = ["bowl_posterior", "first_confident"]
 
@@ -39,7 +39,10 @@ def bowl_posterior(path, bowls, *, beta=50.0, start=0, dims=(0, 1, 2), model="di
     if model not in MODELS:
         raise ValueError(f"model must be one of {MODELS}, got {model!r}")
     dims = list(dims)
-    path, bowls = jnp.asarray(path)[:, dims], jnp.asarray(bowls)[:, dims]
+    if not dims or len(set(dims)) != len(dims) or not set(dims) <= {0, 1, 2}:
+        raise ValueError(f"dims must be distinct coordinates among 0, 1, 2, got {tuple(dims)}")
+    path = as_float(path, "path", (None, 3))[:, dims]
+    bowls = as_float(bowls, "bowls", (None, 3))[:, dims]
     if model == "progress":
         dist = jnp.linalg.norm(path[:, None] - bowls[None], axis=-1)  # (T, B)
         at_pick = jnp.take(dist, jnp.asarray(start), axis=0)

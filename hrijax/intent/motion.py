@@ -16,7 +16,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from hrijax._checks import check_finite, check_int, check_positive
+from hrijax._checks import as_float, check_int, check_positive
 
 __all__ = [
     "FirstPrediction",
@@ -28,15 +28,21 @@ __all__ = [
 ]
 
 
+def _positions(x, name: str, min_length: int = 1):
+    """``(n, 3)`` finite positions (metres), at least ``min_length`` of them."""
+    x = as_float(x, name, (None, 3))
+    if x.shape[0] < min_length:
+        raise ValueError(f"{name} must have shape (n >= {min_length}, 3), got {x.shape}")
+    return x
+
+
 def fit_line(points):
     """Least-squares 3-D line through ``points (n, 3)``: ``(centroid (3,), direction (3,))``.
 
     The direction is the first right-singular vector of the centred points, signed to
     point from the first towards the last point (the direction of motion).
     """
-    p = jnp.asarray(points)
-    if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] < 2:
-        raise ValueError(f"points must have shape (n >= 2, 3), got {p.shape}")
+    p = _positions(points, "points", 2)
     c = jnp.mean(p, axis=0)
     _, _, vt = jnp.linalg.svd(p - c[None], full_matrices=False)
     d = vt[0]
@@ -47,7 +53,9 @@ def fit_line(points):
 def line_distances(centroid, direction, bowls):
     """Perpendicular distances ``(B,)`` of ``bowls (B, 3)`` to the line, and the signed
     distance along the line ``(B,)`` (positive: ahead of ``centroid``)."""
-    rel = jnp.asarray(bowls) - centroid[None]
+    centroid = as_float(centroid, "centroid", (3,))
+    direction = as_float(direction, "direction", (3,))
+    rel = _positions(bowls, "bowls") - centroid[None]
     along = rel @ direction
     perp = jnp.linalg.norm(rel - along[:, None] * direction[None], axis=1)
     return perp, along
@@ -87,9 +95,8 @@ def predict_bowl(points, bowls, d_thresh, *, min_motion=0.01):
       ``()`` int32 bowl index, -1 when no prediction is made.
     """
     _check_thresholds(d_thresh, min_motion)
-    points = jnp.asarray(points)
-    fit_line(points)  # validates the shape
-    perp, ahead, motion = _window_features(points, jnp.asarray(bowls))
+    points = _positions(points, "points", 2)
+    perp, ahead, motion = _window_features(points, _positions(bowls, "bowls"))
     return _decide(perp, ahead, motion >= min_motion, d_thresh)[1]
 
 
@@ -104,7 +111,10 @@ def line_features(path, bowls, *, window: int = 3):
     """Line fits over every window of ``path (T, 3)``: ``(perp (W, B), ahead (W, B),
     motion (W,))`` with ``W = T - window + 1``; window ``w`` ends at step
     ``w + window - 1``. Independent of the threshold, so sweeps reuse it."""
-    path, bowls = jnp.asarray(path), jnp.asarray(bowls)
+    window = check_int(window, "window", minimum=2)
+    path, bowls = _positions(path, "path"), _positions(bowls, "bowls")
+    if path.shape[0] < window:
+        raise ValueError(f"path must hold at least window={window} samples, got {path.shape[0]}")
     T = path.shape[0]
     idx = jnp.arange(T - window + 1)[:, None] + jnp.arange(window)[None]
     pts = path[idx]  # (W, window, 3)
@@ -127,11 +137,8 @@ def first_prediction(
     Returns:
       :class:`FirstPrediction` with scalar fields, or ``(K,)`` for ``(K,)`` thresholds.
     """
-    path = jnp.asarray(path)
-    if path.ndim != 2 or path.shape[1] != 3:
-        raise ValueError(f"path must have shape (T, 3), got {path.shape}")
-    check_finite(path, "path")
     window = check_int(window, "window", minimum=2)
+    path = as_float(path, "path", (None, 3))
     if path.shape[0] < window:
         raise ValueError(f"path must hold at least window={window} samples, got {path.shape[0]}")
     _check_thresholds(d_thresh, min_motion)

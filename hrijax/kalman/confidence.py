@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from hrijax._checks import is_concrete
+from hrijax._checks import as_float, check_positive, is_concrete
 
 __all__ = [
     "check_phi",
@@ -76,7 +76,9 @@ def confidence(likelihoods, phi):
     Returns ``(..., T)`` confidences in [0, 1].
     """
     check_phi(phi)
-    L = jnp.moveaxis(jnp.asarray(likelihoods), -1, 0)
+    L = as_float(likelihoods, "likelihoods", (..., None), allow_nan=True)
+    check_positive(L[~jnp.isnan(L)] if is_concrete(L) else 0.0, "likelihoods", allow_zero=True)
+    L = jnp.moveaxis(L, -1, 0)
     phi = jnp.asarray(phi, L.dtype)
 
     zero = jnp.zeros(L.shape[1:], L.dtype)

@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from hrijax._checks import check_finite, check_positive
+from hrijax._checks import as_float, check_finite, check_positive
 from hrijax.kalman.confidence import likelihood as _likelihood_4_8
 
 __all__ = [
@@ -224,12 +224,11 @@ def kf_filter(model: LinearGaussianModel, zs, *, init: KFState | None = None) ->
 
     ``init`` is the state *predicted* for step 0 (default :func:`kf_init` at ``zs[0]``).
     """
-    zs = jnp.asarray(zs, model.F.dtype)
+    zs = as_float(zs, "zs", allow_nan=True).astype(model.F.dtype)
     if zs.ndim == 1:
         zs = zs[:, None]
     if zs.ndim != 2 or zs.shape[1] != model.H.shape[0]:
         raise ValueError(f"zs must have shape (T,) or (T, {model.H.shape[0]}), got {zs.shape}")
-    check_finite(zs, "zs", allow_nan=True)
     if init is None:
         init = kf_init(model, jnp.nan_to_num(zs[0]))
 
@@ -267,9 +266,7 @@ def kf_filter_batch(model: LinearGaussianModel, zs, *, missing: bool = True) -> 
         inside ``jit`` a NaN would spread through its trial). The choice is the
         caller's, never made from the data, so it cannot switch silently under ``jit``.
     """
-    zs = jnp.asarray(zs, model.F.dtype)
-    if zs.ndim != 2:
-        raise ValueError(f"zs must have shape (B, T), got {zs.shape}")
+    zs = as_float(zs, "zs", (None, None), allow_nan=True).astype(model.F.dtype)
     if model.H.shape[0] != 1:
         return jax.vmap(lambda z: kf_filter(model, z))(zs)
     if not isinstance(missing, bool):

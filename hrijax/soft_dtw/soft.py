@@ -14,7 +14,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
-from hrijax._checks import check_positive
+from hrijax._checks import as_float, check_positive
 from hrijax.soft_dtw import _engine
 from hrijax.soft_dtw.dtw import prepare_pair
 
@@ -103,7 +103,7 @@ def soft_dtw_from_cost(D, gamma, *, band=None, lengths=None):
       gamma: smoothing > 0 (same units as ``D``).
       band, lengths: as :func:`hrijax.soft_dtw.dtw`.
     """
-    D = jnp.asarray(D)
+    D = as_float(D, "D")
     if D.ndim != 2:
         raise ValueError(f"D must be a cost matrix of shape (n, m), got {D.shape}")
     check_positive(gamma, "gamma")

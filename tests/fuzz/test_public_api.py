@@ -43,7 +43,9 @@ TP = gmm.fit_tpgmm(KEY, jnp.asarray(RNG.normal(size=(2, 40, 3)), jnp.float32), 2
 MODEL = kalman.constant_acceleration_model(1.0, 1.0, 70.0)
 BOWLS = np.array([[0.3, 0.1, 0.0], [0.3, -0.2, 0.0], [0.1, 0.3, 0.0]], np.float32)
 PATH = np.linspace([0.0, 0.0, 0.1], [0.3, 0.1, 0.0], T).astype(np.float32)
-ROT2 = np.array([[[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]] for a in (0.3, -1.0)], np.float32)
+ROT2 = np.array(
+    [[[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]] for a in (0.3, -1.0)], np.float32
+)
 ORIGINS2 = RNG.normal(size=(2, 2)).astype(np.float32)
 FRAMES = gmm.task_frames(jnp.asarray(ROT2), jnp.asarray(ORIGINS2))
 
@@ -54,6 +56,7 @@ class Spec:
     args: tuple  # valid positional arguments; arrays among them are fuzzed
     kwargs: dict = dataclasses.field(default_factory=dict)
     nan_ok: tuple = ()  # positions whose NaN means "missing" (NaN out allowed)
+    nan_out: bool = False  # the result holds NaN by design (it marks removed samples)
     rotations: tuple = ()  # positions that must hold rotation matrices
     bad_scalars: dict = dataclasses.field(default_factory=dict)  # kwarg or position -> values
 
@@ -70,18 +73,33 @@ SPECS = [
     Spec(geometry.rotation_from_fixed_xyz, (RNG.normal(size=(T, 3)).astype(np.float32),)),
     Spec(geometry.relative_rotation, (_rot(), _rot()), rotations=(0, 1)),
     Spec(geometry.arm_joint_angles, (_rot(), _rot(), _rot()), rotations=(0, 1, 2)),
-    Spec(geometry.to_frame, (_walk(T, 3), _rot(1)[0], np.zeros(3, np.float32)), rotations=(1,)),
-    Spec(geometry.from_frame, (_walk(T, 3), _rot(1)[0], np.ones(3, np.float32)), rotations=(1,)),
+    Spec(
+        geometry.to_frame,
+        (_walk(T, 3), _rot(1)[0], np.zeros(3, np.float32)),
+        rotations=(1,),
+        nan_ok=(0,),
+    ),
+    Spec(
+        geometry.from_frame,
+        (_walk(T, 3), _rot(1)[0], np.ones(3, np.float32)),
+        rotations=(1,),
+        nan_ok=(0,),
+    ),
     Spec(geometry.fit_homogeneous, (_walk(T, 3), _walk(T, 3))),
-    Spec(geometry.apply_homogeneous, (np.eye(4, dtype=np.float32), _walk(T, 3))),
-    Spec(geometry.mirror, (_walk(T, 3),), bad_scalars={"axis": [3, -4, 1.5]}),
-    Spec(geometry.plate_frame, (_walk(4, 3),)),
+    Spec(geometry.apply_homogeneous, (np.eye(4, dtype=np.float32), _walk(T, 3)), nan_ok=(1,)),
+    Spec(geometry.mirror, (_walk(T, 3),), nan_ok=(0,), bad_scalars={"axis": [3, -4, 1.5]}),
+    Spec(geometry.plate_frame, (_walk(4, 3),), nan_ok=(0,)),
     Spec(geometry.plate_rotation, (_walk(T, 4, 3), _walk(4, 3)), nan_ok=(0,)),
     # series
     Spec(series.moving_average, (X, 3), bad_scalars={1: [0, -1, 2, 2.5]}),
     Spec(series.time_normalize, (X, 5), bad_scalars={1: [1, 0, -3, 2.5]}),
     Spec(series.pchip_fill, (np.where(np.arange(T)[:, None] == 3, np.nan, X),), nan_ok=(0,)),
-    Spec(series.remove_segments, (KEY, X, 2, 0.25), bad_scalars={2: [0, -1, 9], 3: [-0.1, 1.5]}),
+    Spec(
+        series.remove_segments,
+        (KEY, X, 2, 0.25),
+        nan_out=True,
+        bad_scalars={2: [0, -1, 9], 3: [-0.1, 1.5]},
+    ),
     Spec(series.missing_mask, (KEY, T, 2, 0.25), bad_scalars={1: [0, -1], 2: [0, 9], 3: [1.5]}),
     # soft_dtw
     Spec(sd.dtw_distance, (X, Y), bad_scalars={"band": [-1, 0.5], "metric": ["cosine"]}),
@@ -99,35 +117,60 @@ SPECS = [
     Spec(sd.dba, (XS,), {"n_iter": 2}, bad_scalars={"n_iter": [0, -1]}),
     Spec(sd.soft_dtw_barycenter, (XS, 0.5), {"n_iter": 2}, bad_scalars={1: [0.0, -1.0]}),
     # gmm
-    Spec(gmm.fit_gmm, (KEY, RNG.normal(size=(30, 3)).astype(np.float32), 2), {"max_iter": 5},
-         bad_scalars={2: [0, -1, 31], "reg": [-1.0], "max_iter": [0]}),
-    Spec(gmm.fit_tpgmm, (KEY, RNG.normal(size=(2, 30, 3)).astype(np.float32), 2),
-         {"max_iter": 5}, bad_scalars={2: [0, 31]}),
-    Spec(gmm.gmr, (GMM2, np.linspace(-1, 1, T).astype(np.float32), [0], [1, 2]),
-         bad_scalars={2: [[3]], 3: [[0]], "covariance": ["nope"]}),
+    Spec(
+        gmm.fit_gmm,
+        (KEY, RNG.normal(size=(30, 3)).astype(np.float32), 2),
+        {"max_iter": 5},
+        bad_scalars={2: [0, -1, 31], "reg": [-1.0], "max_iter": [0]},
+    ),
+    Spec(
+        gmm.fit_tpgmm,
+        (KEY, RNG.normal(size=(2, 30, 3)).astype(np.float32), 2),
+        {"max_iter": 5},
+        bad_scalars={2: [0, 31]},
+    ),
+    Spec(
+        gmm.gmr,
+        (GMM2, np.linspace(-1, 1, T).astype(np.float32), [0], [1, 2]),
+        bad_scalars={2: [[3]], 3: [[0]], "covariance": ["nope"]},
+    ),
     Spec(gmm.log_likelihood, (GMM2, RNG.normal(size=(T, 3)).astype(np.float32))),
     Spec(gmm.responsibilities, (GMM2, RNG.normal(size=(T, 3)).astype(np.float32))),
     Spec(gmm.bic, (GMM2, RNG.normal(size=(T, 3)).astype(np.float32))),
-    Spec(gmm.gaussian_log_pdf, (np.zeros(3, np.float32), np.zeros(3, np.float32),
-                                np.eye(3, dtype=np.float32))),
+    Spec(
+        gmm.gaussian_log_pdf,
+        (np.zeros(3, np.float32), np.zeros(3, np.float32), np.eye(3, dtype=np.float32)),
+    ),
     Spec(gmm.task_frames, (ROT2, ORIGINS2), rotations=(0,)),
     Spec(gmm.tp_product, (TP, *(np.asarray(f) for f in FRAMES))),
     Spec(gmm.tp_log_likelihood, (TP, RNG.normal(size=(2, T, 3)).astype(np.float32))),
     Spec(
         gmm.express_in_frames,
         (RNG.normal(size=(T, 3)).astype(np.float32), *(np.asarray(f) for f in FRAMES)),
+        nan_ok=(0,),
     ),
     # kalman
     Spec(kalman.kf_filter, (MODEL, _walk(T, 1)), nan_ok=(1,)),
-    Spec(kalman.kf_filter_batch, (MODEL, _walk(3, T, 1)), nan_ok=(1,)),
+    Spec(kalman.kf_filter_batch, (MODEL, _walk(3, T, 1)[..., 0]), nan_ok=(1,)),
     Spec(kalman.kf_init, (MODEL, np.float32(1.0))),
     Spec(kalman.likelihood, (np.float32(1.0), np.float32(0.5), np.float32(2.0))),
-    Spec(kalman.confidence, (np.abs(_walk(T, 1))[:, 0], 0.5), bad_scalars={1: [0.0, 1.5, -1.0]}),
-    Spec(kalman.constant_acceleration_model, (1.0, 1.0, 70.0),
-         bad_scalars={0: [0.0, -1.0], 1: [-1.0], 2: [0.0, -70.0]}),
+    Spec(
+        kalman.confidence,
+        (np.abs(_walk(T, 1))[:, 0], 0.5),
+        nan_ok=(0,),
+        bad_scalars={1: [0.0, 1.5, -1.0]},
+    ),
+    Spec(
+        kalman.constant_acceleration_model,
+        (1.0, 1.0, 70.0),
+        bad_scalars={0: [0.0, -1.0], 1: [-1.0], 2: [0.0, -70.0]},
+    ),
     # control
-    Spec(control.mix_actions, (np.float32(0.5), np.float32(10.0), np.float32(-20.0)),
-         bad_scalars={0: [1.5, -0.1]}),
+    Spec(
+        control.mix_actions,
+        (np.float32(0.5), np.float32(10.0), np.float32(-20.0)),
+        bad_scalars={0: [1.5, -0.1]},
+    ),
     # intent
     Spec(intent.fit_line, (PATH,)),
     Spec(intent.predict_bowl, (PATH[:3], BOWLS, 0.1), bad_scalars={2: [0.0, -1.0]}),
@@ -141,8 +184,18 @@ SPECS = [
     Spec(metrics.trajectory_errors, (X, X[::-1])),
 ]
 ARRAY_MUTATIONS = (
-    "rank+", "rank-", "dim", "empty", "nan", "inf", "int", "float16", "complex", "bool",
-    "huge", "tiny",
+    "rank+",
+    "rank-",
+    "dim",
+    "empty",
+    "nan",
+    "inf",
+    "int",
+    "float16",
+    "complex",
+    "bool",
+    "huge",
+    "tiny",
 )
 
 
@@ -182,6 +235,7 @@ def _arg_names(spec):
 
 
 def _check(spec, args, kwargs, what, missing_ok):
+    missing_ok = missing_ok or spec.nan_out
     names = _arg_names(spec)
     try:
         out = spec.fn(*args, **kwargs)
@@ -197,12 +251,12 @@ def _check(spec, args, kwargs, what, missing_ok):
     return "returned"
 
 
-CASES = {"tried": 0, "raised": 0, "returned": 0}
-
-
 @pytest.mark.parametrize("spec", SPECS, ids=lambda s: s.name)
 def test_valid_inputs_give_finite_results(spec):
-    assert _check(spec, spec.args, spec.kwargs, "valid input", missing_ok=bool(spec.nan_ok)) == "returned"
+    assert (
+        _check(spec, spec.args, spec.kwargs, "valid input", missing_ok=bool(spec.nan_ok))
+        == "returned"
+    )
 
 
 def _array_positions(spec):
@@ -227,7 +281,10 @@ def test_broken_array_arguments(spec, data):
 
 
 SCALAR_CASES = [
-    (spec, key, value) for spec in SPECS for key, values in spec.bad_scalars.items() for value in values
+    (spec, key, value)
+    for spec in SPECS
+    for key, values in spec.bad_scalars.items()
+    for value in values
 ]
 
 
