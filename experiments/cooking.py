@@ -45,6 +45,9 @@ class Config(task.Config):
 
     def validate(self):
         super().validate()
+        for key in ("setups", "thresholds_mm", "order"):
+            if not getattr(self, key):
+                raise ValueError(f"config key {key!r} must not be empty")
         for s in self.setups:
             if s not in SETUPS:
                 raise ValueError(f"config key 'setups': unknown setup {s}; known {sorted(SETUPS)}")

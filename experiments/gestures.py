@@ -33,6 +33,9 @@ class Config(DemoSettings):
 
     def validate(self):
         super().validate()
+        for key in ("gestures", "versions"):
+            if not getattr(self, key):
+                raise ValueError(f"config key {key!r} must not be empty")
         for g in self.gestures:
             if g not in GESTURES:
                 raise ValueError(f"config key 'gestures': unknown gesture {g!r}")

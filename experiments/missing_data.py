@@ -64,6 +64,9 @@ class Config(DemoSettings):
 
     def validate(self):
         super().validate()
+        for key in ("gestures", "gap_lengths", "fractions"):
+            if not getattr(self, key):
+                raise ValueError(f"config key {key!r} must not be empty")
         if self.draws < 2 or self.lasa_draws < 2:
             raise ValueError("config keys 'draws' and 'lasa_draws' must be >= 2 (a spread)")
         if any(not 0 < f < 1 for f in self.fractions + self.knock_gap50_fractions):

@@ -40,6 +40,8 @@ def test_cooking_config_errors():
         apply_overrides(cooking.Config(), {"order": ["FR", "FN", "SP", "FR"]})
     with pytest.raises(ConfigError, match="thresholds_mm"):
         apply_overrides(cooking.Config(), {"thresholds_mm": [0.0]})
+    with pytest.raises(ConfigError, match="'thresholds_mm' must not be empty"):
+        apply_overrides(cooking.Config(), {"thresholds_mm": []})
 
 
 def test_table_lift_config_errors():
