@@ -28,6 +28,21 @@ def pick_subjects(key, config, n_subjects, n_trials, subjects, generators):
     return jax.tree.map(lambda a: a[:n_subjects], subjects)
 
 
+def check_recordings(recordings, n_columns: int, what: str) -> list[np.ndarray]:
+    """Two or more recordings ``(T_i >= 2, n_columns)``, NaN allowed, inf not: float64."""
+    if len(recordings) < 2:
+        raise ValueError(f"learning {what} needs >= 2 recordings, got {len(recordings)}")
+    out = []
+    for i, rec in enumerate(recordings):
+        a = np.asarray(rec, np.float64)
+        if a.ndim != 2 or a.shape[1] != n_columns or a.shape[0] < 2:
+            raise ValueError(f"recording {i} must have shape (T >= 2, {n_columns}), got {a.shape}")
+        if np.isinf(a).any():
+            raise ValueError(f"recording {i} contains inf")
+        out.append(a)
+    return out
+
+
 def resample_with_gaps(x: np.ndarray, n_steps: int) -> np.ndarray:
     """A recording ``(T, d)`` linearly resampled to ``n_steps`` samples (time
     normalization) on the host; a sample interpolated from a NaN neighbour stays NaN."""

@@ -31,7 +31,7 @@ from hrijax.sim.subjects import (
     perform_gesture,
     random_gesture_subjects,
 )
-from hrijax.tasks._common import pick_subjects, resample_with_gaps
+from hrijax.tasks._common import check_recordings, pick_subjects, resample_with_gaps
 
 __all__ = [
     "JOINTS",
@@ -301,15 +301,8 @@ def learn(recordings, config: Config = Config()):
       :class:`hrijax.soft_dtw.GeneralizeResult` with ``trajectory (n_steps, 4)``.
     """
     config.validate()
-    if len(recordings) < 2:
-        raise ValueError(f"learning a gesture needs >= 2 recordings, got {len(recordings)}")
     demos = []
-    for i, rec in enumerate(recordings):
-        a = np.asarray(rec, np.float64)
-        if a.ndim != 2 or a.shape[1] != len(JOINTS) or a.shape[0] < 2:
-            raise ValueError(f"recording {i} must have shape (T >= 2, 4), got {a.shape}")
-        if np.isinf(a).any():
-            raise ValueError(f"recording {i} contains inf")
+    for i, a in enumerate(check_recordings(recordings, len(JOINTS), "a gesture")):
         seen = ~np.isnan(a).any(axis=1)
         if seen.mean() < 0.5:
             raise ValueError(

@@ -42,7 +42,7 @@ from hrijax.sim.subjects import (
     reach,
     table_pose,
 )
-from hrijax.tasks._common import pick_subjects, resample_with_gaps
+from hrijax.tasks._common import check_recordings, pick_subjects, resample_with_gaps
 
 __all__ = [
     "learn",
@@ -588,15 +588,8 @@ def learn(key, recordings, config: Config = Config(), n_components: int | None =
       ``(gmm, selection, demos (N, n_steps, 3))``.
     """
     config.validate()
-    if len(recordings) < 2:
-        raise ValueError(f"learning a reach needs >= 2 recordings, got {len(recordings)}")
     demos = []
-    for i, rec in enumerate(recordings):
-        a = np.asarray(rec, np.float64)
-        if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] < 2:
-            raise ValueError(f"recording {i} must have shape (T >= 2, 3), got {a.shape}")
-        if np.isinf(a).any():
-            raise ValueError(f"recording {i} contains inf")
+    for i, a in enumerate(check_recordings(recordings, 3, "a reach")):
         if np.isnan(a).any(axis=1).mean() > 0.5:
             raise ValueError(f"recording {i}: the hand or the table is unseen in most frames")
         demos.append(np.asarray(pchip_fill(resample_with_gaps(a, config.n_steps))))

@@ -84,14 +84,14 @@ def test_two_processes_and_two_devices_give_the_single_process_results(tmp_path)
         port = s.getsockname()[1]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     base = [sys.executable, "-m", "hrijax.cli", "reproduce", *ARGS]
-    one = subprocess.run(
-        [*base, "--out", str(tmp_path / "one")],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert one.returncode == 0, one.stderr[-2000:]
+
+    def single_process(out, env):
+        run = subprocess.run(
+            [*base, "--out", str(out)], env=env, capture_output=True, text=True, timeout=600
+        )
+        assert run.returncode == 0, run.stderr[-2000:]
+
+    single_process(tmp_path / "one", env)
     multi = [
         [
             *base,
@@ -121,14 +121,7 @@ def test_two_processes_and_two_devices_give_the_single_process_results(tmp_path)
         assert merged[name] == data, name
     # and with the sweep sharded over 2 host devices in one process
     flags = {**env, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
-    sharded = subprocess.run(
-        [*base, "--out", str(tmp_path / "sharded")],
-        env=flags,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert sharded.returncode == 0, sharded.stderr[-2000:]
+    single_process(tmp_path / "sharded", flags)
     assert "2 local device(s)" in (tmp_path / "sharded" / "index.md").read_text()
     on_two = _files(tmp_path / "sharded")
     on_two.pop("index.md")
