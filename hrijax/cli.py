@@ -24,7 +24,7 @@ def _reproduce(args) -> int:
         EXPERIMENTS,
         parse_set,
     )
-    from hrijax.runner.report import write_index
+    from hrijax.runner.report import write_claims, write_index
     from hrijax.runner.store import lock_store
 
     names = args.names or list(EXPERIMENTS)
@@ -39,6 +39,9 @@ def _reproduce(args) -> int:
     with lock or contextlib.nullcontext():
         _run_experiments(args, names, overrides, processes, runs)
     if processes.index == 0:
+        claims = write_claims(Path(args.out), quick=args.quick)
+        if claims is not None:
+            print(f"claims: {claims}")
         print(f"index: {write_index(Path(args.out), runs, quick=args.quick, processes=processes)}")
     distributed.shutdown()
     return 0
@@ -53,7 +56,10 @@ def _run_experiments(args, names, overrides, processes, runs) -> None:
         load_config,
         load_experiment,
     )
+    from hrijax.runner.timing import compile_seconds, enable_compilation_cache
 
+    if args.compile_cache:
+        enable_compilation_cache(args.compile_cache)
     for name in names:
         module, path = load_experiment(name)
         config = load_config(module.Config, path, quick=args.quick, overrides=overrides)
@@ -62,12 +68,12 @@ def _run_experiments(args, names, overrides, processes, runs) -> None:
         )
         where = f" (process {processes.index} of {processes.count})" if processes.count > 1 else ""
         print(f"== {name}: {EXPERIMENTS[name]}  ->  {store.dir}{where}")
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), compile_seconds()
         summary = module.run(config, store)
-        seconds = time.perf_counter() - t0
+        seconds, compiling = time.perf_counter() - t0, compile_seconds() - c0
         print(summary)
-        print(f"   ({seconds:.1f} s)")
-        runs.append((name, store, seconds))
+        print(f"   ({seconds:.1f} s: {compiling:.1f} s compiling, {seconds - compiling:.1f} s running)")
+        runs.append((name, store, seconds, compiling))
         distributed.barrier(f"hrijax-{name}")
 
 
@@ -208,6 +214,12 @@ def main(argv=None) -> int:
     rep.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key")
     rep.add_argument("--out", default="results", help="output folder (default: results)")
     rep.add_argument("--force", action="store_true", help="recompute finished cells")
+    rep.add_argument(
+        "--compile-cache",
+        default=None,
+        metavar="DIR",
+        help="keep compiled programs in DIR (JAX's persistent cache) for faster reruns",
+    )
     multi = rep.add_argument_group("several processes (jax.distributed; --out on a shared disk)")
     multi.add_argument("--num-processes", type=int, default=None, metavar="N")
     multi.add_argument("--process-id", type=int, default=None, metavar="I")

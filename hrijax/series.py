@@ -97,7 +97,9 @@ def missing_mask(key, n_samples: int, gap_length: int, fraction: float) -> jax.A
     gap"). Patches may lie at either end.
 
     Raises:
-      ValueError: if the patches cannot fit apart (too large a fraction for the gap).
+      ValueError: if the patches cannot fit apart (too large a fraction for the gap),
+        or if ``0 < round(fraction * n_samples) < gap_length``: then no patch could be
+        ``gap_length`` long and the largest gap would not be the one asked for.
     """
     n_samples = check_int(n_samples, "n_samples", minimum=1)
     gap_length = check_int(gap_length, "gap_length", minimum=1)
@@ -108,6 +110,13 @@ def missing_mask(key, n_samples: int, gap_length: int, fraction: float) -> jax.A
     n_miss = int(round(float(fraction) * n_samples))
     if n_miss == 0:
         return jnp.zeros((n_samples,), bool)
+    if n_miss < gap_length:
+        raise ValueError(
+            f"fraction={fraction!r} of {n_samples} samples removes {n_miss}, fewer than one "
+            f"gap of gap_length={gap_length}: the largest gap could not equal gap_length. "
+            f"Use at least {-(-gap_length * 100 // max(round(100 * float(fraction)), 1))} "
+            "samples or a shorter gap_length"
+        )
     n_patches = -(-n_miss // gap_length)
     n_keep = n_samples - n_miss
     if n_keep < n_patches - 1 or n_keep < 1:

@@ -8,9 +8,15 @@ import sys
 from importlib import metadata
 from pathlib import Path
 
-from hrijax.runner.store import write_atomic
+import csv
+import io
+import json
 
-__all__ = ["write_index"]
+from hrijax.runner.store import VERDICTS, markdown_table, write_atomic
+
+__all__ = ["write_claims", "write_index"]
+
+_CLAIM_COLUMNS = ("experiment", "where", "claim", "thesis", "ours", "verdict", "depends")
 
 _PACKAGES = ("hrijax", "jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy")
 
@@ -26,13 +32,57 @@ def _link(root: Path, path: Path) -> str:
     return Path(os.path.relpath(path, root)).as_posix()
 
 
+def write_claims(out: Path, *, quick: bool = False) -> Path | None:
+    """Gather every experiment's ``claims.json`` under ``out`` (this run's and earlier
+    runs') into ``out/claims.md`` and ``out/claims.csv``: one row per thesis claim,
+    experiments in the registry's order. Returns the .md, or None when no experiment
+    recorded a claim."""
+    from hrijax.runner import EXPERIMENTS
+
+    out = Path(out)
+    folders = [out / n for n in EXPERIMENTS] + sorted(
+        p for p in out.iterdir() if p.is_dir() and p.name not in EXPERIMENTS
+    )
+    claims = []
+    for folder in folders:
+        path = folder / "claims.json"
+        if path.exists():
+            try:
+                claims += json.loads(path.read_text())
+            except ValueError as e:
+                raise ValueError(f"{path}: not a claims file ({e})") from None
+    if not claims:
+        return None
+    rows = [[c.get(k, "") for k in _CLAIM_COLUMNS] for c in claims]
+    buf = io.StringIO()
+    csv.writer(buf).writerows([list(_CLAIM_COLUMNS), *rows])
+    write_atomic(out / "claims.csv", buf.getvalue())
+    counts = {v: sum(c["verdict"] == v for c in claims) for v in VERDICTS}
+    lines = [
+        "# The thesis' claims, retested",
+        "",
+        f"{len(claims)} claims: " + ", ".join(f"{n} {v}" for v, n in counts.items() if n) + ".",
+        "",
+        "Each row: the claim, the thesis' figure, ours (95 % confidence intervals where "
+        "there is a spread), the verdict, and the protocol choices it depends on "
+        "(docs/thesis.md states every departure from the thesis and why).",
+        "",
+    ]
+    if quick:
+        lines += ["**These come from `--quick` settings: too few draws to cite.**", ""]
+    lines.append(markdown_table([c.capitalize() for c in _CLAIM_COLUMNS], rows))
+    path = out / "claims.md"
+    write_atomic(path, "\n".join(lines))
+    return path
+
+
 def write_index(out: Path, runs, *, quick: bool = False, processes=(0, 1)) -> Path:
     """Write ``out/index.md``: versions, machine, per experiment its seed, time and
     every table and figure (with a one-line caption); experiments found in ``out``
     from earlier runs are listed after, by their files.
 
     Args:
-      runs: ``[(name, ResultStore, seconds)]`` of this run, in order.
+      runs: ``[(name, ResultStore, seconds, compile_seconds)]`` of this run, in order.
     """
     import jax
 
@@ -43,13 +93,14 @@ def write_index(out: Path, runs, *, quick: bool = False, processes=(0, 1)) -> Pa
     if (out / "claims.md").exists():
         lines += ["The thesis' claims and whether they hold: [claims.md](claims.md).", ""]
     lines += [
-        "| experiment | what | seed | time (s) |",
-        "|---|---|---|---|",
+        "| experiment | what | seed | time (s) | of it compiling (s) |",
+        "|---|---|---|---|---|",
     ]
-    for name, store, seconds in runs:
+    for name, store, seconds, compile_s in runs:
         seed = store.config.get("seed", "-")
         lines.append(
-            f"| [{name}](#{name}) | {EXPERIMENTS.get(name, '')} | {seed} | {seconds:.1f} |"
+            f"| [{name}](#{name}) | {EXPERIMENTS.get(name, '')} | {seed} | {seconds:.1f} "
+            f"| {compile_s:.1f} |"
         )
     devices = ", ".join(sorted({d.device_kind for d in jax.local_devices()}))
     lines += [
@@ -62,7 +113,7 @@ def write_index(out: Path, runs, *, quick: bool = False, processes=(0, 1)) -> Pa
         "",
     ]
     done = set()
-    for name, store, _ in runs:
+    for name, store, *_ in runs:
         done.add(name)
         lines += [f"## {name}", ""]
         for kind, path, caption in store.outputs:

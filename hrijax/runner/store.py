@@ -15,6 +15,7 @@ from pathlib import Path
 __all__ = [
     "ResultStore",
     "StoreBusy",
+    "VERDICTS",
     "indented",
     "lock_store",
     "markdown_table",
@@ -115,6 +116,10 @@ def lock_store(root: Path, *, timeout: float | None = None, on_wait=None):
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
+#: a claim's verdict in the claims table
+VERDICTS = ("holds", "fails", "mixed", "not testable in simulation")
+
+
 def markdown_table(header, rows, floatfmt: str = ".4f") -> str:
     def fmt(v):
         return format(v, floatfmt) if isinstance(v, float) else str(v)
@@ -161,6 +166,7 @@ class ResultStore:
         self.process = (index, count)
         self.wait_s = float(wait_s)
         self.outputs: list[tuple[str, Path, str]] = []
+        self.claims: list[dict] = []
         self._visits = 0
         self._started = time.time()
         (self.dir / "cells").mkdir(parents=True, exist_ok=True)
@@ -227,6 +233,25 @@ class ResultStore:
                     f"{self.wait_s:g} s"
                 )
             time.sleep(0.2)
+
+    def claim(
+        self, claim: str, thesis: str, ours: str, verdict: str, depends: str = "", *, where=""
+    ) -> None:
+        """Record one thesis claim for the claims table (``<experiment>/claims.json``,
+        rewritten with this run's claims so far; ``report.write_claims`` gathers them).
+
+        Args:
+          claim: the claim in a few words. thesis: the thesis' figure. ours: our
+            figure, with its 95 % CI where there is one. verdict: one of ``VERDICTS``.
+          depends: the protocol choices the verdict depends on. where: thesis section.
+        """
+        if verdict not in VERDICTS:
+            raise ValueError(f"verdict must be one of {VERDICTS}, got {verdict!r}")
+        self.claims.append(
+            {"experiment": self.dir.name, "where": where, "claim": claim, "thesis": thesis,
+             "ours": ours, "verdict": verdict, "depends": depends}  # fmt: skip
+        )
+        write_atomic(self.dir / "claims.json", json.dumps(self.claims, indent=1))
 
     def write_table(self, stem: str, header, rows, *, title: str = "", note: str = "") -> Path:
         """``<stem>.csv`` and ``<stem>.md`` (with ``title`` and ``note``); returns the .md."""

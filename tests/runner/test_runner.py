@@ -167,11 +167,30 @@ def test_missing_data_tiny_run(tmp_path):
         "--set",
         "sdtw_iters=2",
         "--set",
-        "dba_iters=2",
+        "sensitivity_steps=[20, 30]",
+        "--set",
+        "sensitivity_draws=2",
     ]
     assert cli.main(args) == 0
     text = (tmp_path / "missing_data" / "tables_2_2_2_3.md").read_text()
     assert "| letter_N | 5 | 20 |" in text and "interpolation beats M-DTW" in text
+    # the sensitivity table counts only the cells that exist at each length: at 20
+    # samples a gap of 5 at 20 % (4 samples) cannot, so T = 20 has 1 cell, T = 30 has 2
+    sens = (tmp_path / "missing_data" / "sensitivity_demo_length.csv").read_text().splitlines()
+    assert [r.split(",")[:2] for r in sens[1:]] == [["20", "1"], ["30", "2"]]
+    claims = (tmp_path / "claims.csv").read_text()
+    assert "interpolation generalizes missing data better than M-DTW" in claims
+    assert "[claims.md](claims.md)" in (tmp_path / "index.md").read_text()
+
+
+def test_missing_data_config_refuses_a_grid_the_length_cannot_hold():
+    from hrijax.runner import ConfigError, load_config, load_experiment
+
+    module, path = load_experiment("missing_data")
+    with pytest.raises((ValueError, ConfigError), match="'n_steps' = 100 is too short"):
+        load_config(module.Config, path, overrides={"n_steps": 100})
+    with pytest.raises((ValueError, ConfigError), match="'methods' must include"):
+        load_config(module.Config, path, overrides={"methods": ["mdtw", "soft_barycenter"]})
 
 
 @pytest.mark.slow

@@ -132,6 +132,12 @@ def test_bad_inputs():
         missing_mask(jax.random.PRNGKey(0), 10, 2, 1.0)
     with pytest.raises(ValueError, match="cannot remove"):
         missing_mask(jax.random.PRNGKey(0), 10, 1, 0.9)
+    # the thesis' gap-50 row at 20 % needs 250 samples: at 100 the largest gap would be 20
+    with pytest.raises(ValueError, match="fewer than one gap of gap_length=50.*at least 250"):
+        missing_mask(jax.random.PRNGKey(0), 100, 50, 0.2)
+    with pytest.raises(ValueError, match="gap_length=50"):
+        remove_segments(jax.random.PRNGKey(0), np.zeros((240, 2)), 50, 0.2)
+    assert runs(missing_mask(jax.random.PRNGKey(0), 250, 50, 0.2)).tolist() == [50]
     with pytest.raises(ValueError, match="gap_length must be >= 1"):
         remove_segments(jax.random.PRNGKey(0), np.zeros(10), 0, 0.2)
     with pytest.raises(ValueError, match="no known sample"):

@@ -1,0 +1,52 @@
+"""Compile time, measured from JAX's own monitoring events.
+
+JAX reports the duration of every trace, lowering and backend compile
+(``/jax/core/compile/*``); :func:`compile_seconds` is their running sum in this
+process, so the compile share of any stretch of work is a difference of two reads.
+A compile served from the persistent cache reports no backend compile.
+"""
+
+from __future__ import annotations
+
+import threading
+
+__all__ = ["compile_seconds", "enable_compilation_cache"]
+
+_EVENTS = (
+    "/jax/core/compile/jaxpr_trace_duration",
+    "/jax/core/compile/jaxpr_to_mlir_module_duration",
+    "/jax/core/compile/backend_compile_duration",
+)
+_total = [0.0]
+_lock = threading.Lock()
+_registered = [False]
+
+
+def _listener(event: str, duration: float, **_) -> None:
+    if event in _EVENTS:
+        with _lock:
+            _total[0] += duration
+
+
+def compile_seconds() -> float:
+    """Seconds this process has spent tracing, lowering and compiling so far (counted
+    from the first call of this function)."""
+    if not _registered[0]:
+        import jax
+
+        jax.monitoring.register_event_duration_secs_listener(_listener)
+        _registered[0] = True
+    return _total[0]
+
+
+def enable_compilation_cache(path) -> None:
+    """Use JAX's persistent compilation cache in ``path`` (created if missing): a rerun
+    loads every executable compiled before instead of compiling it again."""
+    from pathlib import Path
+
+    import jax
+
+    Path(path).mkdir(parents=True, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
