@@ -42,6 +42,7 @@ class Config(task.Config):
     time_to_act: float = 1.0  # s, the robot's imperative action
     order: tuple[str, ...] = ("FR", "SP")  # the printed session's order
     session_threshold_mm: float = 150.0  # the printed session's d_thresh
+    drop_heights_mm: tuple[float, ...] = (0.0, 50.0, 100.0)  # Table 5.1's sensitivity
 
     def validate(self):
         super().validate()
@@ -58,11 +59,57 @@ class Config(task.Config):
         I.enumerate_plans(self.order, 3)  # an order that cannot be served is an error
 
 
-def _line(config, thresholds_m):
-    """The line-fit predictor at ``thresholds_m (K,)`` with the config's motion rule."""
+def _line(config, thresholds_m, dims=None):
+    """The line-fit predictor at ``thresholds_m (K,)`` with the config's motion rule, in
+    ``dims`` (default the config's: the table plane)."""
     return partial(
-        task.evaluate, d_thresh=thresholds_m, min_motion=config.min_motion, window=config.window
+        task.evaluate,
+        d_thresh=thresholds_m,
+        min_motion=config.min_motion,
+        window=config.window,
+        dims=tuple(config.dims if dims is None else dims),
     )
+
+
+DIMS = {"2-D": (0, 1), "3-D": (0, 1, 2)}
+
+
+def thesis_protocol(config, key, setup):
+    """Tables 5.1/5.2 as the thesis ran them: for each threshold, fresh trials (the
+    default subjects x ``thesis_trials``). ``{"2-D" | "3-D": (S, K, 5)}``: both
+    distances on the same trials."""
+    out = {name: [] for name in DIMS}
+    fns = {
+        name: jax.jit(lambda trials, t, d=d: _line(config, t, d)(trials))
+        for name, d in DIMS.items()
+    }
+    for k, t in enumerate(config.thresholds_mm):
+        trials = task.sample(
+            jax.random.fold_in(key, 100 + k), config, config.thesis_subjects,
+            config.thesis_trials, setup=setup, subjects="default",
+        )  # fmt: skip
+        for name, f in fns.items():
+            out[name].append(_table(task.summarize(f(trials, t / 1e3)).per_subject))
+    return {name: np.stack(v, 1).tolist() for name, v in out.items()}
+
+
+def drop_height_sensitivity(config, key, setup=1):
+    """Table 5.1 over ``drop_heights_mm`` on the many-subject trials (same keys, only
+    the release height changes): ``{height: {"2-D" | "3-D": (K, 5) mean over subjects}}``."""
+    th = jnp.asarray(config.thresholds_mm) / 1e3
+    subjects = random_cook_subjects(jax.random.fold_in(key, 2), config.many_subjects)
+    out = {}
+    for h in config.drop_heights_mm:
+        at = dataclasses.replace(config, drop_height=h / 1e3)
+        trials = task.sample(
+            jax.random.fold_in(key, 3), at, config.many_subjects, config.many_trials,
+            setup=setup, subjects=subjects,
+        )  # fmt: skip
+        out[str(h)] = {
+            name: _table(task.summarize(jax.jit(_line(config, th, d))(trials)).mean).tolist()
+            for name, d in DIMS.items()
+        }
+    return out
 
 
 def _pool(outcome):
@@ -187,7 +234,7 @@ def cooking_session(config, key, setup=1):
             )
         )
         b = int(true_plan[config.order.index(dish)])
-        spot = jnp.asarray(st["ingredients"][ing.index(item)])
+        spot = jnp.asarray(st["ingredients"][ing.index(item) % len(st["ingredients"])])
         goal = task.drop_point(config, jax.random.fold_in(key, 100 + n), bowls[b])
         tr = transfer(
             jax.random.fold_in(key, n),
@@ -245,15 +292,7 @@ def run_all(config):
         ks = jax.random.fold_in(key, setup)
         sample = partial(task.sample, config=config, setup=setup)
         res = {}
-        trials = sample(
-            jax.random.fold_in(ks, 1),
-            n_subjects=config.thesis_subjects,
-            n_trials=config.thesis_trials,
-            subjects="default",
-        )
-        res["thesis_protocol"] = _table(
-            task.summarize(_line(config, th)(trials)).per_subject
-        ).tolist()
+        res["thesis_protocol"] = thesis_protocol(config, jax.random.fold_in(ks, 1), setup)
         many = random_cook_subjects(jax.random.fold_in(ks, 2), config.many_subjects)
         trials = sample(
             jax.random.fold_in(ks, 3),
@@ -261,10 +300,13 @@ def run_all(config):
             n_trials=config.many_trials,
             subjects=many,
         )
-        summary = task.summarize(jax.jit(_line(config, th))(trials))
-        res["many"] = _table(summary.per_subject).tolist()
-        res["many_mean"] = _table(summary.mean).tolist()
-        res["many_std"] = _table(summary.std).tolist()
+        for name, d in DIMS.items():
+            summary = task.summarize(jax.jit(_line(config, th, d))(trials))
+            tag = "" if d == tuple(config.dims) else "_other"
+            res["many_mean" + tag] = _table(summary.mean).tolist()
+            res["many_std" + tag] = _table(summary.std).tolist()
+        if setup == 1 and config.drop_heights_mm:
+            res["drop_height"] = drop_height_sensitivity(config, ks, setup)
         # the sweep: sweep_thresholds x sweep_trials in one jitted call
         sweep_th = jnp.linspace(0.005, config.sweep_max_mm / 1e3, config.sweep_thresholds)
         n_sub = 10
@@ -345,6 +387,102 @@ def _figures(config, store, out):
     return "\n".join(f"   figure: {p}" for p in paths)
 
 
+def _ci(mean, std, n):
+    """``mean +- 1.96 std / sqrt(n)``, as text (a 95 % CI across ``n`` subjects)."""
+    h = 1.96 * std / np.sqrt(n)
+    return f"{mean:.1f} [{mean - h:.1f}, {mean + h:.1f}]"
+
+
+def _claims(config, store, claims, out, dims_name):
+    """Record chapter 5's claims; returns the summary lines."""
+    n = config.many_subjects
+    depends = (
+        f"{dims_name} distance; Fig. 5.6 layouts read from the text (numbers ours); "
+        f"drop_height {1e3 * config.drop_height:.0f} mm, min_motion "
+        f"{1e3 * config.min_motion:.0f} mm, per-bowl ahead test, {1 / config.dt:.0f} Hz "
+        "(ours); simulated cooks"
+    )
+    th = list(config.thresholds_mm)
+    peaks = ", ".join(f"setup {c[0]}: {c[1]:.0f} mm ({c[2]:.2f} s)" for c in claims)
+    peak_ok = all(100 <= c[1] <= 150 for c in claims)
+    store.claim(
+        "lead peaks at moderate thresholds, d_thresh 100-150 mm",
+        "100-150 mm, both setups",
+        f"sweep peak {peaks}",
+        "holds" if peak_ok else "fails",
+        depends + f"; sweep of {config.sweep_thresholds} thresholds x {config.sweep_trials} trials",
+        where="5.5",
+    )
+    worst = []
+    for c in claims:
+        mean, std = c[3], c[4]
+        k = int(np.argmax(mean[:, 2]))
+        worst.append((c[0], th[k], mean[k, 2], std[k, 2]))
+    upper = [w[2] + 1.96 * w[3] / np.sqrt(n) for w in worst]
+    store.claim(
+        "wrong predictions stay below 10 %",
+        "< 10 % (its own Table 5.2 has 13-20 % for subject 2)",
+        "; ".join(f"setup {w[0]} worst at {w[1]:.0f} mm: {_ci(w[2], w[3], n)} %" for w in worst),
+        "holds" if max(upper) < 10 else ("fails" if min(w[2] for w in worst) >= 10 else "mixed"),
+        depends + f"; {n} random subjects x {config.many_trials} trials, 95 % CI across subjects",
+        where="5.5",
+    )
+    if 10.0 in th and 50.0 in th:
+        k10 = th.index(10.0)
+        none10 = [(c[0], c[3][k10, 1], c[4][k10, 1]) for c in claims]
+        store.claim(
+            "at very small thresholds (10 mm) predictions are mostly not made, but some are",
+            "no prediction in 33-67 % of trials at 10 mm, correct 33-67 %",
+            "; ".join(f"setup {x[0]}: none {_ci(x[1], x[2], n)} %" for x in none10),
+            "holds" if all(25 <= x[1] <= 90 for x in none10) else "fails",
+            depends + "; holds = 25-90 % none",
+            where="5.5",
+        )
+    if 150.0 in th and 200.0 in th:
+        k150, k200 = th.index(150.0), th.index(200.0)
+        more = [(c[0], c[3][k150, 1], c[3][k200, 1]) for c in claims]
+        store.claim(
+            "at large thresholds (200 mm) no-predictions increase (two bowls within d_thresh)",
+            "none 0-13 % at 150 mm -> 33-53 % at 200 mm",
+            "; ".join(f"setup {x[0]}: none {x[1]:.1f} % -> {x[2]:.1f} %" for x in more),
+            "holds" if all(x[2] > x[1] + 5 for x in more) else "fails",
+            depends + "; holds = at least 5 points more",
+            where="5.5",
+        )
+    if len(claims) == 2:
+        m1, m2 = claims[0][3], claims[1][3]
+        harder = np.mean(m2[:, 0]) < np.mean(m1[:, 0]) and np.mean(m2[:, 2]) > np.mean(m1[:, 2])
+        store.claim(
+            "setup 2 (bowls in similar directions) is harder: fewer correct, more wrong",
+            "stated; Table 5.2 vs 5.1",
+            f"correct {np.mean(m1[:, 0]):.1f} % vs {np.mean(m2[:, 0]):.1f} %, wrong "
+            f"{np.mean(m1[:, 2]):.1f} % vs {np.mean(m2[:, 2]):.1f} % (mean over thresholds)",
+            "holds" if harder else "fails",
+            depends,
+            where="5.5",
+        )
+    gains = []
+    for setup in config.setups:
+        b = out[str(setup)]["bayes"]
+        line, bay = b["line fit"], b["bayesian"]
+        gain = 100 * (bay["lead_s"] / line["lead_s"] - 1) if line["lead_s"] > 0 else float("nan")
+        gains.append((setup, gain, bay["wrong"]))
+    ok = all(g[1] >= 25 and g[2] <= config.max_wrong for g in gains)
+    store.claim(
+        f"beyond the thesis: a Bayesian goal posterior gives >= 25 % more lead than the "
+        f"line fit at <= {config.max_wrong:.0f} % wrong (held-out subjects)",
+        "-",
+        "; ".join(f"setup {g[0]}: {g[1]:+.0f} % ({g[2]:.1f} % wrong)" for g in gains),
+        "holds" if ok else "fails",
+        depends + "; settings chosen on half the subjects, measured on the other half",
+        where="beyond 5.5",
+    )
+    return [
+        "   claims: "
+        + "; ".join(f"{c['claim']}: {c['verdict']}" for c in store.claims)
+    ]
+
+
 def run(config: Config, store) -> str:
     from hrijax.runner.thesis import thesis_tables
 
@@ -366,64 +504,92 @@ def run(config: Config, store) -> str:
         "thesis lead %",
     ]
     claims = []
+    other = "3-D" if tuple(config.dims) == (0, 1) else "2-D"
+    mine = "2-D" if other == "3-D" else "3-D"
     for setup in config.setups:
         tname = f"table_5_{setup}"
         thesis = th.get(tname, {})
-        res = np.asarray(out[str(setup)]["thesis_protocol"])  # (S, K, 5)
-        rows = []
-        for k, t in enumerate(config.thresholds_mm):
-            for s in range(res.shape[0]):
-                ref = thesis.get(f"subject_{s + 1}")
-                ti = (
-                    thesis.get("thresholds_mm", []).index(t)
-                    if t in thesis.get("thresholds_mm", [])
-                    else None
-                )
-                ref_row = list(ref[ti]) if ref is not None and ti is not None else [""] * 5
-                rows.append([t, f"S{s + 1}", *[float(v) for v in res[s, k]], *ref_row])
-        path = store.write_table(
-            f"table_5_{setup}",
-            header,
-            rows,
-            title=f"Table 5.{setup}: setup {setup}, {config.thesis_trials} trials per subject",
-            note="Lead over correct predictions only (eqs. 5.1, 5.2; t = 0 at the pick). NaN: no "
-            "correct prediction in the cell.",
-        )
-        lines.append(indented(path))
+        for dname in (mine, other):
+            res = np.asarray(out[str(setup)]["thesis_protocol"][dname])  # (S, K, 5)
+            rows = []
+            for k, t in enumerate(config.thresholds_mm):
+                for s in range(res.shape[0]):
+                    ref = thesis.get(f"subject_{s + 1}")
+                    ti = (
+                        thesis.get("thresholds_mm", []).index(t)
+                        if t in thesis.get("thresholds_mm", [])
+                        else None
+                    )
+                    ref_row = list(ref[ti]) if ref is not None and ti is not None else [""] * 5
+                    rows.append([t, f"S{s + 1}", *[float(v) for v in res[s, k]], *ref_row])
+            suffix = "" if dname == mine else "_" + dname.replace("-", "").lower()
+            path = store.write_table(
+                f"table_5_{setup}{suffix}",
+                header,
+                rows,
+                title=f"Table 5.{setup}: setup {setup}, {config.thesis_trials} fresh trials per "
+                f"subject and threshold, {dname} distance"
+                + (" (default)" if dname == mine else ""),
+                note="Lead over correct predictions only (eqs. 5.1, 5.2; t = 0 at the start of "
+                "the trial). NaN: no correct prediction in the cell. 2-D: the bowl's distance to "
+                "the fitted line in the table plane; 3-D: in space (the hand releases "
+                f"{1e3 * config.drop_height:.0f} mm above the bowl).",
+            )
+            lines.append(indented(path))
         mean = np.asarray(out[str(setup)]["many_mean"])
         std = np.asarray(out[str(setup)]["many_std"])
+        mean_o = np.asarray(out[str(setup)]["many_mean_other"])
+        std_o = np.asarray(out[str(setup)]["many_std_other"])
         rows = [
-            [
-                t,
-                *[f"{mean[k, j]:.1f} +- {std[k, j]:.1f}" for j in range(3)],
-                f"{mean[k, 3]:.2f} +- {std[k, 3]:.2f}",
-                f"{mean[k, 4]:.1f} +- {std[k, 4]:.1f}",
-            ]
+            [t, d, *[f"{m[k, j]:.1f} +- {sd[k, j]:.1f}" for j in range(3)],
+             f"{m[k, 3]:.2f} +- {sd[k, 3]:.2f}", f"{m[k, 4]:.1f} +- {sd[k, 4]:.1f}"]
             for k, t in enumerate(config.thresholds_mm)
-        ]
+            for d, m, sd in ((mine, mean, std), (other, mean_o, std_o))
+        ]  # fmt: skip
         path = store.write_table(
             f"table_5_{setup}_many",
-            ["d_thresh (mm)", "correct %", "none %", "wrong %", "lead (s)", "lead %"],
+            ["d_thresh (mm)", "distance", "correct %", "none %", "wrong %", "lead (s)", "lead %"],
             rows,
             title=f"Setup {setup}: {config.many_subjects} random subjects x "
             f"{config.many_trials} trials",
-            note="Mean +- standard deviation across subjects.",
+            note="Mean +- standard deviation across subjects (the same trials for both "
+            "distances).",
         )
         lines.append(indented(path))
         sw = out[str(setup)]["sweep"]
         s = np.asarray(sw["summary"])
         best = int(np.nanargmax(s[:, 3]))
         claims.append(
-            (setup, sw["thresholds_mm"][best], s[best, 3], float(np.max(mean[:, 2])), mean)
+            (setup, sw["thresholds_mm"][best], s[best, 3], mean, std)
         )
         lines.append(
-            f"   setup {setup} sweep: {len(sw['thresholds_mm'])} thresholds x "
+            f"   setup {setup} sweep ({mine}): {len(sw['thresholds_mm'])} thresholds x "
             f"{sw['trials']} trials, "
             f"compile {sw['compile_s']:.1f} s, run {sw['run_s']:.2f} s; lead peaks at "
             f"{sw['thresholds_mm'][best]:.0f} mm ({s[best, 3]:.2f} s, correct {s[best, 0]:.0f}%, "
             f"wrong {s[best, 2]:.1f}%); correct predictions peak at "
             f"{sw['thresholds_mm'][int(np.argmax(s[:, 0]))]:.0f} mm ({np.max(s[:, 0]):.0f}%)"
         )
+    if "drop_height" in out[str(config.setups[0])]:
+        dh = out[str(config.setups[0])]["drop_height"]
+        rows = [
+            [float(h), t, d, *[round(float(v), 2) for v in np.asarray(dh[h][d])[k]]]
+            for h in dh
+            for d in (mine, other)
+            for k, t in enumerate(config.thresholds_mm)
+        ]
+        path = store.write_table(
+            "table_5_1_drop_height",
+            ["drop height (mm)", "d_thresh (mm)", "distance", "correct %", "none %",
+             "wrong %", "lead (s)", "lead %"],  # fmt: skip
+            rows,
+            title=f"Table 5.1 against the release height (setup {config.setups[0]}, "
+            f"{config.many_subjects} x {config.many_trials} trials)",
+            note="drop_height is ours (the thesis does not say where the hand releases); "
+            "mean over subjects. The same trials at every height except for the release "
+            "point.",
+        )
+        lines.append(indented(path))
     rows = []
     for setup in config.setups:
         b = out[str(setup)]["bayes"]
@@ -462,24 +628,7 @@ def run(config: Config, store) -> str:
         "Target: +25% lead on both setups.",
     )
     lines.append(indented(path))
-    peak_ok = all(100 <= c[1] <= 150 for c in claims)
-    wrong_ok = all(c[3] < 10 for c in claims)
-    lines.append(
-        "   claims: lead peaks at 100-150 mm: "
-        + ", ".join(f"setup {c[0]} at {c[1]:.0f} mm" for c in claims)
-        + f" ({'holds' if peak_ok else 'does not hold'}); wrong predictions < 10% at the listed "
-        f"thresholds: max {', '.join(f'{c[3]:.1f}%' for c in claims)} "
-        f"({'holds' if wrong_ok else 'does not hold'})"
-    )
-    if len(claims) == 2:
-        m1, m2 = claims[0][4], claims[1][4]
-        harder = np.mean(m2[:, 0]) < np.mean(m1[:, 0]) and np.mean(m2[:, 2]) > np.mean(m1[:, 2])
-        lines.append(
-            f"   setup 2 harder than setup 1 (fewer correct, more wrong, mean over thresholds): "
-            f"correct {np.mean(m1[:, 0]):.1f}% vs {np.mean(m2[:, 0]):.1f}%, wrong "
-            f"{np.mean(m1[:, 2]):.1f}% vs {np.mean(m2[:, 2]):.1f}% "
-            f"({'holds' if harder else 'does not hold'})"
-        )
+    lines += _claims(config, store, claims, out, mine)
     lines.append("   a cooking session (setup 1):")
     lines.append(cooking_session(config, jax.random.PRNGKey(config.seed + 1)))
     lines.append(_figures(config, store, out))

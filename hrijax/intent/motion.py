@@ -1,9 +1,12 @@
 """Predicting the target bowl from hand motion (thesis 5.3.2, Fig. 5.3).
 
-After a pick, a 3-D line is fitted through the last 3 hand positions (principal
+After a pick, a line is fitted through the last 3 hand positions (principal
 direction by SVD, oriented along the motion). A bowl is a candidate when its
 perpendicular distance to the line is below ``d_thresh`` and it lies ahead of the
-hand; a prediction is made only on *significant* motion (the hand moved more than
+hand. The distance is measured in the table's plane by default (``dims=(0, 1)``, x-y
+of a z-up frame: the thesis' bowls sit on a table and its thresholds of 10-200 mm
+only make sense there, since a hand that releases above a bowl never passes within
+them in 3-D); ``dims=(0, 1, 2)`` fits the line in 3-D; a prediction is made only on *significant* motion (the hand moved more than
 ``min_motion`` over the window) and only when exactly one bowl is a candidate (the
 single-bowl condition). Positions in metres. Everything is array code: vmap over
 trials and thresholds.
@@ -61,11 +64,28 @@ def line_distances(centroid, direction, bowls):
     return perp, along
 
 
-def _window_features(points, bowls):
-    """One line fit: perpendicular distances ``(B,)``, bowls ahead of the hand ``(B,)``
-    and how far the hand moved over the window ``()``."""
-    c, d = fit_line(points)
-    perp, _ = line_distances(c, d, bowls)
+def _fit(p):
+    c = jnp.mean(p, axis=0)
+    _, _, vt = jnp.linalg.svd(p - c[None], full_matrices=False)
+    d = vt[0]
+    return c, jnp.where(jnp.dot(d, p[-1] - p[0]) < 0, -d, d)
+
+
+def _check_dims(dims) -> tuple[int, ...]:
+    dims = tuple(dims)
+    if dims not in ((0, 1), (0, 1, 2)):
+        raise ValueError(f"dims must be (0, 1) (the table plane) or (0, 1, 2), got {dims}")
+    return dims
+
+
+def _window_features(points, bowls, dims=(0, 1)):
+    """One line fit in ``dims``: perpendicular distances ``(B,)``, bowls ahead of the
+    hand ``(B,)`` and how far the hand moved over the window ``()`` (in ``dims``)."""
+    points, bowls = points[:, dims], bowls[:, dims]
+    c, d = _fit(points)
+    rel = bowls - c[None]
+    along = rel @ d
+    perp = jnp.linalg.norm(rel - along[:, None] * d[None], axis=1)
     ahead = (bowls - points[-1][None]) @ d > 0
     return perp, ahead, jnp.linalg.norm(points[-1] - points[0])
 
@@ -82,7 +102,7 @@ def _check_thresholds(d_thresh, min_motion):
     check_positive(min_motion, "min_motion", allow_zero=True)
 
 
-def predict_bowl(points, bowls, d_thresh, *, min_motion=0.01):
+def predict_bowl(points, bowls, d_thresh, *, min_motion=0.01, dims=(0, 1)):
     """The bowl the hand is heading to from its last positions, or -1.
 
     Args:
@@ -90,13 +110,15 @@ def predict_bowl(points, bowls, d_thresh, *, min_motion=0.01):
       bowls: ``(B, 3)`` bowl positions. d_thresh: distance threshold (m, > 0).
       min_motion: "significant motion": the hand moved at least this far (m) over
         the window.
+      dims: ``(0, 1)`` distances in the table plane (default) or ``(0, 1, 2)`` in 3-D.
 
     Returns:
       ``()`` int32 bowl index, -1 when no prediction is made.
     """
     _check_thresholds(d_thresh, min_motion)
+    dims = _check_dims(dims)
     points = _positions(points, "points", 2)
-    perp, ahead, motion = _window_features(points, _positions(bowls, "bowls"))
+    perp, ahead, motion = _window_features(points, _positions(bowls, "bowls"), dims)
     return _decide(perp, ahead, motion >= min_motion, d_thresh)[1]
 
 
@@ -107,22 +129,24 @@ class FirstPrediction(NamedTuple):
     bowl: jax.Array
 
 
-def line_features(path, bowls, *, window: int = 3):
+def line_features(path, bowls, *, window: int = 3, dims=(0, 1)):
     """Line fits over every window of ``path (T, 3)``: ``(perp (W, B), ahead (W, B),
     motion (W,))`` with ``W = T - window + 1``; window ``w`` ends at step
-    ``w + window - 1``. Independent of the threshold, so sweeps reuse it."""
+    ``w + window - 1``. Independent of the threshold, so sweeps reuse it. ``dims``:
+    as :func:`predict_bowl`."""
     window = check_int(window, "window", minimum=2)
+    dims = _check_dims(dims)
     path, bowls = _positions(path, "path"), _positions(bowls, "bowls")
     if path.shape[0] < window:
         raise ValueError(f"path must hold at least window={window} samples, got {path.shape[0]}")
     T = path.shape[0]
     idx = jnp.arange(T - window + 1)[:, None] + jnp.arange(window)[None]
     pts = path[idx]  # (W, window, 3)
-    return jax.vmap(lambda p: _window_features(p, bowls))(pts)
+    return jax.vmap(lambda p: _window_features(p, bowls, dims))(pts)
 
 
 def first_prediction(
-    path, bowls, d_thresh, *, start=0, stop=None, min_motion=0.01, window: int = 3
+    path, bowls, d_thresh, *, start=0, stop=None, min_motion=0.01, window: int = 3, dims=(0, 1)
 ):
     """Run the line-fit predictor along a path; the first prediction after ``start``.
 
@@ -133,6 +157,7 @@ def first_prediction(
       start: first step at which the hand has picked (may be traced).
       stop: predictions only before this step (the drop ends the trial; may be traced).
       min_motion: metres over the window. window: positions per line fit (static).
+      dims: ``(0, 1)`` distances in the table plane (default) or ``(0, 1, 2)`` in 3-D.
 
     Returns:
       :class:`FirstPrediction` with scalar fields, or ``(K,)`` for ``(K,)`` thresholds.
@@ -142,7 +167,7 @@ def first_prediction(
     if path.shape[0] < window:
         raise ValueError(f"path must hold at least window={window} samples, got {path.shape[0]}")
     _check_thresholds(d_thresh, min_motion)
-    perp, ahead, motion = line_features(path, bowls, window=window)
+    perp, ahead, motion = line_features(path, bowls, window=window, dims=dims)
     ends = jnp.arange(window - 1, path.shape[0])
     stop = path.shape[0] if stop is None else stop
     ok_time = (ends - window + 1 >= start) & (ends < stop) & (motion >= min_motion)  # (W,)

@@ -53,6 +53,12 @@ class Config:
     ingredient. capture_noise: std per axis. drop_height / drop_spread: the hand
     releases above the bowl's opening, not at its centre (our reading; the thesis
     does not say). min_motion: "significant motion" over the ``window`` (3) positions.
+    dims: where the line fit measures the bowl's distance: ``(0, 1)`` the table plane
+    (default; the thesis' bowls sit on a table) or ``(0, 1, 2)`` in 3-D.
+
+    Ours, not the thesis': ``drop_height``, ``drop_spread``, ``min_motion``, the
+    per-bowl "ahead" test (the thesis' "directional constraint"), ``dt`` (20 Hz) and
+    ``hold``.
     """
 
     n_steps: int = 120
@@ -63,8 +69,11 @@ class Config:
     drop_spread: float = 0.03
     min_motion: float = 0.01
     window: int = 3
+    dims: tuple[int, ...] = (0, 1)
 
     def validate(self):
+        if tuple(self.dims) not in ((0, 1), (0, 1, 2)):
+            raise ValueError(f"config key 'dims' must be [0, 1] or [0, 1, 2], got {self.dims}")
         if self.n_steps < self.window or self.window < 2:
             raise ValueError("config keys window >= 2 and n_steps >= window required")
         if self.dt <= 0 or self.hold < 0:
@@ -176,19 +185,23 @@ def _per_trial(fn, trials: Trials):
     return jax.vmap(jax.vmap(one))(*trials)
 
 
-def evaluate(trials: Trials, d_thresh, *, min_motion: float = 0.01, window: int = 3) -> Outcome:
+def evaluate(
+    trials: Trials, d_thresh, *, min_motion: float = 0.01, window: int = 3, dims=(0, 1)
+) -> Outcome:
     """The line-fit predictor (5.3.2) on every trial, predictions from the pick to the drop.
 
     Args:
       trials: :class:`Trials`. d_thresh: distance threshold (m), a scalar (traceable:
         vmap over it) or ``(K,)`` thresholds sharing the line fits.
       min_motion: "significant motion" (m over the window). window: positions per fit.
+      dims: ``(0, 1)`` distances in the table plane (default) or ``(0, 1, 2)`` in 3-D.
     """
 
     def fn(path, bowls, pick, drop):
         fp = I.first_prediction(
-            path, bowls, d_thresh, start=pick, stop=drop, min_motion=min_motion, window=window
-        )
+            path, bowls, d_thresh, start=pick, stop=drop, min_motion=min_motion, window=window,
+            dims=dims,
+        )  # fmt: skip
         return fp.step, fp.bowl
 
     return _per_trial(fn, trials)

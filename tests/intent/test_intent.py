@@ -42,6 +42,22 @@ def test_predict_bowl_conditions():
         I.predict_bowl(np.zeros((3, 2)), BOWLS, 0.1)
 
 
+def test_distance_in_the_table_plane_by_default():
+    """A hand that releases 100 mm above the bowl: its line passes about 90 mm from
+    the bowl in 3-D, so a 50 mm threshold never fires there; in the table plane the
+    line runs through the bowl."""
+    bowls = np.array([[0.4, 0.0, 0.05], [0.0, 0.4, 0.05]])
+    start, release = np.array([0.0, 0.0, 0.05]), bowls[0] + [0.0, 0.0, 0.10]
+    pts = start + np.array([0.3, 0.4, 0.5])[:, None] * (release - start)
+    assert int(I.predict_bowl(pts, bowls, 0.05)) == 0
+    assert int(I.predict_bowl(pts, bowls, 0.05, dims=(0, 1, 2))) == -1
+    path = start + np.linspace(0, 1, 20)[:, None] * (release - start)
+    assert int(I.first_prediction(path, bowls, 0.05).bowl) == 0
+    assert int(I.first_prediction(path, bowls, 0.05, dims=(0, 1, 2)).bowl) == -1
+    with pytest.raises(ValueError, match="dims must be"):
+        I.predict_bowl(pts, bowls, 0.05, dims=(1, 2))
+
+
 def test_first_prediction_and_thresholds_vmap():
     s = np.linspace(0, 1, 40)
     path = np.array([0.0, 0.0, 0.05]) + s[:, None] * (BOWLS[2] - np.array([0.0, 0.0, 0.05]))

@@ -71,7 +71,8 @@ def test_setups_bowls_far_apart():
     for setup in (1, 2):
         b = sj.SETUPS[setup]["bowls"]
         d = np.linalg.norm(b[:, None] - b[None], axis=-1)[np.triu_indices(3, 1)]
-        assert d.min() > 0.25  # Fig. 5.6: bowls more than 250 mm apart
+        assert 0.25 < d.min() < 0.30  # Fig. 5.6: bowls "more than 250 mm" apart
+        assert sj.SETUPS[setup]["ingredients"].shape == (1, 3)  # one ingredient spot
 
     # setup 2: the bowls lie in more similar directions from the ingredients
     def spread(setup):

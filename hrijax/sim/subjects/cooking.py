@@ -1,8 +1,8 @@
 """Simulated cooks moving ingredients to bowls (thesis chapter 5, Fig. 5.6).
 
 The kitchen: ingredient spots and bowls on a table (metres, table frame, z up).
-Setup 1 spreads the bowls in different directions from the ingredients; setup 2 puts
-them in similar directions (harder to tell apart early). A transfer is a hold of
+Setup 1 spreads the bowls in different directions from the ingredient spot; setup 2
+puts them in more similar directions (harder to tell apart early). A transfer is a hold of
 ``hold`` seconds at the ingredient (the pick), a curved minimum-jerk path to the bowl
 with a subject-specific curvature and speed, and a hold at the bowl (the drop).
 """
@@ -29,19 +29,28 @@ __all__ = [
 
 INGREDIENTS = ("rice", "veg", "eggs", "noodles")
 
-# bowl positions (3 bowls) and ingredient spots, metres in the table frame
+def _bowls(ranges, bearings_deg, z=0.05):
+    """Bowls at ``ranges`` (m) and ``bearings`` (degrees, from +x) from the ingredient."""
+    a = np.deg2rad(np.asarray(bearings_deg, float))
+    r = np.asarray(ranges, float)
+    return np.stack([r * np.cos(a), r * np.sin(a), np.full_like(r, z)], axis=1)
+
+
+# Fig. 5.6 (metres, table frame, z up): one ingredient spot (the orange circle) at the
+# origin and three bowls (the blue circles) "more than 250 mm" apart. Setup 1: the
+# bowls' directions from the ingredient are "quite different" (bearings -40, 0, 40
+# degrees, 400 mm away: 274 mm between neighbours). Setup 2: "the directional
+# separation of the bowls is less" (bearings -20, 0, 20 degrees; the middle bowl at
+# 650 mm, the outer two at 400 mm: 274 and 306 mm apart). The figure gives no
+# numbers: these were fixed from the text before any run.
 SETUPS = {
     1: {
-        "bowls": np.array([[0.45, -0.35, 0.05], [0.55, 0.0, 0.05], [0.45, 0.35, 0.05]]),
-        "ingredients": np.array(
-            [[0.0, -0.15, 0.05], [0.0, -0.05, 0.05], [0.0, 0.05, 0.05], [0.0, 0.15, 0.05]]
-        ),
+        "bowls": _bowls([0.40, 0.40, 0.40], [-40.0, 0.0, 40.0]),
+        "ingredients": np.array([[0.0, 0.0, 0.05]]),
     },
     2: {
-        "bowls": np.array([[0.35, 0.20, 0.05], [0.65, 0.25, 0.05], [0.50, -0.05, 0.05]]),
-        "ingredients": np.array(
-            [[0.0, -0.15, 0.05], [0.0, -0.05, 0.05], [0.0, 0.05, 0.05], [0.0, 0.15, 0.05]]
-        ),
+        "bowls": _bowls([0.40, 0.65, 0.40], [-20.0, 0.0, 20.0]),
+        "ingredients": np.array([[0.0, 0.0, 0.05]]),
     },
 }
 
