@@ -39,6 +39,11 @@ class Config(task.Config):
     tune_lr: float = 0.05
     relax: float = 5.0  # mm
     tune_arm: str = "ideal"  # an ideal arm, or "mjx": differentiate through the MJX arm
+    # calibration: the subjects' lift speed is set so that two simulated humans match
+    # the thesis' measured human-human RMSE (Fig. 4.9), an independent measurement
+    calibrate: bool = True
+    human_human_mm: float = 6.531
+    delays: tuple[int, ...] = (0, 1)  # actuation delays (periods) Table 4.1 is run at
 
     def validate(self):
         super().validate()
@@ -48,6 +53,10 @@ class Config(task.Config):
             )
         if self.n_trials < 1 or self.n_phi < 2:
             raise ValueError("config keys n_trials >= 1 and n_phi >= 2 required")
+        if any(not isinstance(d, int) or d < 0 for d in self.delays):
+            raise ValueError(f"config key 'delays' must hold ints >= 0, got {self.delays}")
+        if self.human_human_mm <= 0:
+            raise ValueError("config key 'human_human_mm' must be > 0")
 
 
 def run_all(config):
@@ -60,17 +69,42 @@ def run_all(config):
     q_table = pol.guided.q[0]
     out["q_table"] = np.asarray(q_table).tolist()
     arm = task.lift_arm(load_nao("v5", chains=("right",)))  # the lift moves one arm only
+    uncalibrated = config
+    if config.calibrate:
+        speed, level = task.calibrate_speed(
+            k_trial, config, config.human_human_mm, 5, config.n_trials
+        )
+        config = dataclasses.replace(config, speed=speed)
+        out["calibration"] = {"speed": speed, "human_human_mm": level}
     trials = task.sample(k_trial, config, 5, config.n_trials, subjects="default")
     hand = config.params
     t0 = time.perf_counter()
-    run = jax.jit(
-        lambda p, predict: task.evaluate(trials, q_table, p, arm=arm, predict=predict).rmse,
-        static_argnums=1,
+    evaluate = jax.jit(
+        lambda tr, p, predict, delay, oracle: task.evaluate(
+            tr, q_table, p, arm=arm, predict=predict, actuation_delay=delay, oracle=oracle
+        ).rmse,
+        static_argnums=(2, 3, 4),
     )
+
+    def run(p, predict, delay=config.actuation_delay):
+        return evaluate(trials, p, predict, delay, False)
+
     out["rmse_reactive"] = np.asarray(run(hand, False)).tolist()
     out["rmse_predict"] = np.asarray(run(hand, True)).tolist()
     out["table_s"] = time.perf_counter() - t0
     out["rmse_human_human"] = np.asarray(task.human_human(trials).rmse).tolist()
+    out["delays"] = {
+        str(d): [np.asarray(run(hand, pr, d)).mean().item() for pr in (False, True)]
+        for d in config.delays
+    }
+    out["rmse_oracle"] = np.asarray(evaluate(trials, hand, True, config.actuation_delay, True)).tolist()
+    if config.calibrate:  # the same trials at the uncalibrated speed, for the level
+        raw = task.sample(k_trial, uncalibrated, 5, config.n_trials, subjects="default")
+        out["uncalibrated"] = {
+            "rmse": [np.asarray(evaluate(raw, hand, pr, config.actuation_delay, False)).mean().item()
+                     for pr in (False, True)],  # fmt: skip
+            "human_human_mm": float(np.mean(task.human_human(raw).rmse)),
+        }
     predictive = jax.jit(
         lambda p: task.evaluate(trials, q_table, p, arm=arm, confidence_kind="predictive").rmse
     )
@@ -240,7 +274,23 @@ def run(config: Config, store) -> str:
     ]
     hh = float(np.mean(out["rmse_human_human"]))
     rows.append(["human-human", hh, "", "", "", t41["human_human_rmse"], ""])
+    for d, (wo, w) in out["delays"].items():
+        if int(d) != config.actuation_delay:
+            rows.append([f"mean, actuation delay {d}", wo, w, w / wo, "", "", ""])
+    if "uncalibrated" in out:
+        u = out["uncalibrated"]
+        rows.append([f"mean, uncalibrated (speed 1, human-human {u['human_human_mm']:.2f})",
+                     u["rmse"][0], u["rmse"][1], u["rmse"][1] / u["rmse"][0], "", "", ""])  # fmt: skip
     lower = int(np.sum(rp < rr))
+    cal = out.get("calibration")
+    cal_note = (
+        f" Calibrated: the subjects lift {cal['speed']:.2f}x faster than the uncalibrated "
+        f"simulation, so that two simulated humans reach the thesis' measured human-human "
+        f"RMSE ({cal['human_human_mm']:.3f} mm vs {config.human_human_mm} mm); nothing was "
+        "tuned against the with/without ratios."
+        if cal
+        else ""
+    )
     path = store.write_table(
         "table_4_1",
         [
@@ -257,7 +307,8 @@ def run(config: Config, store) -> str:
         note=f"phi {config.phi}, R {config.r} mm^2, Q = {config.q} mm^2/step^4 (white acceleration "
         f"increments), capture noise {config.obs_noise} mm. Prediction lowers the RMSE for "
         f"{lower}/{len(rr)} subjects. Human-human: two simulated humans (follower with "
-        "velocity feed-forward), not a measurement.",
+        "velocity feed-forward), not a measurement." + cal_note
+        + f" Actuation delay {config.actuation_delay} period(s) in the subject rows.",
     )
     lines.append(indented(path))
     sw = out["sweep"]
@@ -265,6 +316,8 @@ def run(config: Config, store) -> str:
     tuned = out["tuned"]
     rt = np.asarray(out["rmse_tuned"]).mean()
     rpc = np.asarray(out["rmse_predictive_conf"]).mean()
+    ro = float(np.asarray(out["rmse_oracle"]).mean())
+    closed = (rp.mean() - rt) / (rp.mean() - ro) if rp.mean() > ro else float("nan")
     irr = out["irregular"]
     s0 = default_lift_subjects()
     pause_step = int(round((1.0 + 0.5 * float(s0.lift_time[0])) / 0.1))
@@ -279,6 +332,8 @@ def run(config: Config, store) -> str:
         ["tuned (phi, q, r) by gradient descent", ", ".join(f"{v:.3g}" for v in tuned)],
         ["tuned: mean RMSE on held-out subjects (mm)", float(rt)],
         ["tuned vs hand-tuned (RMSE change)", f"{100 * (rt / rp.mean() - 1):+.1f}%"],
+        ["oracle (knows the intended profile): mean RMSE (mm)", ro],
+        ["tuning: share of the hand-tuned-to-oracle gap closed", f"{100 * closed:.0f}%"],
         ["predictive confidence (p-value): mean RMSE (mm)", float(rpc)],
         [
             "irregular trial: steps from pause to confidence < 0.5",
@@ -304,5 +359,63 @@ def run(config: Config, store) -> str:
         f"   time (not in the tables, so reruns give identical files): phi sweep compile "
         f"{sw['compile_s']:.1f} s, run {sw['run_s']:.1f} s; Table 4.1 runs {out['table_s']:.1f} s"
     )
+    lines += _claims(config, store, out, t41, rr, rp, rt, ro, closed)
     lines.append(_figures(config, store, out))
     return "\n".join(lines)
+
+
+def _claims(config, store, out, t41, rr, rp, rt, ro, closed):
+    """Record chapter 4's claims; returns the summary lines."""
+    per = np.asarray(out["rmse_predict"]) / np.asarray(out["rmse_reactive"])  # (5, N)
+    ratio = per.mean(1)  # per subject
+    m, h = ratio.mean(), 1.96 * ratio.std(ddof=1) / np.sqrt(ratio.size)
+    th_ratio = np.asarray(t41["rmse_with_prediction"]) / np.asarray(t41["rmse_without_prediction"])
+    cal = out.get("calibration")
+    depends = (
+        (f"lift speed x{cal['speed']:.2f} calibrated to the 6.531 mm human-human RMSE; "
+         if cal else "uncalibrated subjects; ")
+        + f"actuation delay {config.actuation_delay}; q = {config.q} (ours), R = {config.r} "
+        "mm^2 (the thesis' 0.7 read as cm^2); simulated subjects and Nao arm (MJX)"
+    )  # fmt: skip
+    store.claim(
+        "prediction lowers the RMSE for every subject (Table 4.1)",
+        "5 of 5; with/without ratio "
+        f"{th_ratio.min():.2f}-{th_ratio.max():.2f}",
+        f"{int(np.sum(rp < rr))} of {rr.size}; ratio {m:.2f} [{m - h:.2f}, {m + h:.2f}] "
+        f"(per subject {ratio.min():.2f}-{ratio.max():.2f}); with delay "
+        + ", ".join(f"{d}: {w / wo:.2f}" for d, (wo, w) in out["delays"].items()),
+        "holds" if np.all(rp < rr) else "fails",
+        depends + "; 95 % CI across the 5 subjects",
+        where="4.5",
+    )
+    level = rp.mean()
+    thesis_level = float(np.mean(t41["rmse_with_prediction"]))
+    store.claim(
+        "absolute RMSE with prediction (Table 4.1 level)",
+        f"{thesis_level:.1f} mm mean",
+        f"{level:.1f} mm mean (without: {rr.mean():.1f} mm)",
+        "holds" if 0.67 * thesis_level <= level <= 1.5 * thesis_level else "fails",
+        depends + "; holds = within a factor 1.5 of the thesis' mean",
+        where="4.5",
+    )
+    store.claim(
+        "a human-robot team with prediction approaches the human-human team",
+        f"human-human {t41['human_human_rmse']} mm (measured)",
+        f"human-robot {level:.1f} mm vs simulated human-human "
+        f"{np.mean(out['rmse_human_human']):.2f} mm",
+        "not testable in simulation",
+        "the human-human level is the calibration target, so it cannot test anything",
+        where="4.5",
+    )
+    store.claim(
+        "beyond the thesis: gradient tuning of (phi, q, r) closes >= 50 % of the gap "
+        "between the hand-tuned loop and an oracle, on held-out subjects",
+        "-",
+        f"hand-tuned {level:.2f} mm, tuned {rt:.2f} mm, oracle {ro:.2f} mm: "
+        f"{100 * closed:.0f} % closed",
+        "holds" if closed >= 0.5 else "fails",
+        depends + "; the oracle commands the next intended height through the same arm "
+        "and 2 cm steps",
+        where="beyond 4.5",
+    )
+    return ["   claims: " + "; ".join(f"{c['claim']}: {c['verdict']}" for c in store.claims)]

@@ -228,6 +228,8 @@ def lift_trial(
     control_dt: float = 0.1,
     z_max: float | None = None,
     confidence_kind: str = "thesis",
+    actuation_delay: int = 0,
+    oracle: bool = False,
 ) -> LiftTrace:
     """Run one human-robot lift.
 
@@ -243,7 +245,15 @@ def lift_trial(
       z_max: the robot's highest reachable height (mm; default the arm's range).
       confidence_kind: ``"thesis"`` (eq. 4.8 likelihood) or ``"predictive"`` (the
         p-value of :func:`~hrijax.kalman.predictive_confidence`, R included).
+      actuation_delay: periods (static int >= 0) between a command and the arm acting
+        on it (the thesis' robot is slow and jerky lifting against gravity, about one
+        100 ms step).
+      oracle: replace the controller by one that knows the human's intended profile:
+        the command is the intended height of the next period, rounded to the 2 cm
+        step (the lower bound the prediction could reach with this arm).
     """
+    if not isinstance(actuation_delay, (int, np.integer)) or actuation_delay < 0:
+        raise ValueError(f"actuation_delay must be an int >= 0 periods, got {actuation_delay!r}")
     env = TableLiftEnv() if env is None else env
     intended = jnp.asarray(intended_mm)
     dtype = intended.dtype
@@ -272,22 +282,31 @@ def lift_trial(
         robot0 = ()
 
     def period(carry, inp):
-        z1, z2, state, robot = carry
-        z_int, n = inp
+        z1, z2, state, robot, queue = carry
+        z_int, z_next, n = inp
         z_obs = z1 + n
         state, c = controller.step(state, z_obs, z2)
+        if oracle:  # knows the intended profile: the next intended height, 2 cm steps
+            target = jnp.clip(env.step * jnp.round(z_next / env.step), 0.0, top)
+            c = c._replace(target=target, action=target - z2)
+        if actuation_delay:  # the arm acts on the command of `actuation_delay` periods ago
+            acting, queue = queue[0], jnp.concatenate([queue[1:], c.target[None]])
+        else:
+            acting = c.target
         if arm is not None:
             d, ctrl = robot
             with mjx_promotion():
-                d, ctrl, z2_new = _arm_period(arm, d, ctrl, c.target, substeps)
+                d, ctrl, z2_new = _arm_period(arm, d, ctrl, acting, substeps)
             robot = (d, ctrl)
         else:
-            z2_new = c.target
+            z2_new = acting
         z1_new = human_hand_step(z_int, z1, z2_new, subject)
         out = (z1, z2, z_obs, c.prediction, c.confidence, c.action)
-        return (z1_new, z2_new, state, robot), out
+        return (z1_new, z2_new, state, robot, queue), out
 
     zero = jnp.zeros((), dtype)
-    carry = (intended[0], zero, controller.init(intended[0]), robot0)
-    _, out = lax.scan(period, carry, (intended, noise))
+    queue = jnp.zeros((actuation_delay,), dtype)
+    carry = (intended[0], zero, controller.init(intended[0]), robot0, queue)
+    z_next = jnp.concatenate([intended[1:], intended[-1:]])
+    _, out = lax.scan(period, carry, (intended, z_next, noise))
     return LiftTrace(*out)

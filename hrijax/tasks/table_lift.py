@@ -53,6 +53,7 @@ __all__ = [
     "Trials",
     "confidence_drop",
     "evaluate",
+    "calibrate_speed",
     "human_human",
     "learn_policy",
     "lift_arm",
@@ -73,6 +74,10 @@ class Config:
     our choice). r: its measurement noise, mm^2 (the thesis' 0.7 read as cm^2).
     obs_noise: capture noise std, mm. irregular: trials pause mid-lift (Fig. 4.7).
     alpha, gamma: Q-learning (4.4.1). q_iterations: Q-learning steps per run.
+    speed: how fast the subjects lift, a factor on their lift rate (their
+      ``lift_time`` divided by it); :func:`calibrate_speed` sets it so that two
+      simulated humans match a measured human-human RMSE (the thesis': 6.531 mm).
+    actuation_delay: periods between the robot's command and its arm acting on it.
     """
 
     n_steps: int = 120
@@ -84,8 +89,17 @@ class Config:
     alpha: float = 0.9
     gamma: float = 0.2
     q_iterations: int = 200
+    speed: float = 1.0
+    actuation_delay: int = 0
 
     def validate(self):
+        if not self.speed > 0:
+            raise ValueError(f"config key 'speed' must be > 0, got {self.speed}")
+        if not isinstance(self.actuation_delay, int) or self.actuation_delay < 0:
+            raise ValueError(
+                f"config key 'actuation_delay' must be an int >= 0 periods, got "
+                f"{self.actuation_delay!r}"
+            )
         K.check_phi(self.phi)
         if self.q < 0 or self.r <= 0:
             raise ValueError("config keys q >= 0 and r > 0 required (mm^2)")
@@ -115,7 +129,9 @@ class Trials(NamedTuple):
     obs_noise: jax.Array
 
 
-def sample(key, config: Config, n_subjects: int, n_trials: int, *, subjects=None) -> Trials:
+def sample(
+    key, config: Config, n_subjects: int, n_trials: int, *, subjects=None, speed=None
+) -> Trials:
     """Intended lifts for ``n_subjects`` x ``n_trials`` (thesis Table 4.1: 5 x 10).
 
     Args:
@@ -124,11 +140,14 @@ def sample(key, config: Config, n_subjects: int, n_trials: int, *, subjects=None
       subjects: None (random subjects from ``random_lift_subjects(fold_in(key, 1))``),
         ``"default"`` (the five of Table 4.1) or a stacked ``LiftSubject``; the
         first ``n_subjects`` are used.
+      speed: overrides ``config.speed`` (may be traced, e.g. by :func:`calibrate_speed`).
     Each trial's key makes its intended lift and, in :func:`evaluate`, its capture noise.
     """
     subjects = pick_subjects(
         key, config, n_subjects, n_trials, subjects, (default_lift_subjects, random_lift_subjects)
     )
+    speed = config.speed if speed is None else speed
+    subjects = subjects._replace(lift_time=subjects.lift_time / speed)
     keys = jax.random.split(key, n_subjects * n_trials).reshape(n_subjects, n_trials, -1)
 
     def one(k, s):
@@ -160,6 +179,8 @@ def evaluate(
     predict: bool = True,
     relax: float = 0.0,
     confidence_kind: str = "thesis",
+    actuation_delay: int = 0,
+    oracle: bool = False,
 ) -> Outcome:
     """Run the closed loop (:func:`lift_trial`) on every trial.
 
@@ -167,6 +188,7 @@ def evaluate(
     LiftParams(p, 1.0, 70.0)))(phis)`` is a phi sweep compiled once. ``arm``:
     :func:`lift_arm` for the Nao in MJX, None for an ideal arm. ``predict=False``:
     the reactive controller alone (Table 4.1's "without prediction").
+    ``actuation_delay`` and ``oracle``: as :func:`lift_trial`.
     """
 
     def trial(k, z, s, noise):
@@ -181,6 +203,8 @@ def evaluate(
             obs_noise=noise,
             relax=relax,
             confidence_kind=confidence_kind,
+            actuation_delay=actuation_delay,
+            oracle=oracle,
         )
         return _outcome(tr.z1, tr.z2)
 
@@ -244,6 +268,46 @@ def human_human(trials: Trials, gain: float = 0.5) -> Outcome:
     return jax.vmap(jax.vmap(trial, in_axes=(0, 0, None)))(
         trials.keys, trials.intended, trials.subjects
     )
+
+
+def calibrate_speed(
+    key, config: Config, target_mm: float, n_subjects: int, n_trials: int, *,
+    subjects="default", bounds=(0.1, 10.0), iters: int = 40,
+):  # fmt: skip
+    """The lift ``speed`` at which two simulated humans (:func:`human_human`) reach a
+    mean RMSE of ``target_mm`` on ``n_subjects x n_trials`` trials drawn with ``key``.
+
+    Bisection on log speed over ``bounds`` (the RMSE grows with the speed). This
+    calibrates the simulated human against an independent measurement (the thesis'
+    human-human team, 6.531 mm), not against the human-robot results under test.
+
+    Returns:
+      ``(speed, rmse_at_speed)`` floats.
+    """
+    if not target_mm > 0:
+        raise ValueError(f"target_mm must be > 0, got {target_mm!r}")
+
+    @jax.jit
+    def level(log_speed):
+        trials = sample(key, config, n_subjects, n_trials, subjects=subjects,
+                        speed=jnp.exp(log_speed))  # fmt: skip
+        return jnp.mean(human_human(trials).rmse)
+
+    lo, hi = (float(np.log(b)) for b in bounds)
+    f_lo, f_hi = float(level(lo)), float(level(hi))
+    if not f_lo <= target_mm <= f_hi:
+        raise ValueError(
+            f"target_mm={target_mm} lies outside the human-human RMSE over speeds "
+            f"{bounds} ({f_lo:.2f}-{f_hi:.2f} mm)"
+        )
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        if float(level(mid)) < target_mm:
+            lo = mid
+        else:
+            hi = mid
+    speed = float(np.exp(0.5 * (lo + hi)))
+    return speed, float(level(np.log(speed)))
 
 
 class Policies(NamedTuple):
