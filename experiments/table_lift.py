@@ -414,7 +414,7 @@ def _claims(config, store, out, t41, rr, rp, rt, ro, closed):
         f"hand-tuned {level:.2f} mm, tuned {rt:.2f} mm, oracle {ro:.2f} mm: "
         f"{100 * closed:.0f} % closed",
         "holds" if closed >= 0.5 else "fails",
-        depends + "; the oracle commands the next intended height through the same arm "
+        depends + "; the oracle commands the intended height through the same arm "
         "and 2 cm steps",
         where="beyond 4.5",
     )

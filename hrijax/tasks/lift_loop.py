@@ -249,8 +249,8 @@ def lift_trial(
         on it (the thesis' robot is slow and jerky lifting against gravity, about one
         100 ms step).
       oracle: replace the controller by one that knows the human's intended profile:
-        the command is the intended height of the next period, rounded to the 2 cm
-        step (the lower bound the prediction could reach with this arm).
+        the command is the height the human means to reach this period, rounded to
+        the 2 cm step (what a perfect prediction could reach with this arm).
     """
     if not isinstance(actuation_delay, (int, np.integer)) or actuation_delay < 0:
         raise ValueError(f"actuation_delay must be an int >= 0 periods, got {actuation_delay!r}")
@@ -283,11 +283,11 @@ def lift_trial(
 
     def period(carry, inp):
         z1, z2, state, robot, queue = carry
-        z_int, z_next, n = inp
+        z_int, n = inp
         z_obs = z1 + n
         state, c = controller.step(state, z_obs, z2)
-        if oracle:  # knows the intended profile: the next intended height, 2 cm steps
-            target = jnp.clip(env.step * jnp.round(z_next / env.step), 0.0, top)
+        if oracle:  # knows the intended profile: where the hand goes this period, 2 cm steps
+            target = jnp.clip(env.step * jnp.round(z_int / env.step), 0.0, top)
             c = c._replace(target=target, action=target - z2)
         if actuation_delay:  # the arm acts on the command of `actuation_delay` periods ago
             acting, queue = queue[0], jnp.concatenate([queue[1:], c.target[None]])
@@ -307,6 +307,5 @@ def lift_trial(
     zero = jnp.zeros((), dtype)
     queue = jnp.zeros((actuation_delay,), dtype)
     carry = (intended[0], zero, controller.init(intended[0]), robot0, queue)
-    z_next = jnp.concatenate([intended[1:], intended[-1:]])
-    _, out = lax.scan(period, carry, (intended, z_next, noise))
+    _, out = lax.scan(period, carry, (intended, noise))
     return LiftTrace(*out)

@@ -118,3 +118,31 @@ def test_tune_lowers_the_smooth_loss(lift_setup):
     assert len(history) == 8 and np.all(np.isfinite(history))
     assert history[-1] < history[0]  # Adam on (logit phi, log q, log r) descends
     assert 0 < float(tuned.phi) <= 1 and float(tuned.q) > 0 and float(tuned.r) > 0
+
+
+def test_actuation_delay_oracle_and_speed_calibration(lift_setup):
+    q, subjects, z = lift_setup
+    s0 = jax.tree.map(lambda a: a[0], subjects)
+    params = T.LiftParams(0.45, 1.0, 70.0)
+    key = jax.random.PRNGKey(4)
+    base = T.lift_trial(key, z[0], s0, q, params)
+    late = T.lift_trial(key, z[0], s0, q, params, actuation_delay=2)
+    # with an ideal arm the delayed robot's end is an earlier command: z2 at t + 2 in
+    # the delayed trial equals the command the controller issued 2 periods before
+    cmds = np.asarray(late.z2)
+    assert np.allclose(cmds[:3], 0.0) and not np.allclose(cmds, np.asarray(base.z2))
+    oracle = T.lift_trial(key, z[0], s0, q, params, oracle=True)
+    rmse = lambda tr: float(np.sqrt(np.mean((np.asarray(tr.z1) - np.asarray(tr.z2)) ** 2)))  # noqa: E731
+    assert rmse(oracle) < rmse(base)  # knowing the intended profile beats predicting it
+    with pytest.raises(ValueError, match="actuation_delay"):
+        T.lift_trial(key, z[0], s0, q, params, actuation_delay=-1)
+    # speed calibration: bisection hits the target and the RMSE grows with the speed
+    config = T.Config(n_steps=60)
+    speed, level = T.calibrate_speed(jax.random.PRNGKey(5), config, 4.0, 2, 2)
+    assert level == pytest.approx(4.0, rel=1e-3)
+    slow = T.sample(jax.random.PRNGKey(5), config, 2, 2, subjects="default", speed=0.5 * speed)
+    assert float(T.human_human(slow).rmse.mean()) < 4.0
+    with pytest.raises(ValueError, match="outside"):
+        T.calibrate_speed(jax.random.PRNGKey(5), config, 1e4, 2, 2)
+    with pytest.raises(ValueError, match="speed"):
+        T.sample(jax.random.PRNGKey(5), T.Config(speed=0.0), 2, 2)
