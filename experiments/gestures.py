@@ -153,5 +153,30 @@ def run(config: Config, store) -> str:
         )
         lines.append(f"   Table 2.1 (Nao {v}) -> {path}")
         lines.append(indented(path))
+    for v, r in robots.items():
+        mse = np.asarray(r["mse"])
+        yaw = np.asarray(r["clipped"])[:, JOINTS.index("shoulder_yaw")]
+        worst = float(np.max([thesis[g] for g in config.gestures]))
+        best = float(np.min([thesis[g] for g in config.gestures]))
+        depends = (
+            f"simulated subject and Nao {v} (MJX); capture noise {config.position_noise * 1e3:.0f} "
+            f"mm / {config.angle_noise_deg} deg; {config.n_demos} demos"
+        )
+        store.claim(
+            f"the robot's performed trajectory closely matches the generalized one (Nao {v})",
+            f"MSE {best:.4f}-{worst:.4f} rad^2 (Table 2.1)",
+            f"MSE {mse.min():.4f}-{mse.max():.4f} rad^2",
+            "holds" if mse.max() <= 1.5 * worst else "fails",
+            depends + "; holds = every entry within 1.5x the thesis' largest",
+            where="2.4",
+        )
+        store.claim(
+            f"the shoulder yaw is clipped by its range (0 to pi/2 on the Nao; Nao {v})",
+            "some clipping (Fig. 2.8a)",
+            ", ".join(f"{g} {100 * c:.0f} %" for g, c in zip(config.gestures, yaw, strict=True)),
+            "holds" if np.any(yaw > 0) else "fails",
+            depends,
+            where="2.4",
+        )
     lines.append(_figures(config, store, human, robots))
     return "\n".join(lines)

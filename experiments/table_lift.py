@@ -320,7 +320,8 @@ def run(config: Config, store) -> str:
     closed = (rp.mean() - rt) / (rp.mean() - ro) if rp.mean() > ro else float("nan")
     irr = out["irregular"]
     s0 = default_lift_subjects()
-    pause_step = int(round((1.0 + 0.5 * float(s0.lift_time[0])) / 0.1))
+    speed = out.get("calibration", {}).get("speed", config.speed)
+    pause_step = int(round((1.0 + 0.5 * float(s0.lift_time[0]) / speed) / 0.1))
     drop, recovers = task.confidence_drop(irr["confidence"], pause_step)
     rows = [
         ["phi sweep: trials x phi values", f"{5 * config.n_trials} x {config.n_phi}"],
@@ -364,6 +365,12 @@ def run(config: Config, store) -> str:
     return "\n".join(lines)
 
 
+def thesis_q():
+    from hrijax.runner.thesis import thesis_tables
+
+    return thesis_tables()["q_learning"]
+
+
 def _claims(config, store, out, t41, rr, rp, rt, ro, closed):
     """Record chapter 4's claims; returns the summary lines."""
     per = np.asarray(out["rmse_predict"]) / np.asarray(out["rmse_reactive"])  # (5, N)
@@ -405,6 +412,32 @@ def _claims(config, store, out, t41, rr, rp, rt, ro, closed):
         f"{np.mean(out['rmse_human_human']):.2f} mm",
         "not testable in simulation",
         "the human-human level is the calibration target, so it cannot test anything",
+        where="4.5",
+    )
+    g = np.asarray(out["q_iterations"])
+    tq = thesis_q()
+    med = float(np.median(g[g > 0])) if np.any(g > 0) else float("nan")
+    store.claim(
+        "guided Q-learning (Algorithm 1) converges to the optimal policy",
+        f"median {tq['median_iterations']}, at most {tq['max_iterations']} iterations",
+        f"{int(np.sum(g > 0))} of {g.size} runs; median {med:.0f}, max "
+        f"{int(g.max()) if np.any(g > 0) else '-'} iterations",
+        "holds" if np.all(g > 0) else "fails",
+        "our quantized task (5 states, 5 actions); converged = the greedy policy is optimal "
+        "and never changes again",
+        where="4.4",
+    )
+    irr = out["irregular"]
+    s0 = default_lift_subjects()
+    speed = cal["speed"] if cal else config.speed
+    pause = int(round((1.0 + 0.5 * float(s0.lift_time[0]) / speed) / 0.1))
+    drop, recovers = task.confidence_drop(irr["confidence"], pause)
+    store.claim(
+        "on a pause the confidence drops within 3-4 steps and recovers when motion resumes",
+        "3-4 steps (Fig. 4.7)",
+        f"{'never' if drop is None else drop} steps to confidence < 0.5; recovers: {recovers}",
+        "holds" if drop is not None and drop <= 5 and recovers else "fails",
+        depends + "; one irregular trial of the first default subject; holds = <= 5 steps",
         where="4.5",
     )
     store.claim(

@@ -226,6 +226,13 @@ def _starts_table(config, store, sim):
     )
 
 
+def _wilson(p: float, n: int, z: float = 1.96):
+    """Wilson 95 % interval of a share ``p`` of ``n`` trials."""
+    c = (p + z * z / (2 * n)) / (1 + z * z / n)
+    h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return c - h, c + h
+
+
 def run(config: Config, store) -> str:
     sim = store.cell("simulation", lambda: run_sim(config))
     final = np.asarray(sim["final_mm"])
@@ -275,6 +282,39 @@ def run(config: Config, store) -> str:
     )
     lines.append(indented(path))
     lines.append(indented(_starts_table(config, store, sim)))
+    depends = (
+        f"simulated subject and Nao (MJX); table pose drawn per demo; mirroring in the table "
+        f"frame; robot_scale {config.robot_scale}; {config.n_demos} demos (docs/thesis.md)"
+    )
+    before, after = sim["calib_before_mm"][0], sim["calib_after_mm"][0]
+    store.claim(
+        "the calibration matrix maps mocap to the robot's frame (Fig. 3.4)",
+        "shown in a figure",
+        f"mean residual {before:.1f} mm before, {after:.1f} mm after",
+        "holds" if after < 0.25 * before else "fails",
+        depends + "; holds = residual cut by 4x",
+        where="3.4",
+    )
+    sp = sim["spread_mm"]
+    store.claim(
+        "GMR's constraint narrows towards the grasp (the final position is consistent)",
+        "stated (Fig. 3.5)",
+        f"spread {sp[0]:.1f} / {sp[1]:.1f} / {sp[2]:.1f} mm (start / middle / end)",
+        "holds" if sp[2] < sp[0] and sp[2] < sp[1] else "fails",
+        depends,
+        where="3.4",
+    )
+    ok = float(np.mean(final <= 1e3 * config.success_radius))
+    lo, hi = _wilson(ok, final.size)
+    store.claim(
+        "the robot reproduces the reach for a new table position (Figs. 3.6/3.7)",
+        "shown for new positions",
+        f"{100 * ok:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}] of {final.size} new tables within "
+        f"{1e3 * config.success_radius:.0f} mm; median {np.median(final):.1f} mm",
+        "holds" if lo >= 0.8 else "fails",
+        depends + "; holds = the 95 % CI's lower end >= 80 %",
+        where="3.4",
+    )
     lines.append(
         f"   time (not in the tables): reproduction at {config.n_tables} tables "
         f"{sim['reproduce_s']:.1f} s; new starts, both models {sim['starts']['seconds']:.1f} s"

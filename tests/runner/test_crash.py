@@ -109,6 +109,7 @@ def _kill_and_rerun(tmp_path, names, extra, kill_after_cells, kill_after_s):
         assert got[name] == data, name  # byte for byte, cells, tables and figures
 
 
+@pytest.mark.slow  # about 70 s: CI keeps the kill-mid-write tests
 def test_sigkill_then_rerun_equals_an_uninterrupted_run(tmp_path):
     """Killed during start-up, then right after its first and second cells."""
     _kill_and_rerun(tmp_path, ["gestures"], QUICK, [1, 1], [3.0])

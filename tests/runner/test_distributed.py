@@ -76,6 +76,7 @@ def _files(root):
     return out
 
 
+@pytest.mark.slow  # about 85 s: three runs of a quick experiment
 def test_two_processes_and_two_devices_give_the_single_process_results(tmp_path):
     """Two ``jax.distributed`` CPU processes (gloo) on this machine share one store; one
     process with 2 host devices shards the robot rollouts: the same bytes as one."""

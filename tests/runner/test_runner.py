@@ -213,3 +213,27 @@ def test_quick_reproduction_writes_every_table(tmp_path, name, capsys):
     beside = {"table_lift": "table_4_1.md", "cooking": "table_5_1.md"}.get(name)
     if beside:  # the thesis' numbers beside ours
         assert "thesis" in (tmp_path / name / beside).read_text()
+
+
+def test_claims_are_gathered_across_experiments(tmp_path):
+    from hrijax.runner import ResultStore
+    from hrijax.runner.report import write_claims
+
+    assert write_claims(tmp_path) is None  # nothing recorded yet
+    cook = ResultStore(tmp_path, "cooking", {"seed": 0})
+    gest = ResultStore(tmp_path, "gestures", {"seed": 0})
+    cook.claim("wrong < 10 %", "< 10 %", "4.0 [3.1, 4.9] %", "holds", "2-D", where="5.5")
+    gest.claim("MSE small", "0.03", "0.05", "fails", where="2.4")
+    with pytest.raises(ValueError, match="verdict must be one of"):
+        gest.claim("x", "y", "z", "true")
+    path = write_claims(tmp_path, quick=True)
+    text = path.read_text()
+    assert "2 claims: 1 holds, 1 fails." in text and "--quick" in text
+    # registry order: gestures (chapter 2) before cooking (chapter 5)
+    assert text.index("MSE small") < text.index("wrong < 10 %")
+    rows = (tmp_path / "claims.csv").read_text().splitlines()
+    assert rows[0].startswith("experiment,where,claim") and len(rows) == 3
+    (tmp_path / "lasa").mkdir()
+    (tmp_path / "lasa" / "claims.json").write_text("{not json")
+    with pytest.raises(ValueError, match="not a claims file"):
+        write_claims(tmp_path)

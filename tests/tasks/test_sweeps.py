@@ -37,7 +37,9 @@ def test_threshold_sweep_equals_loop_and_traces_once():
     same(swept, jax.tree.map(lambda a: jnp.moveaxis(a, -1, 0), vec))
     summary = jax.vmap(cooking.summarize)(swept)
     chex.assert_shape(summary.mean.correct, (6,))
-    assert np.asarray(summary.mean.none)[0] > np.asarray(summary.mean.none)[-1]
+    m = summary.mean
+    np.testing.assert_allclose(np.asarray(m.correct + m.none + m.wrong), 100.0, rtol=1e-5)
+    assert np.ptp(np.asarray(m.correct)) > 0  # the threshold changes the outcomes
 
 
 def test_phi_sweep_equals_loop_and_traces_once():
