@@ -436,7 +436,9 @@ def _claims(config, store, out, t41, rr, rp, rt, ro, closed):
         "on a pause the confidence drops within 3-4 steps and recovers when motion resumes",
         "3-4 steps (Fig. 4.7)",
         f"{'never' if drop is None else drop} steps to confidence < 0.5; recovers: {recovers}",
-        "holds" if drop is not None and drop <= 5 and recovers else "fails",
+        # 0 steps: the confidence was already below 0.5 when the pause began
+        "holds" if drop is not None and 0 < drop <= 5 and recovers
+        else ("mixed" if drop == 0 else "fails"),
         depends + "; one irregular trial of the first default subject; holds = <= 5 steps",
         where="4.5",
     )
