@@ -181,26 +181,15 @@ def soft_backward(S, R, valid, gamma, k_target, i_target):
     return E
 
 
-def skew_index(n: int, m: int, n_eff, m_eff, band):
-    """The skewed layout of B pairs without a cost matrix: ``jc (K, n)`` the column
-    ``j = k - i`` of each skewed cell (clipped into range) and ``ok (K, B, n)`` the
-    cells inside the matrix, the lengths ``n_eff``/``m_eff`` ``(B,)`` and the band."""
+def skew_batched(D):
+    """``(B, n, m)`` costs (``BIG`` outside) -> ``(K, B, n)`` skewed, by a gather."""
+    B, n, m = D.shape
     k = jnp.arange(n + m - 1)[:, None]
     i = jnp.arange(n)[None, :]
     j = k - i
     inside = (j >= 0) & (j < m)
-    ok = inside[:, None, :] & _allowed(
-        i[:, None, :], j[:, None, :], n_eff[None, :, None], m_eff[None, :, None], band
-    )
-    return jnp.clip(j, 0, m - 1), ok
-
-
-def skewed_squared(xs, ys, jc):
-    """``||xs[b, i] - ys[b, k - i]||^2`` in the skewed layout, ``(K, B, n)``: the local
-    costs gathered straight into anti-diagonal order (no ``(B, n, m)`` matrix, no
-    skew). ``xs (B, n, d)``, ``ys (B, m, d)``, ``jc`` from :func:`skew_index`."""
-    diff = xs[None, :, :, :] - jnp.swapaxes(ys[:, jc, :], 0, 1)  # (K, B, n, d)
-    return jnp.sum(diff * diff, axis=-1)
+    S = D[:, i, jnp.clip(j, 0, m - 1)]  # (B, K, n)
+    return jnp.where(inside[:, None, :], jnp.swapaxes(S, 0, 1), BIG)
 
 
 def unskew_batched(A, m: int):
@@ -301,21 +290,35 @@ def band_value(band, n, m):
     return b
 
 
-def batched_costs(xs, ys, n_eff, m_eff, band, metric: str = "euclidean"):
-    """Local costs (``metric`` as :func:`pair_cost`, plain sqrt: never differentiated)
-    of B pairs as ``(n, m, B)``, ``BIG`` outside: pairs minor, so every anti-diagonal
-    cell of all pairs is one contiguous ``B``-vector (for :func:`batched_hard_values`).
+def batched_costs(
+    xs, ys, n_eff, m_eff, band, metric: str = "euclidean", layout: str = "nmb", y_weight=None
+):
+    """Local costs (``metric`` as :func:`pair_cost`) of B pairs, ``BIG`` outside.
 
     ``xs (B, n, d)``, ``ys (B, m, d)``; ``n_eff``, ``m_eff`` ``(B,)``; ``band`` scalar.
-    Differences are taken with d leading, so the reduction over d vectorizes along
-    the minor axis. (The soft-DTW batch gathers its costs straight into the skewed
-    layout instead: :func:`skewed_squared`.)
+    ``layout="nmb"`` gives ``(n, m, B)`` (pairs minor: every anti-diagonal cell of all
+    pairs is one contiguous ``B``-vector, for :func:`batched_hard_values`);
+    ``"bnm"`` gives ``(B, n, m)`` (for :func:`skew_batched`, differentiable with a safe
+    sqrt; ``"nmb"`` uses the plain sqrt). Differences are taken
+    with d leading, so the reduction over d vectorizes along the minor axis.
+    ``y_weight`` ``(B, m)`` optionally scales each sample's cost (0: the sample is
+    missing and costs nothing).
     """
-    xt, yt = jnp.transpose(xs, (2, 1, 0)), jnp.transpose(ys, (2, 1, 0))  # (d, n, B)
-    sq = jnp.sum((xt[:, :, None, :] - yt[:, None, :, :]) ** 2, axis=0)
-    i, j = jnp.arange(sq.shape[0])[:, None, None], jnp.arange(sq.shape[1])[None, :, None]
-    ne, me = n_eff[None, None, :], m_eff[None, None, :]
-    cost = _from_squared(sq, metric, safe=False)
+    if layout == "nmb":
+        xt, yt = jnp.transpose(xs, (2, 1, 0)), jnp.transpose(ys, (2, 1, 0))  # (d, n, B)
+        sq = jnp.sum((xt[:, :, None, :] - yt[:, None, :, :]) ** 2, axis=0)
+        i, j = jnp.arange(sq.shape[0])[:, None, None], jnp.arange(sq.shape[1])[None, :, None]
+        ne, me = n_eff[None, None, :], m_eff[None, None, :]
+    elif layout == "bnm":
+        xt, yt = jnp.transpose(xs, (2, 0, 1)), jnp.transpose(ys, (2, 0, 1))  # (d, B, n)
+        sq = jnp.sum((xt[:, :, :, None] - yt[:, :, None, :]) ** 2, axis=0)
+        i, j = jnp.arange(sq.shape[1])[None, :, None], jnp.arange(sq.shape[2])[None, None, :]
+        ne, me = n_eff[:, None, None], m_eff[:, None, None]
+    else:
+        raise ValueError(f"layout must be 'nmb' or 'bnm', got {layout!r}")
+    cost = _from_squared(sq, metric, safe=layout == "bnm")
+    if y_weight is not None:
+        cost = cost * (y_weight.T[None] if layout == "nmb" else y_weight[:, None, :])
     return jnp.where(_allowed(i, j, ne, me, band), cost, BIG)
 
 

@@ -52,6 +52,34 @@ def _soft_bwd(res, g):
 _soft_value.defvjp(_soft_fwd, _soft_bwd)
 
 
+@jax.custom_vjp
+def _batched_values(D, gamma, n_eff, m_eff):
+    return _batched_fwd(D, gamma, n_eff, m_eff)[0]
+
+
+def _batched_fwd(D, gamma, n_eff, m_eff):
+    S = _engine.skew_batched(D)
+    R = _engine.soft_accumulate(S, gamma)
+    k_t, i_t = n_eff + m_eff - 2, n_eff - 1
+    values = R[k_t, jnp.arange(D.shape[0]), i_t]
+    return values, (S, R, gamma, k_t, i_t, D, values)
+
+
+def _batched_bwd(res, g):
+    S, R, gamma, k_t, i_t, D, values = res
+    E = _engine.unskew_batched(
+        _engine.soft_backward(S, R, S < _engine.BIG, gamma, k_t, i_t), D.shape[2]
+    )
+    dgamma = jnp.sum(g * _gamma_gradient(values, E, D, E != 0, gamma))
+    return (
+        E * g[:, None, None],
+        jnp.reshape(dgamma, jnp.shape(gamma)).astype(gamma.dtype),
+        None,
+        None,
+    )
+
+
+_batched_values.defvjp(_batched_fwd, _batched_bwd)
 
 
 def batched_soft_dtw(xs, ys, gamma, n_eff, m_eff, band, metric: str = "sqeuclidean", y_weight=None):
@@ -60,58 +88,11 @@ def batched_soft_dtw(xs, ys, gamma, n_eff, m_eff, band, metric: str = "sqeuclide
     The batched fast path (pairs in the vector dimension) behind the barycenter and
     the all-pairs benchmark. ``xs (B, n, d)``, ``ys (B, m, d)``, ``n_eff``/``m_eff``
     ``(B,)`` int, ``band`` int scalar, ``gamma`` scalar; ``y_weight`` ``(B, m)`` scales
-    the cost of each ``ys`` sample (0 for a missing one; not differentiated).
-    Unvalidated: a building block; for one pair use :func:`soft_dtw`.
-
-    The local costs are gathered straight into the anti-diagonal layout of the DP
-    and the gradient is contracted there too (a custom VJP in xs, ys, gamma): no
-    ``(B, n, m)`` cost matrix is formed, skewed or unskewed for ``xs``.
+    the cost of each ``ys`` sample (0 for a missing one). Unvalidated: a building block;
+    for one pair use :func:`soft_dtw`.
     """
-    if metric not in ("euclidean", "sqeuclidean"):
-        raise ValueError(f"metric must be 'euclidean' or 'sqeuclidean', got {metric!r}")
-    w = jnp.ones(ys.shape[:2], xs.dtype) if y_weight is None else jnp.asarray(y_weight, xs.dtype)
-    return _pair_values(xs, ys, gamma, w, n_eff, m_eff, band, metric)
-
-
-def _pair_costs(xs, ys, w, n_eff, m_eff, band, metric):
-    jc, ok = _engine.skew_index(xs.shape[1], ys.shape[1], n_eff, m_eff, band)
-    sq = _engine.skewed_squared(xs, ys, jc)  # (K, B, n)
-    w_sk = jnp.swapaxes(w[:, jc], 0, 1)  # (K, B, n)
-    cost = _engine._from_squared(sq, metric) * w_sk
-    return jnp.where(ok, cost, _engine.BIG), ok, jc, sq, w_sk
-
-
-@partial(jax.custom_vjp, nondiff_argnums=(7,))
-def _pair_values(xs, ys, gamma, w, n_eff, m_eff, band, metric):
-    return _pair_fwd(xs, ys, gamma, w, n_eff, m_eff, band, metric)[0]
-
-
-def _pair_fwd(xs, ys, gamma, w, n_eff, m_eff, band, metric):
-    S, ok, jc, sq, w_sk = _pair_costs(xs, ys, w, n_eff, m_eff, band, metric)
-    R = _engine.soft_accumulate(S, gamma)
-    k_t, i_t = n_eff + m_eff - 2, n_eff - 1
-    values = R[k_t, jnp.arange(xs.shape[0]), i_t]
-    return values, (xs, ys, gamma, S, R, ok, jc, sq, w_sk, k_t, i_t, values)
-
-
-def _pair_bwd(metric, res, g):
-    xs, ys, gamma, S, R, ok, jc, sq, w_sk, k_t, i_t, values = res
-    E = _engine.soft_backward(S, R, ok, gamma, k_t, i_t)  # (K, B, n), 0 outside
-    if metric == "sqeuclidean":
-        dsq = w_sk
-    else:  # d sqrt(sq) / d sq, 0 where two samples coincide
-        pos = sq > 0
-        dsq = jnp.where(pos, 0.5 * w_sk / jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
-    coef = jnp.where(ok, 2.0 * E * dsq, 0.0) * g[None, :, None]  # d value / d sq, x 2
-    W = _engine.unskew_batched(coef, ys.shape[1])  # (B, n, m): d value / d sq, x 2
-    dx = W.sum(axis=2)[..., None] * xs - jnp.einsum("bnm,bmd->bnd", W, ys)
-    dy = W.sum(axis=1)[..., None] * ys - jnp.einsum("bnm,bnd->bmd", W, xs)
-    inner = jnp.sum(jnp.where(ok, E * S, 0.0), axis=(0, 2))  # <E, D> per pair
-    dgamma = jnp.sum(g * (values - inner) / gamma)
-    return dx, dy, jnp.reshape(dgamma, jnp.shape(gamma)).astype(gamma.dtype), None, None, None, None
-
-
-_pair_values.defvjp(_pair_fwd, _pair_bwd)
+    D = _engine.batched_costs(xs, ys, n_eff, m_eff, band, metric, layout="bnm", y_weight=y_weight)
+    return _batched_values(D, gamma, n_eff, m_eff)
 
 
 def soft_dtw_from_cost(D, gamma, *, band=None, lengths=None):
