@@ -300,7 +300,7 @@ def run_all(config):
             n_trials=config.many_trials,
             subjects=many,
         )
-        for name, d in DIMS.items():
+        for d in DIMS.values():
             summary = task.summarize(jax.jit(_line(config, th, d))(trials))
             tag = "" if d == tuple(config.dims) else "_other"
             res["many_mean" + tag] = _table(summary.mean).tolist()
@@ -477,10 +477,7 @@ def _claims(config, store, claims, out, dims_name):
         depends + "; settings chosen on half the subjects, measured on the other half",
         where="beyond 5.5",
     )
-    return [
-        "   claims: "
-        + "; ".join(f"{c['claim']}: {c['verdict']}" for c in store.claims)
-    ]
+    return ["   claims: " + "; ".join(f"{c['claim']}: {c['verdict']}" for c in store.claims)]
 
 
 def run(config: Config, store) -> str:
@@ -552,16 +549,13 @@ def run(config: Config, store) -> str:
             rows,
             title=f"Setup {setup}: {config.many_subjects} random subjects x "
             f"{config.many_trials} trials",
-            note="Mean +- standard deviation across subjects (the same trials for both "
-            "distances).",
+            note="Mean +- standard deviation across subjects (the same trials for both distances).",
         )
         lines.append(indented(path))
         sw = out[str(setup)]["sweep"]
         s = np.asarray(sw["summary"])
         best = int(np.nanargmax(s[:, 3]))
-        claims.append(
-            (setup, sw["thresholds_mm"][best], s[best, 3], mean, std)
-        )
+        claims.append((setup, sw["thresholds_mm"][best], s[best, 3], mean, std))
         lines.append(
             f"   setup {setup} sweep ({mine}): {len(sw['thresholds_mm'])} thresholds x "
             f"{sw['trials']} trials, "
@@ -580,8 +574,16 @@ def run(config: Config, store) -> str:
         ]
         path = store.write_table(
             "table_5_1_drop_height",
-            ["drop height (mm)", "d_thresh (mm)", "distance", "correct %", "none %",
-             "wrong %", "lead (s)", "lead %"],  # fmt: skip
+            [
+                "drop height (mm)",
+                "d_thresh (mm)",
+                "distance",
+                "correct %",
+                "none %",
+                "wrong %",
+                "lead (s)",
+                "lead %",
+            ],  # fmt: skip
             rows,
             title=f"Table 5.1 against the release height (setup {config.setups[0]}, "
             f"{config.many_subjects} x {config.many_trials} trials)",

@@ -240,7 +240,13 @@ def _damage(key, demos, gap, fraction, draws):
 # set's settings and the map's batch sizes (same numbers) do not change it
 GRID_KEYS = ("gap_lengths", "fractions", "knock_gap50_fractions", "batch_size", "sdtw_batch_size")
 OTHER_DATA = {
-    "gestures": ("lasa_shapes", "lasa_steps", "lasa_draws", "sensitivity_steps", "sensitivity_draws"),
+    "gestures": (
+        "lasa_shapes",
+        "lasa_steps",
+        "lasa_draws",
+        "sensitivity_steps",
+        "sensitivity_draws",
+    ),
     "lasa": ("draws", "sensitivity_steps", "sensitivity_draws"),
 }
 # a sensitivity cell (interpolation and M-DTW at one demo length) ignores the rest
@@ -553,7 +559,9 @@ def run(config: Config, store) -> str:
         main = (config.n_steps, stats["interp_wins"], stats["interp_paired"], stats["cells"])
         path = _sensitivity_outputs(config, store, sens, main)
         out.append(f"   sensitivity to the demo length -> {path}")
-        out += [f"     T = {T}: interpolation wins {w} of {n} cells ({p} paired)" for T, w, p, n in sens]
+        out += [
+            f"     T = {T}: interpolation wins {w} of {n} cells ({p} paired)" for T, w, p, n in sens
+        ]
 
     lasa = lasa_demos(config.lasa_shapes, config.lasa_steps) if config.lasa_shapes else {}
     lasa_stats = None

@@ -80,9 +80,11 @@ def run_all(config):
     hand = config.params
     t0 = time.perf_counter()
     evaluate = jax.jit(
-        lambda tr, p, predict, delay, oracle: task.evaluate(
-            tr, q_table, p, arm=arm, predict=predict, actuation_delay=delay, oracle=oracle
-        ).rmse,
+        lambda tr, p, predict, delay, oracle: (
+            task.evaluate(
+                tr, q_table, p, arm=arm, predict=predict, actuation_delay=delay, oracle=oracle
+            ).rmse
+        ),
         static_argnums=(2, 3, 4),
     )
 
@@ -97,12 +99,16 @@ def run_all(config):
         str(d): [np.asarray(run(hand, pr, d)).mean().item() for pr in (False, True)]
         for d in config.delays
     }
-    out["rmse_oracle"] = np.asarray(evaluate(trials, hand, True, config.actuation_delay, True)).tolist()
+    out["rmse_oracle"] = np.asarray(
+        evaluate(trials, hand, True, config.actuation_delay, True)
+    ).tolist()
     if config.calibrate:  # the same trials at the uncalibrated speed, for the level
         raw = task.sample(k_trial, uncalibrated, 5, config.n_trials, subjects="default")
         out["uncalibrated"] = {
-            "rmse": [np.asarray(evaluate(raw, hand, pr, config.actuation_delay, False)).mean().item()
-                     for pr in (False, True)],  # fmt: skip
+            "rmse": [
+                np.asarray(evaluate(raw, hand, pr, config.actuation_delay, False)).mean().item()
+                for pr in (False, True)
+            ],  # fmt: skip
             "human_human_mm": float(np.mean(task.human_human(raw).rmse)),
         }
     predictive = jax.jit(
@@ -279,8 +285,9 @@ def run(config: Config, store) -> str:
             rows.append([f"mean, actuation delay {d}", wo, w, w / wo, "", "", ""])
     if "uncalibrated" in out:
         u = out["uncalibrated"]
-        rows.append([f"mean, uncalibrated (speed 1, human-human {u['human_human_mm']:.2f})",
-                     u["rmse"][0], u["rmse"][1], u["rmse"][1] / u["rmse"][0], "", "", ""])  # fmt: skip
+        label = f"mean, uncalibrated (speed 1, human-human {u['human_human_mm']:.2f})"
+        wo, w = u["rmse"]
+        rows.append([label, wo, w, w / wo, "", "", ""])
     lower = int(np.sum(rp < rr))
     cal = out.get("calibration")
     cal_note = (
@@ -307,7 +314,8 @@ def run(config: Config, store) -> str:
         note=f"phi {config.phi}, R {config.r} mm^2, Q = {config.q} mm^2/step^4 (white acceleration "
         f"increments), capture noise {config.obs_noise} mm. Prediction lowers the RMSE for "
         f"{lower}/{len(rr)} subjects. Human-human: two simulated humans (follower with "
-        "velocity feed-forward), not a measurement." + cal_note
+        "velocity feed-forward), not a measurement."
+        + cal_note
         + f" Actuation delay {config.actuation_delay} period(s) in the subject rows.",
     )
     lines.append(indented(path))
@@ -386,8 +394,7 @@ def _claims(config, store, out, t41, rr, rp, rt, ro, closed):
     )  # fmt: skip
     store.claim(
         "prediction lowers the RMSE for every subject (Table 4.1)",
-        "5 of 5; with/without ratio "
-        f"{th_ratio.min():.2f}-{th_ratio.max():.2f}",
+        f"5 of 5; with/without ratio {th_ratio.min():.2f}-{th_ratio.max():.2f}",
         f"{int(np.sum(rp < rr))} of {rr.size}; ratio {m:.2f} [{m - h:.2f}, {m + h:.2f}] "
         f"(per subject {ratio.min():.2f}-{ratio.max():.2f}); with delay "
         + ", ".join(f"{d}: {w / wo:.2f}" for d, (wo, w) in out["delays"].items()),
@@ -437,7 +444,8 @@ def _claims(config, store, out, t41, rr, rp, rt, ro, closed):
         "3-4 steps (Fig. 4.7)",
         f"{'never' if drop is None else drop} steps to confidence < 0.5; recovers: {recovers}",
         # 0 steps: the confidence was already below 0.5 when the pause began
-        "holds" if drop is not None and 0 < drop <= 5 and recovers
+        "holds"
+        if drop is not None and 0 < drop <= 5 and recovers
         else ("mixed" if drop == 0 else "fails"),
         depends + "; one irregular trial of the first default subject; holds = <= 5 steps",
         where="4.5",
@@ -449,8 +457,7 @@ def _claims(config, store, out, t41, rr, rp, rt, ro, closed):
         f"hand-tuned {level:.2f} mm, tuned {rt:.2f} mm, oracle {ro:.2f} mm: "
         f"{100 * closed:.0f} % closed",
         "holds" if closed >= 0.5 else "fails",
-        depends + "; the oracle commands the intended height through the same arm "
-        "and 2 cm steps",
+        depends + "; the oracle commands the intended height through the same arm and 2 cm steps",
         where="beyond 4.5",
     )
     return ["   claims: " + "; ".join(f"{c['claim']}: {c['verdict']}" for c in store.claims)]

@@ -72,7 +72,8 @@ def _run_experiments(args, names, overrides, processes, runs) -> None:
         summary = module.run(config, store)
         seconds, compiling = time.perf_counter() - t0, compile_seconds() - c0
         print(summary)
-        print(f"   ({seconds:.1f} s: {compiling:.1f} s compiling, {seconds - compiling:.1f} s running)")
+        running = seconds - compiling
+        print(f"   ({seconds:.1f} s: {compiling:.1f} s compiling, {running:.1f} s running)")
         runs.append((name, store, seconds, compiling))
         distributed.barrier(f"hrijax-{name}")
 

@@ -6,10 +6,10 @@ perpendicular distance to the line is below ``d_thresh`` and it lies ahead of th
 hand. The distance is measured in the table's plane by default (``dims=(0, 1)``, x-y
 of a z-up frame: the thesis' bowls sit on a table and its thresholds of 10-200 mm
 only make sense there, since a hand that releases above a bowl never passes within
-them in 3-D); ``dims=(0, 1, 2)`` fits the line in 3-D; a prediction is made only on *significant* motion (the hand moved more than
-``min_motion`` over the window) and only when exactly one bowl is a candidate (the
-single-bowl condition). Positions in metres. Everything is array code: vmap over
-trials and thresholds.
+them in 3-D); ``dims=(0, 1, 2)`` fits the line in 3-D. A prediction is made only
+on *significant* motion (the hand moved more than ``min_motion`` over the window)
+and only when exactly one bowl is a candidate (the single-bowl condition). Positions
+in metres. Everything is array code: vmap over trials and thresholds.
 """
 
 from __future__ import annotations

@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
+import csv
+import io
+import json
 import os
 import platform
 import sys
 from importlib import metadata
 from pathlib import Path
-
-import csv
-import io
-import json
 
 from hrijax.runner.store import VERDICTS, markdown_table, write_atomic
 

@@ -248,8 +248,15 @@ class ResultStore:
         if verdict not in VERDICTS:
             raise ValueError(f"verdict must be one of {VERDICTS}, got {verdict!r}")
         self.claims.append(
-            {"experiment": self.dir.name, "where": where, "claim": claim, "thesis": thesis,
-             "ours": ours, "verdict": verdict, "depends": depends}  # fmt: skip
+            {
+                "experiment": self.dir.name,
+                "where": where,
+                "claim": claim,
+                "thesis": thesis,
+                "ours": ours,
+                "verdict": verdict,
+                "depends": depends,
+            }  # fmt: skip
         )
         write_atomic(self.dir / "claims.json", json.dumps(self.claims, indent=1))
 

@@ -29,6 +29,7 @@ __all__ = [
 
 INGREDIENTS = ("rice", "veg", "eggs", "noodles")
 
+
 def _bowls(ranges, bearings_deg, z=0.05):
     """Bowls at ``ranges`` (m) and ``bearings`` (degrees, from +x) from the ingredient."""
     a = np.deg2rad(np.asarray(bearings_deg, float))
