@@ -477,7 +477,7 @@ def _claims(config, store, claims, out, dims_name):
         depends + "; settings chosen on half the subjects, measured on the other half",
         where="beyond 5.5",
     )
-    return ["   claims: " + "; ".join(f"{c['claim']}: {c['verdict']}" for c in store.claims)]
+    return [store.claims_line()]
 
 
 def run(config: Config, store) -> str:

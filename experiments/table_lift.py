@@ -460,4 +460,4 @@ def _claims(config, store, out, t41, rr, rp, rt, ro, closed):
         depends + "; the oracle commands the intended height through the same arm and 2 cm steps",
         where="beyond 4.5",
     )
-    return ["   claims: " + "; ".join(f"{c['claim']}: {c['verdict']}" for c in store.claims)]
+    return [store.claims_line()]

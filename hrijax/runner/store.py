@@ -260,6 +260,10 @@ class ResultStore:
         )
         write_atomic(self.dir / "claims.json", json.dumps(self.claims, indent=1))
 
+    def claims_line(self) -> str:
+        """This run's claims and verdicts as one summary line for the console."""
+        return "   claims: " + "; ".join(f"{c['claim']}: {c['verdict']}" for c in self.claims)
+
     def write_table(self, stem: str, header, rows, *, title: str = "", note: str = "") -> Path:
         """``<stem>.csv`` and ``<stem>.md`` (with ``title`` and ``note``); returns the .md."""
         path = self.dir / f"{stem}.md"
