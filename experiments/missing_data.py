@@ -38,6 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hrijax import soft_dtw as sd
+from hrijax.runner.sharding import device_map
 from hrijax.runner.store import progress, pyplot
 
 from ._data import lasa_demos
@@ -199,7 +200,9 @@ class Evaluator:
     The ``S x draws`` problems run as a sequential ``lax.map`` in batches of
     ``config.batch_size`` (``sdtw_batch_size`` for the soft barycenter): the same
     numbers as one vmap over all of them, faster on CPU because each batch's DP
-    arrays stay in cache.
+    arrays stay in cache. The problems are split across the local devices
+    (:func:`~hrijax.runner.sharding.device_map`; one per core under ``hrijax
+    reproduce``), each mapping its share.
     """
 
     def __init__(self, config):
@@ -210,7 +213,7 @@ class Evaluator:
                 S, D = holey.shape[:2]
                 flat = holey.reshape(S * D, *holey.shape[2:])
                 truths = jnp.repeat(truth, D, axis=0)
-                err = jax.lax.map(lambda a: _error(f(a[0]), a[1]), (flat, truths), batch_size=batch)
+                err = device_map(lambda a, t: _error(f(a), t), flat, truths, batch_size=batch)
                 return err.reshape(S, D)
 
             return jax.jit(run)

@@ -79,14 +79,28 @@ def run_all(config):
     trials = task.sample(k_trial, config, 5, config.n_trials, subjects="default")
     hand = config.params
     t0 = time.perf_counter()
-    evaluate = jax.jit(
-        lambda tr, p, predict, delay, oracle: (
-            task.evaluate(
-                tr, q_table, p, arm=arm, predict=predict, actuation_delay=delay, oracle=oracle
-            ).rmse
-        ),
-        static_argnums=(2, 3, 4),
-    )
+    # the variants (prediction, delay, oracle) are traced switches: one compile for all
+    longest = max((config.actuation_delay, *config.delays))
+
+    @jax.jit
+    def evaluate_traced(tr, p, predict, delay, oracle):
+        return task.evaluate(
+            tr, q_table, p, arm=arm, predict=predict, actuation_delay=delay, oracle=oracle,
+            max_delay=longest,
+        ).rmse  # fmt: skip
+
+    def evaluate(tr, p, predict, delay, oracle):
+        p = jax.tree.map(lambda a: jnp.asarray(a, jnp.float32), p)  # tuned or hand-set: one dtype
+        return evaluate_traced(tr, p, jnp.asarray(predict), jnp.asarray(delay), jnp.asarray(oracle))
+
+    human_human = jax.jit(task.human_human)  # the same shapes for both speeds: one compile
+    # one trial's whole trace (Figs. 4.4, 4.5, 4.7): one compile for both calls
+    trace_one = jax.jit(lambda tr, p: task.trace(tr, q_table, p, arm=arm))
+
+    def first_trial(tr):
+        return tr._replace(
+            **{f: getattr(tr, f)[:, :1] for f in ("keys", "intended", "obs_noise")}
+        )
 
     def run(p, predict, delay=config.actuation_delay):
         return evaluate(trials, p, predict, delay, False)
@@ -94,7 +108,7 @@ def run_all(config):
     out["rmse_reactive"] = np.asarray(run(hand, False)).tolist()
     out["rmse_predict"] = np.asarray(run(hand, True)).tolist()
     out["table_s"] = time.perf_counter() - t0
-    out["rmse_human_human"] = np.asarray(task.human_human(trials).rmse).tolist()
+    out["rmse_human_human"] = np.asarray(human_human(trials).rmse).tolist()
     out["delays"] = {
         str(d): [np.asarray(run(hand, pr, d)).mean().item() for pr in (False, True)]
         for d in config.delays
@@ -109,14 +123,14 @@ def run_all(config):
                 np.asarray(evaluate(raw, hand, pr, config.actuation_delay, False)).mean().item()
                 for pr in (False, True)
             ],  # fmt: skip
-            "human_human_mm": float(np.mean(task.human_human(raw).rmse)),
+            "human_human_mm": float(np.mean(human_human(raw).rmse)),
         }
     predictive = jax.jit(
         lambda p: task.evaluate(trials, q_table, p, arm=arm, confidence_kind="predictive").rmse
     )
     out["rmse_predictive_conf"] = np.asarray(predictive(hand)).tolist()
     # one trial traced for Figs. 4.4/4.5
-    trace = task.trace(trials, q_table, hand, arm=arm)
+    trace = trace_one(first_trial(trials), hand)
     kf = K.kf_filter(K.constant_acceleration_model(1.0, config.q, config.r), trace.z1_obs)
     out["trace"] = {k: np.asarray(v).tolist() for k, v in trace._asdict().items()}
     out["kf_means"] = np.asarray(kf.means).tolist()
@@ -148,7 +162,7 @@ def run_all(config):
     irr_trials = task.sample(
         k_irr, dataclasses.replace(config, irregular=True), 5, 1, subjects="default"
     )
-    irr = task.trace(irr_trials, q_table, hand, arm=arm)
+    irr = trace_one(first_trial(irr_trials), hand)
     out["irregular"] = {k: np.asarray(v).tolist() for k, v in irr._asdict().items()}
     # tuning phi, q, r by gradient descent on random subjects; evaluated on the defaults
     tune_subjects = random_lift_subjects(jax.random.fold_in(k_tune, 1), config.tune_subjects)

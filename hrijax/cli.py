@@ -14,9 +14,30 @@ from pathlib import Path
 import numpy as np
 
 
+def _cpu_devices(args) -> None:
+    """One CPU host device per core (``--cpu-devices``, default: every core of this
+    process's share), so ``device_map``/``sharded_map`` sweeps run on all cores; set
+    before JAX starts its backends. An ``XLA_FLAGS`` device count set by the user wins."""
+    import os
+
+    import jax
+
+    if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
+        return
+    n = args.cpu_devices
+    if n is None:
+        multi = args.cluster or (args.num_processes or 1) > 1
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+        n = 1 if multi else max(1, cores or os.cpu_count() or 1)
+    if n < 1:
+        raise ValueError(f"--cpu-devices must be >= 1, got {n}")
+    jax.config.update("jax_num_cpu_devices", n)
+
+
 def _reproduce(args) -> int:
     from hrijax.runner import distributed
 
+    _cpu_devices(args)
     processes = distributed.initialize(
         args.num_processes, args.process_id, args.coordinator, cluster=args.cluster
     )
@@ -56,7 +77,12 @@ def _run_experiments(args, names, overrides, processes, runs) -> None:
         load_config,
         load_experiment,
     )
-    from hrijax.runner.timing import compile_seconds, enable_compilation_cache
+    from hrijax.runner.timing import (
+        compile_profile,
+        compile_seconds,
+        enable_compilation_cache,
+        top_compiles,
+    )
 
     if args.compile_cache:
         enable_compilation_cache(args.compile_cache)
@@ -68,12 +94,16 @@ def _run_experiments(args, names, overrides, processes, runs) -> None:
         )
         where = f" (process {processes.index} of {processes.count})" if processes.count > 1 else ""
         print(f"== {name}: {EXPERIMENTS[name]}  ->  {store.dir}{where}")
-        t0, c0 = time.perf_counter(), compile_seconds()
+        t0, c0, p0 = time.perf_counter(), compile_seconds(), compile_profile()
         summary = module.run(config, store)
         seconds, compiling = time.perf_counter() - t0, compile_seconds() - c0
         print(summary)
         running = seconds - compiling
         print(f"   ({seconds:.1f} s: {compiling:.1f} s compiling, {running:.1f} s running)")
+        top = top_compiles(p0, compile_profile())
+        if top:
+            most = ", ".join(f"{f} {s:.1f} s ({c}x)" for f, s, c in top)
+            print(f"   most compile time: {most}")
         runs.append((name, store, seconds, compiling))
         distributed.barrier(f"hrijax-{name}")
 
@@ -220,6 +250,14 @@ def main(argv=None) -> int:
         default=None,
         metavar="DIR",
         help="keep compiled programs in DIR (JAX's persistent cache) for faster reruns",
+    )
+    rep.add_argument(
+        "--cpu-devices",
+        type=int,
+        default=None,
+        metavar="N",
+        help="CPU host devices that sweeps are split over (default: one per core; 1 per "
+        "process with --num-processes)",
     )
     multi = rep.add_argument_group("several processes (jax.distributed; --out on a shared disk)")
     multi.add_argument("--num-processes", type=int, default=None, metavar="N")

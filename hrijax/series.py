@@ -9,6 +9,8 @@ time step (thesis 2.5.3). These functions know nothing of DTW: ``hrijax.sim`` an
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -124,15 +126,62 @@ def missing_mask(key, n_samples: int, gap_length: int, fraction: float) -> jax.A
             f"cannot remove {n_miss} of {n_samples} samples in separate patches of "
             f"{gap_length}: lower fraction or raise gap_length"
         )
-    lengths = np.full(n_patches, gap_length)
-    lengths[-1] = n_miss - gap_length * (n_patches - 1)
+    if n_samples + 1 > _ONE_ROUND:  # jax.random.permutation sorts more than once
+        lengths = np.full(n_patches, gap_length)
+        lengths[-1] = n_miss - gap_length * (n_patches - 1)
+        k_slots, k_order = jax.random.split(key)
+        # Patch p goes after slots[p] kept samples; distinct sorted slots keep patches apart.
+        slots = jnp.sort(jax.random.choice(k_slots, n_keep + 1, (n_patches,), replace=False))
+        lens = jax.random.permutation(k_order, jnp.asarray(lengths))
+        starts = slots + jnp.concatenate([jnp.zeros(1, lens.dtype), jnp.cumsum(lens)[:-1]])
+        t = jnp.arange(n_samples)[None, :]
+        return jnp.any((t >= starts[:, None]) & (t < (starts + lens)[:, None]), axis=0)
+    return _mask_core(key, n_samples, jnp.asarray(n_miss), jnp.asarray(gap_length))
+
+
+# jax.random.permutation(key, n) sorts once by 32 random bits per element while
+# 3 log(n) / log(2^32 - 1) <= 1, i.e. n <= 1625 (its shuffle's round count)
+_ONE_ROUND = 1625
+
+
+def _permutation_prefix(key, n, size: int):
+    """``jax.random.permutation(key, n)`` for a traced ``n <= size <= 1625``, padded to a
+    static ``(size,)``: its first ``n`` entries are the permutation, the rest ``n .. size-1``.
+
+    The same numbers: JAX's shuffle sorts ``arange(n)`` by ``random.bits(subkey, (n,))``
+    (one round at these sizes), and with partitionable threefry those bits are the
+    first ``n`` of ``random.bits(subkey, (size,))``; the padding sorts last. Ties of two
+    32-bit keys (probability ~ n^2 / 2^33) are broken by index here. The test suite
+    checks the equality against ``jax.random.permutation`` itself.
+    """
+    sub = jax.random.split(key)[1]
+    bits = jax.random.bits(sub, (size,), jnp.uint32)
+    idx = jnp.arange(size)
+    pad = idx >= n
+    keys = jnp.where(pad, jnp.uint32(np.iinfo(np.uint32).max), bits)
+    return lax.sort((keys, pad.astype(jnp.uint32), idx), num_keys=3)[2]
+
+
+@partial(jax.jit, static_argnums=1)
+def _mask_core(key, n_samples: int, n_miss, gap_length):
+    """:func:`missing_mask` with the counts traced: one compile per ``n_samples``."""
+    n_patches = (n_miss + gap_length - 1) // gap_length
+    n_keep = n_samples - n_miss
     k_slots, k_order = jax.random.split(key)
-    # Patch p goes after slots[p] kept samples; distinct sorted slots keep patches apart.
-    slots = jnp.sort(jax.random.choice(k_slots, n_keep + 1, (n_patches,), replace=False))
-    lens = jax.random.permutation(k_order, jnp.asarray(lengths))
-    starts = slots + jnp.concatenate([jnp.zeros(1, lens.dtype), jnp.cumsum(lens)[:-1]])
-    t = jnp.arange(n_samples)[None, :]
-    return jnp.any((t >= starts[:, None]) & (t < (starts + lens)[:, None]), axis=0)
+    p = jnp.arange(n_samples + 1)
+    # slots: choice(k_slots, n_keep + 1, (n_patches,), replace=False), sorted, padded
+    slots = _permutation_prefix(k_slots, n_keep + 1, n_samples + 1)
+    slots = jnp.sort(jnp.where(p < n_patches, slots, n_samples + 1))
+    # lengths: gap_length each, the last one the rest, in random order; 0 beyond
+    order = _permutation_prefix(k_order, n_patches, n_samples + 1)
+    last = n_miss - gap_length * (n_patches - 1)
+    lens = jnp.where(order == n_patches - 1, last, gap_length)
+    lens = jnp.where(p < n_patches, lens, 0)
+    starts = slots + jnp.cumsum(lens) - lens
+    # +1 where a patch starts, -1 where it ends: the running sum is 1 inside a patch
+    edges = jnp.zeros(n_samples + 1, jnp.int32)
+    edges = edges.at[starts].add(1, mode="drop").at[starts + lens].add(-1, mode="drop")
+    return jnp.cumsum(edges)[:n_samples] > 0
 
 
 def remove_segments(key, x, gap_length: int, fraction: float) -> jax.Array:

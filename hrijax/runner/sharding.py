@@ -3,8 +3,12 @@
 ``sharded_map(fn, *args)`` runs a batched function with the leading (sweep) axis of
 its arguments laid out across all devices via ``jax.sharding``; XLA partitions the
 computation, so each device works on its share of cells. On one device it is plain
-``jit``. On a CPU, ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` (set before
-importing jax) makes N host devices.
+``jit``. ``device_map(fn, *args)`` is ``lax.map`` with the same split: each device
+maps over its share in small sequential batches (``shard_map``), for problems whose
+working set should stay in cache. On a CPU, ``jax.config.update("jax_num_cpu_devices",
+N)`` before the first computation (or
+``XLA_FLAGS=--xla_force_host_platform_device_count=N``) makes N host devices, each run
+by its own thread: ``hrijax reproduce`` makes one per core.
 """
 
 from __future__ import annotations
@@ -15,7 +19,7 @@ import numpy as np
 from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
 
-__all__ = ["sharded_map"]
+__all__ = ["device_map", "sharded_map"]
 
 
 def sharded_map(fn, *args, devices=None):
@@ -47,4 +51,44 @@ def sharded_map(fn, *args, devices=None):
     spec = NamedSharding(mesh, P("sweep"))
     args = jax.tree.map(lambda a: jax.device_put(padded(a), spec), args)
     out = jax.jit(fn)(*args)
+    return jax.tree.map(lambda a: a[:n], out)
+
+
+def _pad_to(tree, k: int):
+    """Pad every leaf's leading axis to a multiple of ``k`` by repeating its last row."""
+    n = jax.tree.leaves(tree)[0].shape[0]
+    pad = -n % k
+    if not pad:
+        return tree, n
+    return jax.tree.map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), tree), n
+
+
+def device_map(fn, *args, batch_size: int | None = None, devices=None):
+    """``lax.map(fn, args, batch_size=batch_size)`` with the leading axis split evenly
+    across ``devices`` (default: every local device).
+
+    Traceable (call it under ``jit``): each device runs ``lax.map`` over its share, so
+    the numbers are those of one device's ``lax.map``; the leading axis is padded (by
+    repeating its last element) to a multiple of the device count and the padding is
+    dropped again. ``fn`` maps one element (a pytree slice of ``args``) to a pytree.
+    """
+    devices = list(jax.local_devices() if devices is None else devices)
+    leaves = jax.tree.leaves(args)
+    if not leaves:
+        raise ValueError("device_map needs at least one array argument")
+    n = leaves[0].shape[0]
+    if any(leaf.shape[0] != n for leaf in leaves):
+        raise ValueError("every argument of device_map needs the same leading size")
+
+    def local(*xs):
+        return jax.lax.map(lambda a: fn(*a), xs, batch_size=batch_size)
+
+    if len(devices) == 1 or n == 1:
+        return local(*args)
+    args, n = _pad_to(args, len(devices))
+    mesh = jax.sharding.Mesh(
+        np.array(devices), ("problems",), axis_types=(jax.sharding.AxisType.Auto,)
+    )
+    spec = P("problems")
+    out = jax.shard_map(local, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)(*args)
     return jax.tree.map(lambda a: a[:n], out)

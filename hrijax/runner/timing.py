@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import threading
 
-__all__ = ["compile_seconds", "enable_compilation_cache"]
+__all__ = ["compile_profile", "compile_seconds", "enable_compilation_cache", "top_compiles"]
 
 _EVENTS = (
     "/jax/core/compile/jaxpr_trace_duration",
@@ -18,14 +18,18 @@ _EVENTS = (
     "/jax/core/compile/backend_compile_duration",
 )
 _total = [0.0]
+_per_function: dict[str, list] = {}  # name -> [seconds, backend compiles]
 _lock = threading.Lock()
 _registered = [False]
 
 
-def _listener(event: str, duration: float, **_) -> None:
+def _listener(event: str, duration: float, fun_name: str | None = None, **_) -> None:
     if event in _EVENTS:
         with _lock:
             _total[0] += duration
+            entry = _per_function.setdefault(fun_name or "?", [0.0, 0])
+            entry[0] += duration
+            entry[1] += event == _EVENTS[-1]
 
 
 def compile_seconds() -> float:
@@ -37,6 +41,27 @@ def compile_seconds() -> float:
         jax.monitoring.register_event_duration_secs_listener(_listener)
         _registered[0] = True
     return _total[0]
+
+
+def compile_profile() -> dict[str, tuple[float, int]]:
+    """``{function name: (seconds tracing + lowering + compiling, backend compiles)}``
+    so far (counted from the first :func:`compile_seconds` call); subtract two reads
+    for a stretch of work. A name compiled many times is usually one recompiled per
+    shape or per static argument."""
+    compile_seconds()
+    with _lock:
+        return {k: (v[0], v[1]) for k, v in _per_function.items()}
+
+
+def top_compiles(before: dict, after: dict, n: int = 5) -> list[tuple[str, float, int]]:
+    """The ``n`` functions with the most compile time between two
+    :func:`compile_profile` reads: ``[(name, seconds, compiles)]``."""
+    diff = []
+    for name, (sec, cnt) in after.items():
+        s0, c0 = before.get(name, (0.0, 0))
+        if sec - s0 > 0:
+            diff.append((name, sec - s0, cnt - c0))
+    return sorted(diff, key=lambda r: -r[1])[:n]
 
 
 def enable_compilation_cache(path) -> None:

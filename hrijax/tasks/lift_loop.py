@@ -194,7 +194,10 @@ def lift_controller(
         pred, var = step_out.prediction, step_out.pred_variance
         proactive = pred[0] - z2
         reactive = _soft_reactive(env, policy_moves, z2 - z_obs, relax)
-        action = mix_actions(conf, proactive, reactive) if predict else reactive
+        if isinstance(predict, bool):
+            action = mix_actions(conf, proactive, reactive) if predict else reactive
+        else:  # a traced switch: one compiled loop serves both variants
+            action = jnp.where(predict, mix_actions(conf, proactive, reactive), reactive)
         if relax <= 0:
             action = env.step * jnp.round(action / env.step)
         cmd = jnp.clip(cmd + action, 0.0, z_max)
@@ -211,6 +214,29 @@ def _soft_reactive(env: TableLiftEnv, policy_moves, incline, relax):
     above = jax.nn.sigmoid((incline - edges) / relax)  # P(state > k)
     member = jnp.concatenate([1 - above[:1], above[:-1] - above[1:], above[-1:]])
     return jnp.sum(member * policy_moves)
+
+
+def _check_delay(actuation_delay, max_delay) -> int:
+    """The static queue length for ``actuation_delay`` (validated where concrete)."""
+    from hrijax._checks import is_concrete
+
+    if max_delay is not None and (not isinstance(max_delay, (int, np.integer)) or max_delay < 0):
+        raise ValueError(f"max_delay must be None or an int >= 0 periods, got {max_delay!r}")
+    if isinstance(actuation_delay, (int, np.integer)):
+        if actuation_delay < 0 or (max_delay is not None and actuation_delay > max_delay):
+            raise ValueError(
+                f"actuation_delay must be an int in [0, max_delay = {max_delay}] periods, got "
+                f"{actuation_delay!r}"
+            )
+        return int(actuation_delay if max_delay is None else max_delay)
+    if max_delay is None:
+        raise ValueError("a traced actuation_delay needs a static max_delay (int >= 0)")
+    d = jnp.asarray(actuation_delay)
+    if d.ndim != 0 or not jnp.issubdtype(d.dtype, jnp.integer):
+        raise ValueError(f"actuation_delay must be an int scalar, got {actuation_delay!r}")
+    if is_concrete(d) and not 0 <= int(d) <= max_delay:
+        raise ValueError(f"actuation_delay must lie in [0, {max_delay}], got {int(d)}")
+    return int(max_delay)
 
 
 def lift_trial(
@@ -230,6 +256,7 @@ def lift_trial(
     confidence_kind: str = "thesis",
     actuation_delay: int = 0,
     oracle: bool = False,
+    max_delay: int | None = None,
 ) -> LiftTrace:
     """Run one human-robot lift.
 
@@ -245,15 +272,20 @@ def lift_trial(
       z_max: the robot's highest reachable height (mm; default the arm's range).
       confidence_kind: ``"thesis"`` (eq. 4.8 likelihood) or ``"predictive"`` (the
         p-value of :func:`~hrijax.kalman.predictive_confidence`, R included).
-      actuation_delay: periods (static int >= 0) between a command and the arm acting
-        on it (the thesis' robot is slow and jerky lifting against gravity, about one
-        100 ms step).
+      actuation_delay: periods (int >= 0) between a command and the arm acting on it
+        (the thesis' robot is slow and jerky lifting against gravity, about one 100 ms
+        step). A traced int needs ``max_delay``.
       oracle: replace the controller by one that knows the human's intended profile:
         the command is the height the human means to reach this period, rounded to
         the 2 cm step (what a perfect prediction could reach with this arm).
+      max_delay: the longest ``actuation_delay`` (static int; default
+        ``actuation_delay`` itself).
+
+    ``predict``, ``oracle`` and ``actuation_delay`` may also be traced (a bool or int
+    array, e.g. jit arguments): then one compiled loop serves every variant, with the
+    numbers of the static ones.
     """
-    if not isinstance(actuation_delay, (int, np.integer)) or actuation_delay < 0:
-        raise ValueError(f"actuation_delay must be an int >= 0 periods, got {actuation_delay!r}")
+    max_delay = _check_delay(actuation_delay, max_delay)
     env = TableLiftEnv() if env is None else env
     intended = jnp.asarray(intended_mm)
     dtype = intended.dtype
@@ -286,11 +318,16 @@ def lift_trial(
         z_int, n = inp
         z_obs = z1 + n
         state, c = controller.step(state, z_obs, z2)
-        if oracle:  # knows the intended profile: where the hand goes this period, 2 cm steps
+        if oracle is not False:  # knows the intended profile: where the hand goes, 2 cm steps
             target = jnp.clip(env.step * jnp.round(z_int / env.step), 0.0, top)
-            c = c._replace(target=target, action=target - z2)
-        if actuation_delay:  # the arm acts on the command of `actuation_delay` periods ago
-            acting, queue = queue[0], jnp.concatenate([queue[1:], c.target[None]])
+            c = c._replace(
+                target=jnp.where(oracle, target, c.target),
+                action=jnp.where(oracle, target - z2, c.action),
+            )
+        if max_delay:  # the arm acts on the command of `actuation_delay` periods ago
+            late = queue[jnp.clip(max_delay - actuation_delay, 0, max_delay - 1)]
+            acting = jnp.where(actuation_delay == 0, c.target, late)
+            queue = jnp.concatenate([queue[1:], c.target[None]])
         else:
             acting = c.target
         if arm is not None:
@@ -305,7 +342,7 @@ def lift_trial(
         return (z1_new, z2_new, state, robot, queue), out
 
     zero = jnp.zeros((), dtype)
-    queue = jnp.zeros((actuation_delay,), dtype)
+    queue = jnp.zeros((max_delay,), dtype)
     carry = (intended[0], zero, controller.init(intended[0]), robot0, queue)
     _, out = lax.scan(period, carry, (intended, noise))
     return LiftTrace(*out)

@@ -181,6 +181,7 @@ def evaluate(
     confidence_kind: str = "thesis",
     actuation_delay: int = 0,
     oracle: bool = False,
+    max_delay: int | None = None,
 ) -> Outcome:
     """Run the closed loop (:func:`lift_trial`) on every trial.
 
@@ -188,7 +189,8 @@ def evaluate(
     LiftParams(p, 1.0, 70.0)))(phis)`` is a phi sweep compiled once. ``arm``:
     :func:`lift_arm` for the Nao in MJX, None for an ideal arm. ``predict=False``:
     the reactive controller alone (Table 4.1's "without prediction").
-    ``actuation_delay`` and ``oracle``: as :func:`lift_trial`.
+    ``actuation_delay``, ``oracle``, ``max_delay``: as :func:`lift_trial` (``predict``,
+    ``oracle`` and ``actuation_delay`` may be traced: one compile for every variant).
     """
 
     def trial(k, z, s, noise):
@@ -205,6 +207,7 @@ def evaluate(
             confidence_kind=confidence_kind,
             actuation_delay=actuation_delay,
             oracle=oracle,
+            max_delay=max_delay,
         )
         return _outcome(tr.z1, tr.z2)
 

@@ -23,6 +23,10 @@ def test_sharded_map_on_two_host_devices():
             jax.sharding.NamedSharding(jax.sharding.Mesh(np.array(jax.devices()), ("s",)),
                                        jax.sharding.PartitionSpec("s"))))
         assert len(inner.sharding.device_set) == 2
+        from hrijax.runner.sharding import device_map
+        one = jax.jit(lambda a: jax.lax.map(lambda x: dtw_distance(x, xs[0]), a, batch_size=2))
+        split = jax.jit(lambda a: device_map(lambda x: dtw_distance(x, xs[0]), a, batch_size=2))
+        np.testing.assert_array_equal(np.asarray(split(xs)), np.asarray(one(xs)))
         print("ok")
         """
     )
@@ -32,3 +36,18 @@ def test_sharded_map_on_two_host_devices():
     )
     assert res.returncode == 0, res.stderr[-2000:]
     assert res.stdout.strip().endswith("ok")
+
+
+def test_device_map_on_one_device_is_lax_map():
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    import pytest
+
+    from hrijax.runner.sharding import device_map
+
+    xs = jnp.arange(12.0).reshape(6, 2)
+    out = jax.jit(lambda a, b: device_map(lambda x, y: (x * y).sum(), a, b, batch_size=4))(xs, xs)
+    np.testing.assert_array_equal(np.asarray(out), np.asarray((xs * xs).sum(1)))
+    with pytest.raises(ValueError, match="leading"):
+        device_map(lambda x, y: x, xs, xs[:3])

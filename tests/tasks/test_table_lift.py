@@ -146,3 +146,28 @@ def test_actuation_delay_oracle_and_speed_calibration(lift_setup):
         T.calibrate_speed(jax.random.PRNGKey(5), config, 1e4, 2, 2)
     with pytest.raises(ValueError, match="speed"):
         T.sample(jax.random.PRNGKey(5), T.Config(speed=0.0), 2, 2)
+
+
+def test_traced_switches_give_the_static_variants(lift_setup):
+    """predict / actuation_delay / oracle as jit arguments: one compile, the same lifts."""
+    q, subjects, z = lift_setup
+    s0 = jax.tree.map(lambda a: a[0], subjects)
+    params = T.LiftParams(0.45, 1.0, 70.0)
+    key = jax.random.PRNGKey(4)
+    traced = jax.jit(
+        lambda p, d, o: T.lift_trial(
+            key, z[0], s0, q, params, predict=p, actuation_delay=d, oracle=o, max_delay=2
+        ).z2
+    )
+    for predict, delay, oracle in [(True, 0, False), (False, 0, False), (True, 2, False),
+                                   (False, 1, False), (True, 0, True)]:  # fmt: skip
+        static = T.lift_trial(
+            key, z[0], s0, q, params, predict=predict, actuation_delay=delay, oracle=oracle
+        ).z2
+        got = traced(jnp.asarray(predict), jnp.asarray(delay), jnp.asarray(oracle))
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(static))
+    assert traced._cache_size() == 1
+    with pytest.raises(ValueError, match="max_delay"):
+        jax.jit(lambda d: T.lift_trial(key, z[0], s0, q, params, actuation_delay=d).z2)(1)
+    with pytest.raises(ValueError, match="actuation_delay"):
+        T.lift_trial(key, z[0], s0, q, params, actuation_delay=3, max_delay=2)
