@@ -98,9 +98,7 @@ def run_all(config):
     trace_one = jax.jit(lambda tr, p: task.trace(tr, q_table, p, arm=arm))
 
     def first_trial(tr):
-        return tr._replace(
-            **{f: getattr(tr, f)[:, :1] for f in ("keys", "intended", "obs_noise")}
-        )
+        return tr._replace(**{f: getattr(tr, f)[:, :1] for f in ("keys", "intended", "obs_noise")})
 
     def run(p, predict, delay=config.actuation_delay):
         return evaluate(trials, p, predict, delay, False)

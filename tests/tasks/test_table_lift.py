@@ -155,9 +155,11 @@ def test_traced_switches_give_the_static_variants(lift_setup):
     params = T.LiftParams(0.45, 1.0, 70.0)
     key = jax.random.PRNGKey(4)
     traced = jax.jit(
-        lambda p, d, o: T.lift_trial(
-            key, z[0], s0, q, params, predict=p, actuation_delay=d, oracle=o, max_delay=2
-        ).z2
+        lambda p, d, o: (
+            T.lift_trial(
+                key, z[0], s0, q, params, predict=p, actuation_delay=d, oracle=o, max_delay=2
+            ).z2
+        )
     )
     for predict, delay, oracle in [(True, 0, False), (False, 0, False), (True, 2, False),
                                    (False, 1, False), (True, 0, True)]:  # fmt: skip
