@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from functools import partial
+from functools import cache, partial
 
 import jax
 import jax.numpy as jnp
@@ -59,15 +59,29 @@ class Config(task.Config):
         I.enumerate_plans(self.order, 3)  # an order that cannot be served is an error
 
 
+@cache
+def _line_fn(min_motion: float, window: int, dims: tuple):
+    """The jitted line-fit predictor, thresholds traced: one compile per trial shape,
+    shared by every call site and both setups."""
+    return jax.jit(
+        lambda trials, th: task.evaluate(
+            trials, th, min_motion=min_motion, window=window, dims=dims
+        )
+    )
+
+
 def _line(config, thresholds_m, dims=None):
     """The line-fit predictor at ``thresholds_m (K,)`` with the config's motion rule, in
-    ``dims`` (default the config's: the table plane)."""
-    return partial(
-        task.evaluate,
-        d_thresh=thresholds_m,
-        min_motion=config.min_motion,
-        window=config.window,
-        dims=tuple(config.dims if dims is None else dims),
+    ``dims`` (default the config's: the table plane): ``trials -> Outcome``."""
+    fn = _line_fn(config.min_motion, config.window, tuple(config.dims if dims is None else dims))
+    return lambda trials: fn(trials, jnp.asarray(thresholds_m))
+
+
+@cache
+def _bayes_fn(dims: tuple, model: str):
+    """The jitted Bayesian predictor, thresholds and beta traced."""
+    return jax.jit(
+        lambda trials, th, beta: task.evaluate_bayes(trials, th, beta=beta, dims=dims, model=model)
     )
 
 
@@ -79,10 +93,7 @@ def thesis_protocol(config, key, setup):
     default subjects x ``thesis_trials``). ``{"2-D" | "3-D": (S, K, 5)}``: both
     distances on the same trials."""
     out = {name: [] for name in DIMS}
-    fns = {
-        name: jax.jit(lambda trials, t, d=d: _line(config, t, d)(trials))
-        for name, d in DIMS.items()
-    }
+    fns = {name: (lambda trials, t, d=d: _line(config, t, d)(trials)) for name, d in DIMS.items()}
     for k, t in enumerate(config.thresholds_mm):
         trials = task.sample(
             jax.random.fold_in(key, 100 + k), config, config.thesis_subjects,
@@ -106,7 +117,7 @@ def drop_height_sensitivity(config, key, setup=1):
             setup=setup, subjects=subjects,
         )  # fmt: skip
         out[str(h)] = {
-            name: _table(task.summarize(jax.jit(_line(config, th, d))(trials)).mean).tolist()
+            name: _table(task.summarize(_line(config, th, d)(trials)).mean).tolist()
             for name, d in DIMS.items()
         }
     return out
@@ -159,7 +170,7 @@ def compare_bayes(config, setup, key):
     candidates += [
         (
             "bayesian",
-            partial(task.evaluate_bayes, threshold=post_th, beta=b, dims=d, model=m),
+            partial(_bayes_fn(d, m), th=post_th, beta=jnp.float32(b)),
             post_th,
             f"{m}, beta {b:g}/m, {'xyz' if len(d) == 3 else 'xy'}",
         )
@@ -167,7 +178,7 @@ def compare_bayes(config, setup, key):
     ]
     res = {}
     for name, fn, th, label in candidates:
-        outcome = jax.jit(fn)(trials)
+        outcome = fn(trials)
         train = curve(outcome, slice(0, half))
         ok = (train[:, 2] <= config.max_wrong) & ~np.isnan(train[:, 3])
         k = int(np.argmax(np.where(ok, train[:, 3], -np.inf)))
@@ -301,7 +312,7 @@ def run_all(config):
             subjects=many,
         )
         for d in DIMS.values():
-            summary = task.summarize(jax.jit(_line(config, th, d))(trials))
+            summary = task.summarize(_line(config, th, d)(trials))
             tag = "" if d == tuple(config.dims) else "_other"
             res["many_mean" + tag] = _table(summary.mean).tolist()
             res["many_std" + tag] = _table(summary.std).tolist()
@@ -316,12 +327,12 @@ def run_all(config):
             n_trials=config.sweep_trials // n_sub,
             subjects=random_cook_subjects(jax.random.fold_in(ks, 4), n_sub),
         )
-        f = jax.jit(_line(config, sweep_th))
+        f = _line_fn(config.min_motion, config.window, tuple(config.dims))
         t0 = time.perf_counter()
-        compiled = f.lower(sw).compile()
+        compiled = f.lower(sw, sweep_th).compile()
         tc = time.perf_counter() - t0
         t0 = time.perf_counter()
-        outcome = jax.block_until_ready(compiled(sw))
+        outcome = jax.block_until_ready(compiled(sw, sweep_th))
         tr = time.perf_counter() - t0
         res["sweep"] = {
             "thresholds_mm": (1e3 * np.asarray(sweep_th)).tolist(),

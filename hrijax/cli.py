@@ -22,6 +22,8 @@ def _cpu_devices(args) -> None:
 
     import jax
 
+    from hrijax.runner.distributed import DistributedArgsError
+
     if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
         return
     n = args.cpu_devices
@@ -30,8 +32,14 @@ def _cpu_devices(args) -> None:
         cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
         n = 1 if multi else max(1, cores or os.cpu_count() or 1)
     if n < 1:
-        raise ValueError(f"--cpu-devices must be >= 1, got {n}")
-    jax.config.update("jax_num_cpu_devices", n)
+        raise DistributedArgsError(f"--cpu-devices must be >= 1, got {n}")
+    try:
+        jax.config.update("jax_num_cpu_devices", n)
+    except RuntimeError:  # JAX already ran in this process (cli.main called from Python)
+        if args.cpu_devices is not None and len(jax.devices("cpu")) != n:
+            raise DistributedArgsError(
+                "--cpu-devices must be set before JAX starts: run hrijax in a fresh process"
+            ) from None
 
 
 def _reproduce(args) -> int:
@@ -84,8 +92,8 @@ def _run_experiments(args, names, overrides, processes, runs) -> None:
         top_compiles,
     )
 
-    if args.compile_cache:
-        enable_compilation_cache(args.compile_cache)
+    if not args.no_compile_cache:  # default: beside the results, so reruns load them
+        enable_compilation_cache(args.compile_cache or Path(args.out) / ".jax_cache")
     for name in names:
         module, path = load_experiment(name)
         config = load_config(module.Config, path, quick=args.quick, overrides=overrides)
@@ -249,7 +257,13 @@ def main(argv=None) -> int:
         "--compile-cache",
         default=None,
         metavar="DIR",
-        help="keep compiled programs in DIR (JAX's persistent cache) for faster reruns",
+        help="keep compiled programs in DIR (JAX's persistent cache) for faster reruns "
+        "(default: OUT/.jax_cache)",
+    )
+    rep.add_argument(
+        "--no-compile-cache",
+        action="store_true",
+        help="compile everything afresh and keep nothing (a cold-start timing)",
     )
     rep.add_argument(
         "--cpu-devices",

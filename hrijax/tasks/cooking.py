@@ -22,6 +22,7 @@ Positions in metres, times in seconds.
 from __future__ import annotations
 
 import dataclasses
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -104,8 +105,12 @@ class Trials(NamedTuple):
 def drop_point(config: Config, key, bowl):
     """Where the hand releases: ``drop_height`` above ``bowl (3,)``, ``drop_spread``
     (std per horizontal axis) around it."""
-    xy = config.drop_spread * jax.random.normal(key, (2,))
-    return bowl + jnp.concatenate([xy, jnp.array([config.drop_height])])
+    return _drop(key, bowl, config.drop_spread, config.drop_height)
+
+
+def _drop(key, bowl, spread, height):
+    xy = spread * jax.random.normal(key, (2,))
+    return bowl + jnp.concatenate([xy, jnp.reshape(jnp.asarray(height, xy.dtype), (1,))])
 
 
 def sample(
@@ -123,24 +128,11 @@ def sample(
         key, config, n_subjects, n_trials, subjects, (default_cook_subjects, random_cook_subjects)
     )
     bowls = jnp.asarray(SETUPS[setup]["bowls"])
-    spots = jnp.asarray(SETUPS[setup]["ingredients"])
-    keys = jax.random.split(key, n_subjects * n_trials).reshape(n_subjects, n_trials, -1)
-
-    def one(k, s):
-        k_spot, k_bowl, k_move, k_cap, k_drop = jax.random.split(k, 5)
-        spot = jax.random.randint(k_spot, (), 0, spots.shape[0])
-        bowl = jax.random.randint(k_bowl, (), 0, bowls.shape[0])
-        goal = drop_point(config, k_drop, bowls[bowl])
-        tr = transfer(
-            k_move, s, spots[spot], goal, n_steps=config.n_steps, dt=config.dt, hold=config.hold
-        )
-        path = tr.path + config.capture_noise * jax.random.normal(k_cap, tr.path.shape)
-        T = tr.moving.shape[0]
-        return path, bowl, jnp.argmax(tr.moving), T - jnp.argmax(tr.moving[::-1])
-
-    paths, target, pick, drop = jax.vmap(lambda ks, s: jax.vmap(lambda k: one(k, s))(ks))(
-        keys, subjects
-    )
+    paths, target, pick, drop = _sample_core(
+        key, subjects, bowls, jnp.asarray(SETUPS[setup]["ingredients"]), n_subjects, n_trials,
+        config.n_steps, config.dt, config.hold, jnp.asarray(config.drop_spread),
+        jnp.asarray(config.drop_height), jnp.asarray(config.capture_noise),
+    )  # fmt: skip
     shape = (n_subjects, n_trials)
     return Trials(
         paths,
@@ -150,6 +142,27 @@ def sample(
         jnp.broadcast_to(bowls, (*shape, *bowls.shape)),
         jnp.full(shape, config.dt, paths.dtype),
     )
+
+
+@partial(jax.jit, static_argnums=(4, 5, 6, 7, 8))
+def _sample_core(
+    key, subjects, bowls, spots, n_subjects, n_trials, n_steps, dt, hold, spread, height, noise
+):
+    """:func:`sample`'s trials, one compile per (sizes, timing); the layout and the
+    release and capture settings traced (both setups and a drop-height sweep reuse it)."""
+    keys = jax.random.split(key, n_subjects * n_trials).reshape(n_subjects, n_trials, -1)
+
+    def one(k, s):
+        k_spot, k_bowl, k_move, k_cap, k_drop = jax.random.split(k, 5)
+        spot = jax.random.randint(k_spot, (), 0, spots.shape[0])
+        bowl = jax.random.randint(k_bowl, (), 0, bowls.shape[0])
+        goal = _drop(k_drop, bowls[bowl], spread, height)
+        tr = transfer(k_move, s, spots[spot], goal, n_steps=n_steps, dt=dt, hold=hold)
+        path = tr.path + noise * jax.random.normal(k_cap, tr.path.shape)
+        T = tr.moving.shape[0]
+        return path, bowl, jnp.argmax(tr.moving), T - jnp.argmax(tr.moving[::-1])
+
+    return jax.vmap(lambda ks, s: jax.vmap(lambda k: one(k, s))(ks))(keys, subjects)
 
 
 class Outcome(NamedTuple):

@@ -69,7 +69,8 @@ def _reproduce(out, names=("gestures",), extra=QUICK):
 
 def _files(root):
     out = {}
-    for dirpath, _, names in os.walk(root):
+    for dirpath, dirs, names in os.walk(root):
+        dirs[:] = [d for d in dirs if d != ".jax_cache"]  # compiled programs, not results
         for name in names:
             if name not in ("index.md", ".hrijax.lock"):
                 path = os.path.join(dirpath, name)

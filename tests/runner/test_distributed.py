@@ -68,7 +68,8 @@ def test_bad_process_flags_exit_2(tmp_path, capsys):
 
 def _files(root):
     out = {}
-    for dirpath, _, names in os.walk(root):
+    for dirpath, dirs, names in os.walk(root):
+        dirs[:] = [d for d in dirs if d != ".jax_cache"]  # compiled programs, not results
         for name in names:
             path = os.path.join(dirpath, name)
             if name != ".hrijax.lock":

@@ -101,6 +101,8 @@ def test_cli_list_and_errors(capsys, tmp_path):
     assert "unknown experiment" in capsys.readouterr().err
     assert cli.main(["reproduce", "gestures", "--set", "sede=1", "--out", str(tmp_path)]) == 2
     assert "unknown config key 'sede'" in capsys.readouterr().err
+    assert cli.main(["reproduce", "gestures", "--cpu-devices", "0", "--out", str(tmp_path)]) == 2
+    assert "--cpu-devices must be >= 1" in capsys.readouterr().err
 
 
 def test_gestures_quick_run_and_resume(tmp_path, capsys):
