@@ -1,6 +1,7 @@
 """DTW family: hrijax vs dtaidistance and tslearn on one workload, in one process.
 
-Workload (issue 2): 20 demonstrations x 200 steps x 4 joints; all 190 pairs.
+Workload (issue 2): 20 demonstrations x 200 steps x 4 joints; all 190 pairs; the
+barycenters on these smooth series and on random walks of the same size.
 Run: ``python -m benchmarks.bench_dtw`` (needs the ``bench`` extra).
 """
 
@@ -18,6 +19,12 @@ from hrijax import soft_dtw as sd
 
 
 def main(n_series: int = 20, T: int = 200, d: int = 4, gamma: float = 0.1):
+    # one CPU host device per core (the peers use every core); single-device rows run
+    # on the first, the "split" row shares the pairs out. Must precede any JAX work.
+    try:
+        jax.config.update("jax_num_cpu_devices", os.cpu_count() or 1)
+    except RuntimeError:  # JAX already started in this process: keep its devices
+        pass
     from dtaidistance import dtw_ndim
     from tslearn.barycenters import softdtw_barycenter
     from tslearn.metrics import SoftDTW, cdist_soft_dtw
@@ -55,6 +62,15 @@ def main(n_series: int = 20, T: int = 200, d: int = 4, gamma: float = 0.1):
         "all-pairs DTW (190 pairs)", ours, peer, "dtaidistance", first, target=2.0
     )
     print(f"{'':<36} max relative difference {err:.1e}")
+    devices = jax.devices()
+    if len(devices) > 1:
+        first, split = time_call(lambda xs: sd.pairwise_dtw(xs, devices=devices), X32)
+        same = np.abs(np.asarray(sd.pairwise_dtw(X32, devices=devices)) - P).max()
+        ratios["pairwise_dtw_split"] = report(
+            f"all-pairs DTW, {len(devices)} host devices", split, peer, "dtaidistance", first,
+            target=2.0,
+        )  # fmt: skip
+        print(f"{'':<36} max difference to one device {same:.1e}")
 
     # --- all-pairs soft-DTW value and gradient
     iu_, ju_ = (jnp.asarray(a) for a in iu)
@@ -99,23 +115,27 @@ def main(n_series: int = 20, T: int = 200, d: int = 4, gamma: float = 0.1):
         "all-pairs soft-DTW value only", ours_v, peer_value, "tslearn", first_v
     )
 
-    # --- soft-DTW barycenter, 30 iterations
-    init = X64.mean(0)
-    first, ours = time_call(
-        lambda xs: (
-            sd.soft_dtw_barycenter(
-                xs, gamma, init=jnp.asarray(init, jnp.float32), n_iter=30
-            ).barycenter
-        ),
-        X32,
-        repeats=3,
-    )
-    t0 = time.perf_counter()
-    softdtw_barycenter(X64, gamma=gamma, init=init, max_iter=30)
-    peer = time.perf_counter() - t0
-    ratios["soft_dtw_barycenter"] = report(
-        "soft-DTW barycenter (30 iters)", ours, peer, "tslearn", first, target=10.0
-    )
+    # --- soft-DTW barycenter, 30 iterations, from the mean: the smooth series above and
+    # random walks of the same size (L-BFGS's line search works harder on rough data)
+    walks = np.cumsum(rng.normal(scale=0.1, size=X.shape), axis=1)
+    for label, data in (("smooth", X64), ("random walk", walks)):
+        init = data.mean(0)
+        first, ours = time_call(
+            lambda xs, init=init: (
+                sd.soft_dtw_barycenter(
+                    xs, gamma, init=jnp.asarray(init, jnp.float32), n_iter=30
+                ).barycenter
+            ),
+            jnp.asarray(data, jnp.float32),
+            repeats=3,
+        )
+        t0 = time.perf_counter()
+        softdtw_barycenter(data, gamma=gamma, init=init, max_iter=30)
+        peer = time.perf_counter() - t0
+        key = "soft_dtw_barycenter" + ("" if label == "smooth" else "_random_walk")
+        ratios[key] = report(
+            f"soft-DTW barycenter, {label}", ours, peer, "tslearn", first, target=10.0
+        )
     return ratios
 
 

@@ -19,6 +19,8 @@ import numpy as np
 from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
 
+from hrijax._parallel import split_over
+
 __all__ = ["device_map", "sharded_map"]
 
 
@@ -54,15 +56,6 @@ def sharded_map(fn, *args, devices=None):
     return jax.tree.map(lambda a: a[:n], out)
 
 
-def _pad_to(tree, k: int):
-    """Pad every leaf's leading axis to a multiple of ``k`` by repeating its last row."""
-    n = jax.tree.leaves(tree)[0].shape[0]
-    pad = -n % k
-    if not pad:
-        return tree, n
-    return jax.tree.map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), tree), n
-
-
 def device_map(fn, *args, batch_size: int | None = None, devices=None):
     """``lax.map(fn, args, batch_size=batch_size)`` with the leading axis split evenly
     across ``devices`` (default: every local device).
@@ -85,10 +78,4 @@ def device_map(fn, *args, batch_size: int | None = None, devices=None):
 
     if len(devices) == 1 or n == 1:
         return local(*args)
-    args, n = _pad_to(args, len(devices))
-    mesh = jax.sharding.Mesh(
-        np.array(devices), ("problems",), axis_types=(jax.sharding.AxisType.Auto,)
-    )
-    spec = P("problems")
-    out = jax.shard_map(local, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)(*args)
-    return jax.tree.map(lambda a: a[:n], out)
+    return split_over(devices, local, *args)

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hrijax._checks import as_batch, as_series
+from hrijax._parallel import split_over
 from hrijax.soft_dtw import _engine
 
 __all__ = ["DTWResult", "dtw", "dtw_distance", "frechet_distance", "pairwise_dtw"]
@@ -136,15 +137,19 @@ def batched_distances(xs, ys, n_eff, m_eff, band, metric: str = "euclidean"):
     return _engine.batched_hard_values(D, n_eff, m_eff)
 
 
-@partial(jax.jit, static_argnames="metric")
-def _pairwise_core(xs, iu, ju, band, lengths, metric):
-    d = batched_distances(xs[iu], xs[ju], lengths[iu], lengths[ju], band, metric)
+@partial(jax.jit, static_argnames=("metric", "devices"))
+def _pairwise_core(xs, iu, ju, band, lengths, metric, devices=None):
+    def distances(a, b, la, lb):
+        return batched_distances(a, b, la, lb, band, metric)
+
+    pairs = (xs[iu], xs[ju], lengths[iu], lengths[ju])
+    d = distances(*pairs) if devices is None else split_over(devices, distances, *pairs)
     n = xs.shape[0]
     out = jnp.zeros((n, n), d.dtype).at[iu, ju].set(d)
     return out + out.T
 
 
-def pairwise_dtw(xs, *, band=None, lengths=None, metric: str = "euclidean"):
+def pairwise_dtw(xs, *, band=None, lengths=None, metric: str = "euclidean", devices=None):
     """All-pairs DTW distances of a batch, ``(N, N)`` symmetric with a zero diagonal.
 
     The ``N (N - 1) / 2`` pairs run as one jitted anti-diagonal DP with the pairs in
@@ -155,6 +160,10 @@ def pairwise_dtw(xs, *, band=None, lengths=None, metric: str = "euclidean"):
       band: as :func:`dtw`.
       lengths: optional ``(N,)`` int valid lengths of padded series.
       metric: as :func:`dtw`.
+      devices: optional sequence of devices to split the pairs over, e.g.
+        ``jax.devices()`` (on a CPU, ``jax.config.update("jax_num_cpu_devices", n)``
+        before JAX starts gives one host device per core); the same numbers up to float
+        rounding (each device's batch is narrower).
     """
     xs = as_batch(xs, "xs")
     N, T = xs.shape[:2]
@@ -172,5 +181,10 @@ def pairwise_dtw(xs, *, band=None, lengths=None, metric: str = "euclidean"):
     b = _engine.band_value(band, T, T)
     if N < 2:
         return jnp.zeros((N, N), xs.dtype)
+    if devices is not None:
+        devices = tuple(devices)
+        if not devices or not all(isinstance(d, jax.Device) for d in devices):
+            raise ValueError(f"devices must be a sequence of jax devices, got {devices!r}")
+        devices = devices if len(devices) > 1 else None
     iu, ju = (jnp.asarray(a) for a in np.triu_indices(N, k=1))
-    return _pairwise_core(xs, iu, ju, b, lengths, metric)
+    return _pairwise_core(xs, iu, ju, b, lengths, metric, devices)

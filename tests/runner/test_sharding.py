@@ -27,6 +27,11 @@ def test_sharded_map_on_two_host_devices():
         one = jax.jit(lambda a: jax.lax.map(lambda x: dtw_distance(x, xs[0]), a, batch_size=2))
         split = jax.jit(lambda a: device_map(lambda x: dtw_distance(x, xs[0]), a, batch_size=2))
         np.testing.assert_array_equal(np.asarray(split(xs)), np.asarray(one(xs)))
+        from hrijax.soft_dtw import pairwise_dtw
+        np.testing.assert_allclose(  # another batch width: float rounding may differ
+            np.asarray(pairwise_dtw(xs, devices=jax.devices())), np.asarray(pairwise_dtw(xs)),
+            rtol=1e-6,
+        )
         print("ok")
         """
     )
@@ -51,3 +56,12 @@ def test_device_map_on_one_device_is_lax_map():
     np.testing.assert_array_equal(np.asarray(out), np.asarray((xs * xs).sum(1)))
     with pytest.raises(ValueError, match="leading"):
         device_map(lambda x, y: x, xs, xs[:3])
+    from hrijax.soft_dtw import pairwise_dtw
+
+    series = xs.reshape(3, 4, 1)
+    np.testing.assert_array_equal(
+        np.asarray(pairwise_dtw(series, devices=jax.devices()[:1])),
+        np.asarray(pairwise_dtw(series)),
+    )
+    with pytest.raises(ValueError, match="devices"):
+        pairwise_dtw(series, devices=["cpu"])

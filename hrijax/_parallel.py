@@ -1,0 +1,26 @@
+"""Splitting a batch over devices (private): the one ``shard_map`` helper behind
+``pairwise_dtw(devices=...)`` and :func:`hrijax.runner.sharding.device_map`."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import AxisType, Mesh
+from jax.sharding import PartitionSpec as P
+
+
+def split_over(devices, fn, *args):
+    """``fn(*args)`` for a batch function (leading axis in, leading axis out, a pytree
+    of arrays) with the batch split evenly over ``devices`` (each runs ``fn`` on its
+    share). Traceable. The batch is padded by repeating its last row to a multiple of
+    the device count, and the padding is dropped again.
+    """
+    k = len(devices)
+    n = jax.tree.leaves(args)[0].shape[0]
+    pad = -n % k
+    if pad:
+        args = jax.tree.map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), args)
+    mesh = Mesh(np.array(devices), ("batch",), axis_types=(AxisType.Auto,))
+    split = jax.shard_map(fn, mesh=mesh, in_specs=P("batch"), out_specs=P("batch"), check_vma=False)
+    return jax.tree.map(lambda a: a[:n], split(*args))
