@@ -127,16 +127,23 @@ def missing_mask(key, n_samples: int, gap_length: int, fraction: float) -> jax.A
             f"{gap_length}: lower fraction or raise gap_length"
         )
     if n_samples + 1 > _ONE_ROUND:  # jax.random.permutation sorts more than once
-        lengths = np.full(n_patches, gap_length)
-        lengths[-1] = n_miss - gap_length * (n_patches - 1)
-        k_slots, k_order = jax.random.split(key)
-        # Patch p goes after slots[p] kept samples; distinct sorted slots keep patches apart.
-        slots = jnp.sort(jax.random.choice(k_slots, n_keep + 1, (n_patches,), replace=False))
-        lens = jax.random.permutation(k_order, jnp.asarray(lengths))
-        starts = slots + jnp.concatenate([jnp.zeros(1, lens.dtype), jnp.cumsum(lens)[:-1]])
-        t = jnp.arange(n_samples)[None, :]
-        return jnp.any((t >= starts[:, None]) & (t < (starts + lens)[:, None]), axis=0)
+        return _mask_static(key, n_samples, n_miss, gap_length)
     return _mask_core(key, n_samples, jnp.asarray(n_miss), jnp.asarray(gap_length))
+
+
+def _mask_static(key, n_samples: int, n_miss: int, gap_length: int):
+    """The placement with static counts (one compile per cell): ``n_patches`` patches
+    of ``gap_length`` (the last one the rest) in random order, patch ``p`` after
+    ``slots[p]`` kept samples, the slots distinct and sorted so patches stay apart."""
+    n_patches, n_keep = -(-n_miss // gap_length), n_samples - n_miss
+    lengths = np.full(n_patches, gap_length)
+    lengths[-1] = n_miss - gap_length * (n_patches - 1)
+    k_slots, k_order = jax.random.split(key)
+    slots = jnp.sort(jax.random.choice(k_slots, n_keep + 1, (n_patches,), replace=False))
+    lens = jax.random.permutation(k_order, jnp.asarray(lengths))
+    starts = slots + jnp.concatenate([jnp.zeros(1, lens.dtype), jnp.cumsum(lens)[:-1]])
+    t = jnp.arange(n_samples)[None, :]
+    return jnp.any((t >= starts[:, None]) & (t < (starts + lens)[:, None]), axis=0)
 
 
 # jax.random.permutation(key, n) sorts once by 32 random bits per element while

@@ -24,6 +24,18 @@ from hrijax._parallel import split_over
 __all__ = ["device_map", "sharded_map"]
 
 
+def _devices_and_batch(name: str, args, devices):
+    """``(devices as a list, the common leading size of args)``, validated."""
+    devices = list(jax.local_devices() if devices is None else devices)
+    leaves = jax.tree.leaves(args)
+    if not leaves:
+        raise ValueError(f"{name} needs at least one array argument")
+    n = leaves[0].shape[0]
+    if any(leaf.shape[0] != n for leaf in leaves):
+        raise ValueError(f"every argument of {name} needs the same leading (batch) size")
+    return devices, n
+
+
 def sharded_map(fn, *args, devices=None):
     """``jit(fn)(*args)`` with every arg's leading axis sharded across ``devices``
     (default: this process's local devices; across processes the results store
@@ -33,13 +45,7 @@ def sharded_map(fn, *args, devices=None):
     return arrays with that leading axis. The batch is padded (by repeating its last
     element) to a multiple of the device count and the padding is dropped again.
     """
-    devices = list(jax.local_devices() if devices is None else devices)
-    leaves = jax.tree.leaves(args)
-    if not leaves:
-        raise ValueError("sharded_map needs at least one array argument")
-    n = leaves[0].shape[0]
-    if any(leaf.shape[0] != n for leaf in leaves):
-        raise ValueError("every argument of sharded_map needs the same leading (batch) size")
+    devices, n = _devices_and_batch("sharded_map", args, devices)
     k = len(devices)
     if k == 1:
         return jax.jit(fn)(*args)
@@ -65,13 +71,7 @@ def device_map(fn, *args, batch_size: int | None = None, devices=None):
     repeating its last element) to a multiple of the device count and the padding is
     dropped again. ``fn`` maps one element (a pytree slice of ``args``) to a pytree.
     """
-    devices = list(jax.local_devices() if devices is None else devices)
-    leaves = jax.tree.leaves(args)
-    if not leaves:
-        raise ValueError("device_map needs at least one array argument")
-    n = leaves[0].shape[0]
-    if any(leaf.shape[0] != n for leaf in leaves):
-        raise ValueError("every argument of device_map needs the same leading size")
+    devices, n = _devices_and_batch("device_map", args, devices)
 
     def local(*xs):
         return jax.lax.map(lambda a: fn(*a), xs, batch_size=batch_size)

@@ -43,26 +43,15 @@ def test_missing_mask_deterministic_and_varies_with_key():
     assert bool((a == b).all()) and not bool((a == c).all())
 
 
-def _reference_mask(key, n_samples, gap_length, fraction):
-    """The placement written with jax.random.choice / permutation (static shapes)."""
-    n_miss = round(fraction * n_samples)
-    n_patches, n_keep = -(-n_miss // gap_length), n_samples - n_miss
-    lengths = np.full(n_patches, gap_length)
-    lengths[-1] = n_miss - gap_length * (n_patches - 1)
-    k_slots, k_order = jax.random.split(key)
-    slots = jnp.sort(jax.random.choice(k_slots, n_keep + 1, (n_patches,), replace=False))
-    lens = jax.random.permutation(k_order, jnp.asarray(lengths))
-    starts = slots + jnp.concatenate([jnp.zeros(1, lens.dtype), jnp.cumsum(lens)[:-1]])
-    t = jnp.arange(n_samples)[None, :]
-    return jnp.any((t >= starts[:, None]) & (t < (starts + lens)[:, None]), axis=0)
-
-
 @pytest.mark.parametrize("T,gap,frac", [(250, 50, 0.2), (100, 3, 0.33), (37, 1, 0.5)])
 def test_missing_mask_equals_jax_random_choice_and_permutation(T, gap, frac):
-    # the mask is compiled once per length (counts traced) but draws JAX's numbers
+    # the mask is compiled once per length (counts traced) but draws the numbers of
+    # jax.random.choice / permutation with static counts (the path for long series)
+    from hrijax.series import _mask_static
+
     keys = jax.random.split(jax.random.PRNGKey(T + gap), 64)
     ours = jax.vmap(lambda k: missing_mask(k, T, gap, frac))(keys)
-    ref = jax.vmap(lambda k: _reference_mask(k, T, gap, frac))(keys)
+    ref = jax.vmap(lambda k: _mask_static(k, T, round(frac * T), gap))(keys)
     np.testing.assert_array_equal(np.asarray(ours), np.asarray(ref))
 
 
