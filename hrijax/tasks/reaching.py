@@ -25,6 +25,7 @@ Lengths in metres.
 from __future__ import annotations
 
 import dataclasses
+import weakref
 from typing import NamedTuple
 
 import jax
@@ -267,15 +268,26 @@ def new_tables(key, config: Config, nao, n_tables: int) -> Tables:
     return Tables(R, p, g)
 
 
-def _execute(config: Config, nao, H, *, from_start: bool = False):
-    """``one(path_table (T, 3), R (3, 3), p (3,)[, q_start (nq,)]) -> (executed,
-    target)``, each ``(T, 3)`` in the robot frame: eqs. 3.10-3.12, then H, IK per step
-    (warm-started), MJX. The robot starts at rest on the path's first IK solution, or,
-    ``from_start``, at ``q_start`` (IK warm-started there)."""
+_EXECUTORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _executor(nao, control_dt: float):
+    """The jitted execution of plans on ``nao``, one per (Nao, control period), so
+    every call with the same shapes reuses one compile:
+
+    ``f(paths (S, B, T, 3), R (B, 3, 3), p (B, 3), q_start (B, nq), from_start, H)
+    -> (executed, target)``, each ``(S, B, T, 3)`` in the robot frame: eqs.
+    3.10-3.12, then H, IK per step (warm-started), MJX. The robot starts at rest on
+    the path's first IK solution, or (``from_start``, a traced bool) at ``q_start``
+    with the IK warm-started there."""
+    per_nao = _EXECUTORS.setdefault(nao, {})
+    if control_dt in per_nao:
+        return per_nao[control_dt]
     R_m, p_m = mocap_transform()
     arm = nao.arm_indices("R")
+    home = jnp.asarray(nao.home)
 
-    def one(path_table, R_i, p_i, q_start=None):
+    def one(path_table, R_i, p_i, q_start, from_start, H):
         R_w, p_w = R_m @ R_i, geometry.from_frame(p_i, R_m, p_m)  # the table as captured
         world = geometry.from_frame(path_table, R_w, p_w)  # eqs. 3.10-3.12
         target = geometry.apply_homogeneous(H, world)  # robot frame via calibration
@@ -284,20 +296,34 @@ def _execute(config: Config, nao, H, *, from_start: bool = False):
             sol = inverse_kinematics(nao, tgt, q, joints=arm, max_iter=30)
             return sol.q, sol.q
 
-        q_init = q_start if from_start else jnp.asarray(nao.home)
-        _, qs = jax.lax.scan(ik_step, q_init, target)
-        res = rollout(nao, qs, q0=q_start if from_start else qs[0], control_dt=config.control_dt)
+        _, qs = jax.lax.scan(ik_step, jnp.where(from_start, q_start, home), target)
+        q0 = jnp.where(from_start, q_start, qs[0])
+        res = rollout(nao, qs, q0=q0, control_dt=control_dt)
         return res.site_pos[:, 0], target
 
-    return one
+    per_table = jax.vmap(one, in_axes=(0, 0, 0, 0, None, None))
+    per_nao[control_dt] = jax.jit(jax.vmap(per_table, in_axes=(0, None, None, None, None, None)))
+    return per_nao[control_dt]
+
+
+def _execute_plans(config: Config, nao, H, paths, tables: Tables, q_start=None):
+    """:func:`_executor` on ``paths (S, B, T, 3)`` (or ``(S, T, 3)``: each path at every
+    table), from rest (``q_start`` None) or from ``q_start (B, nq)``."""
+    B = tables.R.shape[0]
+    if paths.ndim == 3:
+        paths = jnp.broadcast_to(paths[:, None], (paths.shape[0], B, *paths.shape[1:]))
+    start = jnp.broadcast_to(jnp.asarray(nao.home, paths.dtype), (B, nao.mj.nq))
+    q = start if q_start is None else q_start
+    run = _executor(nao, config.control_dt)
+    return run(paths, tables.R, tables.p, q, jnp.asarray(q_start is not None), jnp.asarray(H))
 
 
 def reproduce(config: Config, nao, H, path_table, tables: Tables):
     """Executed right-hand paths ``(B, T, 3)`` and the targets ``(B, T, 3)`` (robot
     frame) of ``path_table (T, 3)`` at every table of ``tables``: eqs. 3.10-3.12,
     then H, IK per step (warm-started) and an MJX rollout. One compiled call."""
-    one = _execute(config, nao, H)
-    return jax.jit(jax.vmap(one, in_axes=(None, 0, 0)))(path_table, tables.R, tables.p)
+    executed, targets = _execute_plans(config, nao, H, jnp.asarray(path_table)[None], tables)
+    return executed[0], targets[0]
 
 
 def rms_jerk(path, dt):
@@ -363,10 +389,8 @@ def evaluate(
         paths = jnp.full((S, 1, T, 3), jnp.nan, demos.dtype)
         return Outcome(path, spread, ll, paths, paths, nan, nan)
     nao, H, tables = robot
-    per_table = jax.vmap(_execute(config, nao, H), in_axes=(None, 0, 0))
-    executed, targets = jax.jit(jax.vmap(per_table, in_axes=(0, None, None)))(
-        path, tables.R, tables.p
-    )  # (S, B, T, 3) each: every subject at every table in one compiled call
+    # (S, B, T, 3) each: every subject at every table in one compiled call
+    executed, targets = _execute_plans(config, nao, H, path, tables)
     final = jnp.linalg.norm(executed[:, :, -1] - tables.grasp[None], axis=-1)
     jerk = rms_jerk(executed, config.control_dt)
     return Outcome(path, spread, ll, targets, executed, final, jerk)
@@ -537,10 +561,9 @@ def compare_starts(
     start_table = jax.vmap(geometry.to_frame)(situations.start, tabs.R, tabs.p)
     tp_plans = jax.vmap(lambda h: tp_plan(tp, h, T))(start_table)  # (B, T, 3)
     plans = jnp.stack([jnp.broadcast_to(table_plan, tp_plans.shape), tp_plans])
-    run = jax.vmap(_execute(config, nao, H, from_start=True))
-    executed, targets = jax.jit(jax.vmap(run, in_axes=(0, None, None, None)))(
-        plans, tabs.R, tabs.p, situations.q_start
-    )  # (2, B, T, 3) each
+    # (2, B, T, 3) each, one method at a time: the (1, B) shape of evaluate's call
+    runs = [_execute_plans(config, nao, H, plan[None], tabs, situations.q_start) for plan in plans]
+    executed, targets = (jnp.concatenate(parts) for parts in zip(*runs, strict=True))
 
     def rms(a):
         return jnp.sqrt(jnp.mean(jnp.sum((a - situations.reference[None]) ** 2, -1), -1))

@@ -158,3 +158,12 @@ def test_bad_inputs():
     for fn in (generalize_interpolated, generalize_mdtw):
         with pytest.raises(ValueError, match="smooth_window must be odd"):
             fn(demos, smooth_window=4)
+
+
+def test_missing_mask_compiles_once_per_length():
+    from hrijax.series import _mask_core
+
+    before = _mask_core._cache_size()
+    for gap, frac in [(3, 0.2), (5, 0.4), (7, 0.5), (1, 0.1)]:
+        missing_mask(jax.random.PRNGKey(gap), 61, gap, frac)
+    assert _mask_core._cache_size() == before + 1  # one length, four grid cells

@@ -30,6 +30,21 @@ def test_trials_shapes_and_timing(trials):
     assert np.all(np.linalg.norm(end - bowl[:, :, 0], axis=-1) < 0.25)
 
 
+def test_sample_compiles_once_for_both_setups_and_drop_heights(trials):
+    config, tr = trials
+    before = T._sample_core._cache_size()
+    for setup, height in [(1, config.drop_height), (2, 0.1), (2, 0.05)]:
+        at = dataclasses.replace(config, drop_height=height)
+        other = T.sample(jax.random.PRNGKey(0), at, 2, 3, setup=setup, subjects="default")
+        if setup == 1 and height == config.drop_height:
+            np.testing.assert_array_equal(np.asarray(other.paths), np.asarray(tr.paths))
+    assert T._sample_core._cache_size() == before  # the fixture's sizes: compiled already
+    high = np.asarray(other.paths[:, :, -1, 2])
+    low = np.asarray(T.sample(jax.random.PRNGKey(0), dataclasses.replace(config, drop_height=0.0),
+                              2, 3, setup=2, subjects="default").paths[:, :, -1, 2])  # fmt: skip
+    assert np.all(high > low)  # the traced release height is used
+
+
 def test_evaluate_equals_first_prediction_per_trial(trials):
     config, tr = trials
     th = jnp.array([0.1, 0.15])
