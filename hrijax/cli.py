@@ -54,7 +54,7 @@ def _reproduce(args) -> int:
         parse_set,
     )
     from hrijax.runner.report import write_claims, write_index
-    from hrijax.runner.store import lock_store
+    from hrijax.runner.store import interrupts_remembered, lock_store, raise_if_interrupted
 
     names = args.names or list(EXPERIMENTS)
     overrides = parse_set(args.set)
@@ -65,8 +65,9 @@ def _reproduce(args) -> int:
 
     # one run per results folder at a time (processes of one distributed run share it)
     lock = lock_store(Path(args.out), on_wait=waiting) if processes.count == 1 else None
-    with lock or contextlib.nullcontext():
+    with lock or contextlib.nullcontext(), interrupts_remembered():
         _run_experiments(args, names, overrides, processes, runs)
+        raise_if_interrupted()  # a Ctrl-C that Python dropped (see interrupts_remembered)
     if processes.index == 0:
         claims = write_claims(Path(args.out), quick=args.quick)
         if claims is not None:

@@ -7,8 +7,10 @@ import csv
 import io
 import json
 import os
+import signal
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -211,11 +213,13 @@ class ResultStore:
         self._visits += 1
         if count > 1 and owner != index:
             return self._wait_for(name, owner, ignore)
+        raise_if_interrupted()
         done = self.load_cell(name, ignore)
         if done is not None:
             return done
         result = compute()
         self.save_cell(name, result, ignore)
+        raise_if_interrupted()
         return json.loads(json.dumps(result))  # as a rerun or another process sees it
 
     def _wait_for(self, name: str, owner: int, ignore=()):
@@ -315,6 +319,38 @@ def pyplot():
 
 
 _PROGRESS_START: dict[int, tuple[float, int]] = {}  # n -> (time, i) of the first call
+
+
+_interrupted = threading.Event()
+
+
+@contextlib.contextmanager
+def interrupts_remembered():
+    """Within, Ctrl-C raises ``KeyboardInterrupt`` as usual and is also remembered:
+    Python drops an interrupt raised inside a garbage-collector callback (it only
+    prints it), so :meth:`ResultStore.cell` checks the flag and stops the run at the
+    next cell. A no-op outside the main thread."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        _interrupted.set()
+        raise KeyboardInterrupt
+
+    _interrupted.clear()
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        _interrupted.clear()
+
+
+def raise_if_interrupted() -> None:
+    """``KeyboardInterrupt`` if Ctrl-C came inside :func:`interrupts_remembered`."""
+    if _interrupted.is_set():
+        raise KeyboardInterrupt
 
 
 def progress(i: int, n: int, label: str = "") -> None:

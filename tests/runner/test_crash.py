@@ -1,5 +1,6 @@
 """Crash-safe sweeps: SIGKILL at any moment, rerun, the same results; one run per folder."""
 
+import json
 import os
 import signal
 import subprocess
@@ -67,6 +68,17 @@ def _reproduce(out, names=("gestures",), extra=QUICK):
     return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
+def _untimed(data: bytes) -> bytes:
+    """A cell's JSON without its wall-clock fields (``*_s`` keys): they differ by nature."""
+
+    def strip(x):
+        if isinstance(x, dict):
+            return {k: strip(v) for k, v in x.items() if not k.endswith("_s")}
+        return [strip(v) for v in x] if isinstance(x, list) else x
+
+    return json.dumps(strip(json.loads(data))).encode()
+
+
 def _files(root):
     out = {}
     for dirpath, dirs, names in os.walk(root):
@@ -74,7 +86,9 @@ def _files(root):
         for name in names:
             if name not in ("index.md", ".hrijax.lock"):
                 path = os.path.join(dirpath, name)
-                out[os.path.relpath(path, root)] = open(path, "rb").read()
+                data = open(path, "rb").read()
+                cell = os.path.basename(dirpath) == "cells" and name.endswith(".json")
+                out[os.path.relpath(path, root)] = _untimed(data) if cell else data
     return out
 
 
@@ -157,3 +171,28 @@ def test_ctrl_c_exits_130_and_the_rerun_resumes(tmp_path):
     rerun = _reproduce(tmp_path, ["gestures"], QUICK)
     assert rerun.wait(300) == 0
     assert all(_cells(tmp_path)[p] == t for p, t in kept.items())
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_a_ctrl_c_that_python_drops_still_stops_the_run(tmp_path):
+    """An interrupt raised inside a gc callback is only printed by Python; the run's
+    handler remembers it and the next cell raises it."""
+    import gc
+
+    from hrijax.runner.store import ResultStore, interrupts_remembered
+
+    store = ResultStore(tmp_path, "exp", {"seed": 0})
+
+    def callback(phase, info):
+        if phase == "start":
+            signal.raise_signal(signal.SIGINT)
+
+    with interrupts_remembered():
+        gc.callbacks.append(callback)
+        try:
+            gc.collect()  # the KeyboardInterrupt is raised inside the callback and dropped
+        finally:
+            gc.callbacks.remove(callback)
+        with pytest.raises(KeyboardInterrupt):
+            store.cell("a", lambda: 1)
+    assert store.cell("a", lambda: 2) == 2  # outside the run: nothing remembered
