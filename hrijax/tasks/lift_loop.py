@@ -34,6 +34,7 @@ import numpy as np
 from jax import lax
 
 from hrijax import kalman as K
+from hrijax._checks import is_concrete
 from hrijax.control import TableLiftEnv, mix_actions
 from hrijax.sim import default_substeps, forward_kinematics, servo_setpoints, step_period
 from hrijax.sim._mjx import mjx, mjx_promotion
@@ -218,8 +219,6 @@ def _soft_reactive(env: TableLiftEnv, policy_moves, incline, relax):
 
 def _check_delay(actuation_delay, max_delay) -> int:
     """The static queue length for ``actuation_delay`` (validated where concrete)."""
-    from hrijax._checks import is_concrete
-
     if max_delay is not None and (not isinstance(max_delay, (int, np.integer)) or max_delay < 0):
         raise ValueError(f"max_delay must be None or an int >= 0 periods, got {max_delay!r}")
     if isinstance(actuation_delay, (int, np.integer)):
