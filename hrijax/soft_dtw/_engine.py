@@ -141,6 +141,13 @@ def soft_accumulate(S, gamma):
     return R
 
 
+def soft_weight(e, g, r, gamma):
+    """A successor's share ``e * exp((G - R) / gamma)`` of a cell's ``E`` (Alg. 2):
+    ``G`` is the successor's soft minimum of its predecessors, ``R`` the cell's value;
+    the exponent is <= 0 (clamped against rounding)."""
+    return e * jnp.exp(jnp.minimum((g - r) / gamma, 0.0))
+
+
 def soft_backward(S, R, valid, gamma, k_target, i_target):
     """``dR[target] / dD`` in skewed layout (Cuturi & Blondel 2017, Alg. 2).
 
@@ -162,16 +169,13 @@ def soft_backward(S, R, valid, gamma, k_target, i_target):
     )
     k_target = jnp.reshape(k_target, (*batch, 1))
 
-    def weight(e, g, r):
-        return e * jnp.exp(jnp.minimum((g - r) / gamma, 0.0))
-
     def body(carry, xs):
         e1, g1, e2, g2 = carry  # diagonals k+1 and k+2
         k, r_k, g_k = xs
         e_k = (
-            weight(e1[..., 1:], g1[..., 1:], r_k)
-            + weight(e1[..., :-1], g1[..., :-1], r_k)
-            + weight(e2[..., 1:], g2[..., 1:], r_k)
+            soft_weight(e1[..., 1:], g1[..., 1:], r_k, gamma)
+            + soft_weight(e1[..., :-1], g1[..., :-1], r_k, gamma)
+            + soft_weight(e2[..., 1:], g2[..., 1:], r_k, gamma)
         )
         e_k = jnp.where((k == k_target) & is_target_row, 1.0, e_k)
         return (e1.at[..., :-1].set(e_k), g1.at[..., :-1].set(g_k), e1, g1), e_k

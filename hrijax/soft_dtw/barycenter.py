@@ -20,7 +20,7 @@ import optax
 from hrijax._checks import as_batch, as_series, check_int, check_positive
 from hrijax.soft_dtw import _engine
 from hrijax.soft_dtw.dtw import _dtw_core
-from hrijax.soft_dtw.soft import batched_soft_dtw
+from hrijax.soft_dtw._windowed import soft_dtw_to_data
 
 __all__ = ["BarycenterResult", "dba", "soft_dtw_barycenter"]
 
@@ -125,15 +125,12 @@ def _sdtw_bary_core(xs, weights, init, gamma, band, n_iter, tol, metric, optimiz
     L, T = init.shape[0], xs.shape[1]
 
     N = xs.shape[0]
-    n_eff, m_eff = jnp.full((N,), L), jnp.full((N,), T)
     present = ~jnp.isnan(xs).any(axis=2)  # (N, T): missing samples cost nothing
     xs = jnp.where(present[..., None], xs, 0.0)
 
     def objective(z):
         zs = jnp.broadcast_to(z, (N, *z.shape))
-        vals = batched_soft_dtw(
-            zs, xs, gamma, n_eff, m_eff, band, metric, y_weight=present.astype(xs.dtype)
-        )
+        vals = soft_dtw_to_data(zs, xs, gamma, band, metric, y_weight=present.astype(xs.dtype))
         return jnp.sum(weights * vals)
 
     if optimizer == "lbfgs":

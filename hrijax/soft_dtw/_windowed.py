@@ -1,0 +1,201 @@
+"""Soft-DTW of B pairs with the local costs computed inside the DP (no cost matrix).
+
+The fast path behind :func:`~hrijax.soft_dtw.soft_dtw_barycenter`, whose objective is
+the soft-DTW from one moving series ``z`` to fixed data. The anti-diagonal
+recursion is :mod:`hrijax.soft_dtw._engine`'s, but the costs of diagonal ``k`` are
+computed in the loop from a contiguous window of the data: with ``y`` reversed
+and padded, ``y[k - i]`` for ``i = 0..n-1`` is the slice starting at
+``n - 1 + m - 1 - k``. So there is no ``(B, n, m)`` cost array, no skewed copy of it
+and no unskewing of the gradient: the backward recursion (Cuturi & Blondel 2017,
+Alg. 2) accumulates ``d value / d z`` and ``<E, D>`` (for ``d value / d gamma``)
+as it goes. About 2x faster than :func:`~hrijax.soft_dtw.soft.batched_soft_dtw`
+for a value and its gradient at 20 pairs of 250 samples (``benchmarks/bench_dtw.py``).
+
+The data side ``ys``, ``y_weight`` is constant: its gradient is not computed (the
+public wrapper stops it).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from hrijax.soft_dtw import _engine
+
+__all__ = ["soft_dtw_to_data"]
+
+# runs of anti-diagonals, each on the rows it touches: about 60 % of the cells of the
+# full (K, n) layout at n = m; more runs, more (small) loops to compile
+_N_BLOCKS = 8
+
+
+def _geometry(n, m, band):
+    up = jnp.maximum(0, n - m) + band  # the band widened by the length difference
+    right = jnp.maximum(0, m - n) + band
+    return up, right
+
+
+def _reversed_windows(ys, y_weight, n):
+    """``ys (B, m, d)``, ``y_weight (B, m)`` -> reversed, zero-padded by ``n - 1`` on
+    both sides: ``(B, d, m + 2n - 2)`` and ``(B, m + 2n - 2)``."""
+    pad = n - 1
+    yr = jnp.pad(jnp.flip(jnp.swapaxes(ys, 1, 2), -1), ((0, 0), (0, 0), (pad, pad)))
+    wr = jnp.pad(jnp.flip(y_weight, -1), ((0, 0), (pad, pad)))
+    return yr, wr
+
+
+def _blocks(n, m, n_blocks):
+    """Split the ``K = n + m - 1`` anti-diagonals into runs ``[k0, k1)``, each with the
+    static row range ``[lo, hi)`` that holds its cells plus one row on either side
+    (rows ``i`` with ``0 <= k - i < m``; the extra rows are outside the matrix within
+    the run, so a stale pad entry next to them never reaches a real cell)."""
+    K = n + m - 1
+    edges = [round(b * K / n_blocks) for b in range(n_blocks + 1)]
+    out = []
+    for k0, k1 in zip(edges[:-1], edges[1:], strict=True):
+        if k1 > k0:
+            out.append((k0, k1, max(0, k0 - m), min(n, k1 + 1)))
+    return out
+
+
+class _Diagonal:
+    """The local costs of anti-diagonal ``k`` on rows ``lo .. lo + w - 1``: ``(B, w)``,
+    ``BIG`` outside the matrix and the band, with what the gradient needs
+    (``diff = z_i - y_{k-i}``, the sample weights, the squared distance)."""
+
+    def __init__(self, k, lo, zt, yr, wr, n, m, up, right, metric):
+        w = zt.shape[-1]
+        rows = lo + jnp.arange(w)
+        off = n - 1 + m - 1 - k + lo
+        yw = lax.dynamic_slice_in_dim(yr, off, w, axis=-1)  # (B, d, w): y[k - i]
+        self.weight = lax.dynamic_slice_in_dim(wr, off, w, axis=-1)  # (B, w)
+        j = k - rows
+        self.rows = rows
+        self.ok = (j >= 0) & (j < m) & (rows - j <= up) & (j - rows <= right)
+        self.diff = zt - yw
+        self.sq = jnp.sum(self.diff * self.diff, axis=-2)
+        self.metric = metric
+        if metric == "sqeuclidean":
+            local = self.sq
+        else:
+            self.pos = self.sq > 0
+            self.root = jnp.sqrt(jnp.where(self.pos, self.sq, 1.0))
+            local = jnp.where(self.pos, self.root, 0.0)
+        self.cost = jnp.where(self.ok, self.weight * local, _engine.BIG)
+
+    def cost_gradient(self, e_k):
+        """``e_k * d cost / d z`` on the diagonal's rows, ``(B, d, w)``."""
+        if self.metric == "sqeuclidean":
+            scale = 2.0 * e_k * self.weight
+        else:  # d sqrt(sq) / d z = diff / sqrt(sq), 0 where the samples coincide
+            scale = jnp.where(self.pos, e_k * self.weight / self.root, 0.0)
+        return jnp.where(self.ok, scale, 0.0)[:, None, :] * self.diff
+
+
+def _setup(zs, ys, y_weight, band):
+    n, m = zs.shape[1], ys.shape[1]
+    up, right = _geometry(n, m, band)
+    yr, wr = _reversed_windows(ys, y_weight, n)
+    return n, m, up, right, yr, wr, jnp.swapaxes(zs, 1, 2)  # zt: (B, d, n)
+
+
+def _forward(zs, ys, y_weight, gamma, band, metric):
+    """Values ``(B,)`` and the accumulated costs of every block, ``[(k1 - k0, B, w)]``."""
+    n, m, up, right, yr, wr, zt = _setup(zs, ys, y_weight, band)
+    p1, p2 = _engine._initial(n, zs.dtype, (zs.shape[0],))  # pad first: index r + 1 is row r
+    Rs = []
+    for k0, k1, lo, hi in _blocks(n, m, _N_BLOCKS):
+        zb = zt[:, :, lo:hi]
+
+        def body(carry, k, lo=lo, zb=zb):
+            q1, q2 = carry
+            s = _Diagonal(k, lo, zb, yr, wr, n, m, up, right, metric).cost
+            best = _engine._softmin3(q1[:, :-1], q1[:, 1:], q2[:, :-1], gamma)
+            new = jnp.minimum(s + best, _engine.BIG)
+            return (q1.at[:, 1:].set(new), q1), new
+
+        (q1, q2), R = lax.scan(body, (p1[:, lo : hi + 1], p2[:, lo : hi + 1]), jnp.arange(k0, k1))
+        p1, p2 = p1.at[:, lo : hi + 1].set(q1), p2.at[:, lo : hi + 1].set(q2)
+        Rs.append(R)
+    return Rs[-1][-1, :, n - 1 - lo], Rs
+
+
+@partial(jax.custom_vjp, nondiff_argnums=(5,))
+def _values(zs, ys, y_weight, gamma, band, metric):
+    return _forward(zs, ys, y_weight, gamma, band, metric)[0]
+
+
+def _values_fwd(zs, ys, y_weight, gamma, band, metric):
+    values, Rs = _forward(zs, ys, y_weight, gamma, band, metric)
+    return values, (zs, ys, y_weight, gamma, band, Rs, values)
+
+
+def _values_bwd(metric, res, g):
+    zs, ys, y_weight, gamma, band, Rs, values = res
+    n, m, up, right, yr, wr, zt = _setup(zs, ys, y_weight, band)
+    B, K = zs.shape[0], n + m - 1
+    # successors' E and G on diagonals k+1, k+2; pad last: index r is row r, n the pad
+    e1 = jnp.zeros((B, n + 1), zs.dtype)
+    g1 = jnp.full((B, n + 1), -_engine.BIG, zs.dtype)
+    e2, g2 = e1, g1
+    dz = jnp.zeros_like(zt)
+    e_dot_d = jnp.zeros((B,), zs.dtype)
+    w = _engine.soft_weight
+    for (k0, k1, lo, hi), R in reversed(list(zip(_blocks(n, m, _N_BLOCKS), Rs, strict=True))):
+        zb = zt[:, :, lo:hi]
+
+        def body(carry, xs, lo=lo, zb=zb):
+            f1, h1, f2, h2, dzb, ed = carry
+            k, r_k = xs
+            diag = _Diagonal(k, lo, zb, yr, wr, n, m, up, right, metric)
+            r = jnp.where(diag.ok, r_k, _engine.BIG)
+            g_k = jnp.where(diag.ok, r_k - diag.cost, -_engine.BIG)
+            e_k = (
+                w(f1[:, 1:], h1[:, 1:], r, gamma)
+                + w(f1[:, :-1], h1[:, :-1], r, gamma)
+                + w(f2[:, 1:], h2[:, 1:], r, gamma)
+            )
+            e_k = jnp.where((k == K - 1) & (diag.rows == n - 1), 1.0, e_k)
+            dzb = dzb + diag.cost_gradient(e_k)
+            ed = ed + jnp.where(diag.ok, e_k * diag.cost, 0.0)
+            return (f1.at[:, :-1].set(e_k), h1.at[:, :-1].set(g_k), f1, h1, dzb, ed), None
+
+        sl = slice(lo, hi + 1)
+        init = (e1[:, sl], g1[:, sl], e2[:, sl], g2[:, sl], jnp.zeros_like(zb), jnp.zeros_like(R[0]))
+        (f1, h1, f2, h2, dzb, ed), _ = lax.scan(body, init, (jnp.arange(k0, k1), R), reverse=True)
+        e1, g1, e2, g2 = (a.at[:, sl].set(b) for a, b in ((e1, f1), (g1, h1), (e2, f2), (g2, h2)))
+        dz = dz.at[:, :, lo:hi].add(dzb)
+        e_dot_d = e_dot_d + ed.sum(-1)
+    # d value / d gamma = (value - <E, D>) / gamma (see soft._gamma_gradient)
+    dgamma = jnp.sum(g * (values - e_dot_d) / gamma)
+    return (
+        jnp.swapaxes(dz, 1, 2) * g[:, None, None],
+        jnp.zeros_like(ys),
+        jnp.zeros_like(y_weight),
+        jnp.reshape(dgamma, jnp.shape(gamma)).astype(gamma.dtype),
+        None,
+    )
+
+
+_values.defvjp(_values_fwd, _values_bwd)
+
+
+def soft_dtw_to_data(zs, ys, gamma, band, metric: str = "sqeuclidean", y_weight=None):
+    """Soft-DTW values ``(B,)`` from ``zs (B, n, d)`` to the data ``ys (B, m, d)``.
+
+    Full lengths; ``band`` an int scalar (``n + m``: no band), as
+    :func:`~hrijax.soft_dtw.soft.batched_soft_dtw`, whose values and ``zs``/``gamma``
+    gradients these equal up to float rounding. ``y_weight (B, m)`` scales each data
+    sample's cost (0: missing). Differentiable in ``zs`` and ``gamma``; ``ys`` and
+    ``y_weight`` are treated as constants (``lax.stop_gradient``). Unvalidated: a
+    building block.
+    """
+    if metric not in ("sqeuclidean", "euclidean"):
+        raise ValueError(f"metric must be 'euclidean' or 'sqeuclidean', got {metric!r}")
+    if y_weight is None:
+        y_weight = jnp.ones(ys.shape[:2], ys.dtype)
+    ys, y_weight = lax.stop_gradient(ys), lax.stop_gradient(y_weight)
+    return _values(zs, ys, y_weight, gamma, jnp.asarray(band), metric)

@@ -1,0 +1,66 @@
+"""The barycenter's soft-DTW kernel (costs computed in the DP, blocks of anti-diagonals
+on the rows they touch) against the cost-matrix kernel, itself tested against tslearn."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from hrijax.soft_dtw import _windowed
+from hrijax.soft_dtw.soft import batched_soft_dtw
+
+
+@pytest.mark.parametrize(
+    ("n_blocks", "n", "m", "band", "metric"),
+    [
+        (1, 9, 7, 2, "sqeuclidean"),
+        (8, 9, 7, 2, "sqeuclidean"),
+        (8, 9, 7, None, "euclidean"),
+        (3, 6, 11, 1, "sqeuclidean"),
+        (8, 1, 5, None, "sqeuclidean"),
+        (8, 5, 1, None, "euclidean"),
+        (8, 24, 24, None, "sqeuclidean"),
+    ],
+)
+def test_matches_cost_matrix_kernel(x64, rng, monkeypatch, n_blocks, n, m, band, metric):
+    monkeypatch.setattr(_windowed, "_N_BLOCKS", n_blocks)
+    B, d = 4, 3
+    zs, ys = jnp.asarray(rng.normal(size=(B, n, d))), jnp.asarray(rng.normal(size=(B, m, d)))
+    w = jnp.asarray((rng.uniform(size=(B, m)) > 0.3).astype(float))
+    full_n, full_m = jnp.full(B, n), jnp.full(B, m)
+    b = n + m if band is None else band
+    coef = jnp.arange(1.0, B + 1.0)  # distinct cotangents per pair
+
+    def reference(z, g):
+        return jnp.sum(coef * batched_soft_dtw(z, ys, g, full_n, full_m, b, metric, y_weight=w))
+
+    def ours(z, g):
+        return jnp.sum(coef * _windowed.soft_dtw_to_data(z, ys, g, b, metric, y_weight=w))
+
+    v0, (dz0, dg0) = jax.value_and_grad(reference, argnums=(0, 1))(zs, 0.3)
+    v1, (dz1, dg1) = jax.value_and_grad(ours, argnums=(0, 1))(zs, 0.3)
+    np.testing.assert_allclose(v1, v0, rtol=1e-12)
+    np.testing.assert_allclose(dz1, dz0, atol=1e-11)
+    np.testing.assert_allclose(dg1, dg0, rtol=1e-9, atol=1e-11)
+
+
+def test_float32_and_blocks_cover_every_diagonal(rng):
+    """In float32 at a barycenter-like size the value and gradient agree to float
+    rounding; every anti-diagonal lies in exactly one block."""
+    for n, m in ((250, 250), (40, 90), (90, 40)):
+        ks = [k for k0, k1, _, _ in _windowed._blocks(n, m, 8) for k in range(k0, k1)]
+        assert ks == list(range(n + m - 1))
+    zs = jnp.asarray(np.cumsum(rng.normal(size=(3, 120, 1)), 1), jnp.float32)
+    ys = jnp.asarray(np.cumsum(rng.normal(size=(3, 120, 1)), 1), jnp.float32)
+    full = jnp.full(3, 120)
+    g = jnp.float32(0.5)
+    ref, dref = jax.value_and_grad(lambda z: batched_soft_dtw(z, ys, g, full, full, 240).sum())(zs)
+    got, dgot = jax.value_and_grad(lambda z: _windowed.soft_dtw_to_data(z, ys, g, 240).sum())(zs)
+    np.testing.assert_allclose(got, ref, rtol=1e-5)
+    np.testing.assert_allclose(dgot, dref, atol=1e-4 * float(jnp.abs(dref).max()))
+
+
+def test_unknown_metric():
+    z = jnp.zeros((1, 3, 1))
+    with pytest.raises(ValueError, match="metric must be"):
+        _windowed.soft_dtw_to_data(z, z, 0.1, 6, "cosine")
