@@ -326,35 +326,56 @@ def batched_costs(
     return jnp.where(_allowed(i, j, ne, me, band), cost, BIG)
 
 
-def batched_hard_values(D, n_eff, m_eff):
+def blocks(n, m, n_blocks):
+    """Split the ``K = n + m - 1`` anti-diagonals into runs ``[k0, k1)``, each with the
+    static row range ``[lo, hi)`` that holds its cells plus one row on either side
+    (rows ``i`` with ``0 <= k - i < m``; the extra rows are outside the matrix within
+    the run, so a stale pad entry next to them never reaches a real cell)."""
+    K = n + m - 1
+    edges = [round(b * K / n_blocks) for b in range(n_blocks + 1)]
+    out = []
+    for k0, k1 in zip(edges[:-1], edges[1:], strict=True):
+        if k1 > k0:
+            out.append((k0, k1, max(0, k0 - m), min(n, k1 + 1)))
+    return out
+
+
+def batched_hard_values(D, n_eff, m_eff, n_blocks: int = 16):
     """DTW values of B pairs from ``(n, m, B)`` costs (eq. 2.7), ``(B,)``.
 
-    Anti-diagonal DP over all pairs at once; each step gathers the diagonal's ``n``
+    Anti-diagonal DP over all pairs at once; each step gathers the diagonal's
     contiguous ``B``-vectors from the flat ``(n m, B)`` costs (flat index
-    ``k + i (m - 1)``), so no skewed copy of the costs is ever made.
+    ``k + i (m - 1)``), so no skewed copy of the costs is ever made. The diagonals run
+    in ``n_blocks`` runs (:func:`blocks`), each on only the rows it touches: at
+    ``n = m`` about 55 % of the cells of the full ``(K, n)`` sweep with 16 runs.
     """
     n, m, B = D.shape
     # materialize the costs once: without the barrier XLA may fuse their computation
     # into the loop's gather and recompute them at every step
     flat = lax.optimization_barrier(D).reshape(n * m, B)
-    rows = jnp.arange(n)
     k_target = n_eff + m_eff - 2
     i_target = n_eff - 1
     p1 = jnp.full((n + 1, B), BIG, D.dtype)
     p2 = p1.at[0].set(0.0)
+    out = jnp.full((B,), BIG, D.dtype)
+    for k0, k1, lo, hi in blocks(n, m, n_blocks):
+        rows = lo + jnp.arange(hi - lo)
+        row_target = jnp.clip(i_target - lo, 0, hi - lo - 1)[None, :]
+        target_here = (i_target >= lo) & (i_target < hi)
 
-    def body(k, carry):
-        p1, p2, out = carry
-        j = k - rows
-        inside = (j >= 0) & (j < m)
-        s = flat[jnp.clip(k + rows * (m - 1), 0, n * m - 1)]
-        s = jnp.where(inside[:, None], s, BIG)
-        best = jnp.minimum(jnp.minimum(p1[:-1], p1[1:]), p2[:-1])
-        new = jnp.minimum(s + best, BIG)
-        got = jnp.take_along_axis(new, i_target[None, :], axis=0)[0]
-        out = jnp.where(k == k_target, got, out)
-        return p1.at[1:].set(new), p1, out
+        def body(k, carry, rows=rows, row_target=row_target, target_here=target_here):
+            q1, q2, out = carry
+            j = k - rows
+            inside = (j >= 0) & (j < m)
+            s = flat[jnp.clip(k + rows * (m - 1), 0, n * m - 1)]
+            s = jnp.where(inside[:, None], s, BIG)
+            best = jnp.minimum(jnp.minimum(q1[:-1], q1[1:]), q2[:-1])
+            new = jnp.minimum(s + best, BIG)
+            got = jnp.take_along_axis(new, row_target, axis=0)[0]
+            out = jnp.where((k == k_target) & target_here, got, out)
+            return q1.at[1:].set(new), q1, out
 
-    out0 = jnp.full((B,), BIG, D.dtype)
-    _, _, out = lax.fori_loop(0, n + m - 1, body, (p1, p2, out0))
+        sl = slice(lo, hi + 1)  # the rows' entries and the pad before them
+        q1, q2, out = lax.fori_loop(k0, k1, body, (p1[sl], p2[sl], out))
+        p1, p2 = p1.at[sl].set(q1), p2.at[sl].set(q2)
     return out

@@ -47,20 +47,6 @@ def _reversed_windows(ys, y_weight, n):
     return yr, wr
 
 
-def _blocks(n, m, n_blocks):
-    """Split the ``K = n + m - 1`` anti-diagonals into runs ``[k0, k1)``, each with the
-    static row range ``[lo, hi)`` that holds its cells plus one row on either side
-    (rows ``i`` with ``0 <= k - i < m``; the extra rows are outside the matrix within
-    the run, so a stale pad entry next to them never reaches a real cell)."""
-    K = n + m - 1
-    edges = [round(b * K / n_blocks) for b in range(n_blocks + 1)]
-    out = []
-    for k0, k1 in zip(edges[:-1], edges[1:], strict=True):
-        if k1 > k0:
-            out.append((k0, k1, max(0, k0 - m), min(n, k1 + 1)))
-    return out
-
-
 class _Diagonal:
     """The local costs of anti-diagonal ``k`` on rows ``lo .. lo + w - 1``: ``(B, w)``,
     ``BIG`` outside the matrix and the band, with what the gradient needs
@@ -107,7 +93,7 @@ def _forward(zs, ys, y_weight, gamma, band, metric):
     n, m, up, right, yr, wr, zt = _setup(zs, ys, y_weight, band)
     p1, p2 = _engine._initial(n, zs.dtype, (zs.shape[0],))  # pad first: index r + 1 is row r
     Rs = []
-    for k0, k1, lo, hi in _blocks(n, m, _N_BLOCKS):
+    for k0, k1, lo, hi in _engine.blocks(n, m, _N_BLOCKS):
         zb = zt[:, :, lo:hi]
 
         def body(carry, k, lo=lo, zb=zb):
@@ -144,7 +130,8 @@ def _values_bwd(metric, res, g):
     dz = jnp.zeros_like(zt)
     e_dot_d = jnp.zeros((B,), zs.dtype)
     w = _engine.soft_weight
-    for (k0, k1, lo, hi), R in reversed(list(zip(_blocks(n, m, _N_BLOCKS), Rs, strict=True))):
+    runs = list(zip(_engine.blocks(n, m, _N_BLOCKS), Rs, strict=True))
+    for (k0, k1, lo, hi), R in reversed(runs):
         zb = zt[:, :, lo:hi]
 
         def body(carry, xs, lo=lo, zb=zb):
@@ -164,7 +151,7 @@ def _values_bwd(metric, res, g):
             return (f1.at[:, :-1].set(e_k), h1.at[:, :-1].set(g_k), f1, h1, dzb, ed), None
 
         sl = slice(lo, hi + 1)
-        init = (e1[:, sl], g1[:, sl], e2[:, sl], g2[:, sl], jnp.zeros_like(zb), jnp.zeros_like(R[0]))
+        init = (*(a[:, sl] for a in (e1, g1, e2, g2)), jnp.zeros_like(zb), jnp.zeros_like(R[0]))
         (f1, h1, f2, h2, dzb, ed), _ = lax.scan(body, init, (jnp.arange(k0, k1), R), reverse=True)
         e1, g1, e2, g2 = (a.at[:, sl].set(b) for a, b in ((e1, f1), (g1, h1), (e2, f2), (g2, h2)))
         dz = dz.at[:, :, lo:hi].add(dzb)

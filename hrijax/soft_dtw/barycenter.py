@@ -19,8 +19,8 @@ import optax
 
 from hrijax._checks import as_batch, as_series, check_int, check_positive
 from hrijax.soft_dtw import _engine
-from hrijax.soft_dtw.dtw import _dtw_core
 from hrijax.soft_dtw._windowed import soft_dtw_to_data
+from hrijax.soft_dtw.dtw import _dtw_core
 
 __all__ = ["BarycenterResult", "dba", "soft_dtw_barycenter"]
 
@@ -122,8 +122,6 @@ def dba(xs, *, weights=None, init=None, n_iter: int = 10, band=None, tol: float 
 
 @partial(jax.jit, static_argnames=("n_iter", "metric", "optimizer"))
 def _sdtw_bary_core(xs, weights, init, gamma, band, n_iter, tol, metric, optimizer, lr):
-    L, T = init.shape[0], xs.shape[1]
-
     N = xs.shape[0]
     present = ~jnp.isnan(xs).any(axis=2)  # (N, T): missing samples cost nothing
     xs = jnp.where(present[..., None], xs, 0.0)

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hrijax.soft_dtw import _windowed
+from hrijax.soft_dtw import _engine, _windowed
 from hrijax.soft_dtw.soft import batched_soft_dtw
 
 
@@ -48,7 +48,7 @@ def test_float32_and_blocks_cover_every_diagonal(rng):
     """In float32 at a barycenter-like size the value and gradient agree to float
     rounding; every anti-diagonal lies in exactly one block."""
     for n, m in ((250, 250), (40, 90), (90, 40)):
-        ks = [k for k0, k1, _, _ in _windowed._blocks(n, m, 8) for k in range(k0, k1)]
+        ks = [k for k0, k1, _, _ in _engine.blocks(n, m, 8) for k in range(k0, k1)]
         assert ks == list(range(n + m - 1))
     zs = jnp.asarray(np.cumsum(rng.normal(size=(3, 120, 1)), 1), jnp.float32)
     ys = jnp.asarray(np.cumsum(rng.normal(size=(3, 120, 1)), 1), jnp.float32)
