@@ -120,22 +120,24 @@ def main(n_series: int = 20, T: int = 200, d: int = 4, gamma: float = 0.1):
     walks = np.cumsum(rng.normal(scale=0.1, size=X.shape), axis=1)
     for label, data in (("smooth", X64), ("random walk", walks)):
         init = data.mean(0)
-        first, ours = time_call(
-            lambda xs, init=init: (
-                sd.soft_dtw_barycenter(
-                    xs, gamma, init=jnp.asarray(init, jnp.float32), n_iter=30
-                ).barycenter
-            ),
-            jnp.asarray(data, jnp.float32),
-            repeats=3,
-        )
         t0 = time.perf_counter()
         softdtw_barycenter(data, gamma=gamma, init=init, max_iter=30)
         peer = time.perf_counter() - t0
         key = "soft_dtw_barycenter" + ("" if label == "smooth" else "_random_walk")
-        ratios[key] = report(
-            f"soft-DTW barycenter, {label}", ours, peer, "tslearn", first, target=10.0
-        )
+        for split in (None, devices) if len(devices) > 1 else (None,):
+            first, ours = time_call(
+                lambda xs, init=init, split=split: (
+                    sd.soft_dtw_barycenter(
+                        xs, gamma, init=jnp.asarray(init, jnp.float32), n_iter=30, devices=split
+                    ).barycenter
+                ),
+                jnp.asarray(data, jnp.float32),
+                repeats=3,
+            )
+            where = "" if split is None else f", {len(devices)} host devices"
+            ratios[key + ("" if split is None else "_split")] = report(
+                f"soft-DTW barycenter, {label}{where}", ours, peer, "tslearn", first, target=10.0
+            )
     return ratios
 
 

@@ -10,6 +10,17 @@ from jax.sharding import AxisType, Mesh
 from jax.sharding import PartitionSpec as P
 
 
+def check_devices(devices):
+    """A public ``devices=`` argument -> a tuple of two or more devices, or ``None``
+    (run on the default device: ``None``, or a single device)."""
+    if devices is None:
+        return None
+    devices = tuple(devices)
+    if not devices or not all(isinstance(d, jax.Device) for d in devices):
+        raise ValueError(f"devices must be a sequence of jax devices, got {devices!r}")
+    return devices if len(devices) > 1 else None
+
+
 def split_over(devices, fn, *args):
     """``fn(*args)`` for a batch function (leading axis in, leading axis out, a pytree
     of arrays) with the batch split evenly over ``devices`` (each runs ``fn`` on its

@@ -120,7 +120,8 @@ def _softmin3(a, b, c, gamma):
     lo = jnp.minimum(ab_lo, c)
     hi = jnp.maximum(ab_hi, c)
     mid = jnp.maximum(ab_lo, jnp.minimum(ab_hi, c))  # median of three, no cancellation
-    return lo - gamma * jnp.log1p(jnp.exp((lo - mid) / gamma) + jnp.exp((lo - hi) / gamma))
+    inv = 1.0 / gamma  # one scalar division: per-cell divides are several times a multiply
+    return lo - gamma * jnp.log1p(jnp.exp((lo - mid) * inv) + jnp.exp((lo - hi) * inv))
 
 
 def soft_accumulate(S, gamma):
@@ -145,7 +146,7 @@ def soft_weight(e, g, r, gamma):
     """A successor's share ``e * exp((G - R) / gamma)`` of a cell's ``E`` (Alg. 2):
     ``G`` is the successor's soft minimum of its predecessors, ``R`` the cell's value;
     the exponent is <= 0 (clamped against rounding)."""
-    return e * jnp.exp(jnp.minimum((g - r) / gamma, 0.0))
+    return e * jnp.exp(jnp.minimum((g - r) * (1.0 / gamma), 0.0))
 
 
 def soft_backward(S, R, valid, gamma, k_target, i_target):

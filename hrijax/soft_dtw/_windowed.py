@@ -88,8 +88,9 @@ def _setup(zs, ys, y_weight, band):
     return n, m, up, right, yr, wr, jnp.swapaxes(zs, 1, 2)  # zt: (B, d, n)
 
 
-def _forward(zs, ys, y_weight, gamma, band, metric):
-    """Values ``(B,)`` and the accumulated costs of every block, ``[(k1 - k0, B, w)]``."""
+def _forward(zs, ys, y_weight, gamma, band, metric, keep=True):
+    """Values ``(B,)`` and, with ``keep``, the accumulated costs of every block,
+    ``[(k1 - k0, B, w)]`` (the backward's input; without it the loops store nothing)."""
     n, m, up, right, yr, wr, zt = _setup(zs, ys, y_weight, band)
     p1, p2 = _engine._initial(n, zs.dtype, (zs.shape[0],))  # pad first: index r + 1 is row r
     Rs = []
@@ -100,18 +101,20 @@ def _forward(zs, ys, y_weight, gamma, band, metric):
             q1, q2 = carry
             s = _Diagonal(k, lo, zb, yr, wr, n, m, up, right, metric).cost
             best = _engine._softmin3(q1[:, :-1], q1[:, 1:], q2[:, :-1], gamma)
-            new = jnp.minimum(s + best, _engine.BIG)
-            return (q1.at[:, 1:].set(new), q1), new
+            # materialized once: left to itself XLA fuses it into the carry's update
+            # and runs ~1.8x slower when the loop stores nothing
+            new = lax.optimization_barrier(jnp.minimum(s + best, _engine.BIG))
+            return (q1.at[:, 1:].set(new), q1), (new if keep else None)
 
         (q1, q2), R = lax.scan(body, (p1[:, lo : hi + 1], p2[:, lo : hi + 1]), jnp.arange(k0, k1))
         p1, p2 = p1.at[:, lo : hi + 1].set(q1), p2.at[:, lo : hi + 1].set(q2)
         Rs.append(R)
-    return Rs[-1][-1, :, n - 1 - lo], Rs
+    return p1[:, n], Rs  # the last diagonal's last row: cell (n - 1, m - 1)
 
 
 @partial(jax.custom_vjp, nondiff_argnums=(5,))
 def _values(zs, ys, y_weight, gamma, band, metric):
-    return _forward(zs, ys, y_weight, gamma, band, metric)[0]
+    return _forward(zs, ys, y_weight, gamma, band, metric, keep=False)[0]
 
 
 def _values_fwd(zs, ys, y_weight, gamma, band, metric):
@@ -146,6 +149,7 @@ def _values_bwd(metric, res, g):
                 + w(f2[:, 1:], h2[:, 1:], r, gamma)
             )
             e_k = jnp.where((k == K - 1) & (diag.rows == n - 1), 1.0, e_k)
+            e_k = lax.optimization_barrier(e_k)  # computed once for its three uses
             dzb = dzb + diag.cost_gradient(e_k)
             ed = ed + jnp.where(diag.ok, e_k * diag.cost, 0.0)
             return (f1.at[:, :-1].set(e_k), h1.at[:, :-1].set(g_k), f1, h1, dzb, ed), None

@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import optax
 
 from hrijax._checks import as_batch, as_series, check_int, check_positive
+from hrijax._parallel import check_devices, split_over
 from hrijax.soft_dtw import _engine
 from hrijax.soft_dtw._windowed import soft_dtw_to_data
 from hrijax.soft_dtw.dtw import _dtw_core
@@ -120,15 +121,21 @@ def dba(xs, *, weights=None, init=None, n_iter: int = 10, band=None, tol: float 
     return _dba_core(xs, weights, init, b, n_iter, jnp.asarray(tol, xs.dtype))
 
 
-@partial(jax.jit, static_argnames=("n_iter", "metric", "optimizer"))
-def _sdtw_bary_core(xs, weights, init, gamma, band, n_iter, tol, metric, optimizer, lr):
+@partial(jax.jit, static_argnames=("n_iter", "metric", "optimizer", "devices"))
+def _sdtw_bary_core(xs, weights, init, gamma, band, n_iter, tol, metric, optimizer, lr, devices):
     N = xs.shape[0]
-    present = ~jnp.isnan(xs).any(axis=2)  # (N, T): missing samples cost nothing
-    xs = jnp.where(present[..., None], xs, 0.0)
+    present = (~jnp.isnan(xs).any(axis=2)).astype(xs.dtype)  # (N, T): missing costs nothing
+    xs = jnp.where(present[..., None] > 0, xs, 0.0)
+
+    def values(zs, ys, w):
+        return soft_dtw_to_data(zs, ys, gamma, band, metric, y_weight=w)
 
     def objective(z):
         zs = jnp.broadcast_to(z, (N, *z.shape))
-        vals = soft_dtw_to_data(zs, xs, gamma, band, metric, y_weight=present.astype(xs.dtype))
+        if devices is None:
+            vals = values(zs, xs, present)
+        else:  # each device aligns the barycenter to its share of the series
+            vals = split_over(devices, values, zs, xs, present)
         return jnp.sum(weights * vals)
 
     if optimizer == "lbfgs":
@@ -170,6 +177,7 @@ def soft_dtw_barycenter(
     allow_missing: bool = False,
     optimizer: str = "lbfgs",
     learning_rate: float = 0.01,
+    devices=None,
 ):
     """Soft-DTW barycenter: ``argmin_z sum_s w_s sdtw_gamma(z, x_s)`` by L-BFGS (optax).
 
@@ -187,6 +195,10 @@ def soft_dtw_barycenter(
         wherever it is aligned, so only observed samples shape the barycenter (beyond
         the thesis' 2.5; ``init`` is then required, e.g. the interpolation approach's
         result).
+      devices: optional sequence of devices to split the series over at every
+        objective evaluation, e.g. ``jax.devices()`` (on a CPU, one host device per
+        core: ``jax.config.update("jax_num_cpu_devices", n)`` before JAX starts); the
+        same result up to float rounding.
 
     Returns:
       :class:`BarycenterResult`.
@@ -202,4 +214,5 @@ def soft_dtw_barycenter(
     gamma = jnp.asarray(gamma, xs.dtype)
     tol = jnp.asarray(tol, xs.dtype)
     lr = jnp.asarray(learning_rate, xs.dtype)
-    return _sdtw_bary_core(xs, weights, init, gamma, b, n_iter, tol, metric, optimizer, lr)
+    devices = check_devices(devices)
+    return _sdtw_bary_core(xs, weights, init, gamma, b, n_iter, tol, metric, optimizer, lr, devices)

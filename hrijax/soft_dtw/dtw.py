@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hrijax._checks import as_batch, as_series
-from hrijax._parallel import split_over
+from hrijax._parallel import check_devices, split_over
 from hrijax.soft_dtw import _engine
 
 __all__ = ["DTWResult", "dtw", "dtw_distance", "frechet_distance", "pairwise_dtw"]
@@ -181,10 +181,6 @@ def pairwise_dtw(xs, *, band=None, lengths=None, metric: str = "euclidean", devi
     b = _engine.band_value(band, T, T)
     if N < 2:
         return jnp.zeros((N, N), xs.dtype)
-    if devices is not None:
-        devices = tuple(devices)
-        if not devices or not all(isinstance(d, jax.Device) for d in devices):
-            raise ValueError(f"devices must be a sequence of jax devices, got {devices!r}")
-        devices = devices if len(devices) > 1 else None
+    devices = check_devices(devices)
     iu, ju = (jnp.asarray(a) for a in np.triu_indices(N, k=1))
     return _pairwise_core(xs, iu, ju, b, lengths, metric, devices)

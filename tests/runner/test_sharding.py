@@ -32,6 +32,13 @@ def test_sharded_map_on_two_host_devices():
             np.asarray(pairwise_dtw(xs, devices=jax.devices())), np.asarray(pairwise_dtw(xs)),
             rtol=1e-6,
         )
+        from hrijax.soft_dtw import soft_dtw_barycenter
+        holey = xs[:5].at[1, 3:6].set(jnp.nan)  # 5 series over 2 devices: one padded row
+        kw = dict(init=xs[0], n_iter=4, allow_missing=True, optimizer="adam", learning_rate=0.05)
+        ref = soft_dtw_barycenter(holey, 0.5, **kw)
+        got = soft_dtw_barycenter(holey, 0.5, devices=jax.devices(), **kw)
+        np.testing.assert_allclose(np.asarray(got.losses), np.asarray(ref.losses), rtol=1e-5)
+        np.testing.assert_allclose(np.asarray(got.barycenter), np.asarray(ref.barycenter), atol=1e-4)
         print("ok")
         """
     )
@@ -65,3 +72,7 @@ def test_device_map_on_one_device_is_lax_map():
     )
     with pytest.raises(ValueError, match="devices"):
         pairwise_dtw(series, devices=["cpu"])
+    from hrijax.soft_dtw import soft_dtw_barycenter
+
+    with pytest.raises(ValueError, match="devices"):
+        soft_dtw_barycenter(series, 0.1, devices="cpu")
