@@ -40,9 +40,9 @@ def _geometry(n, m, band):
 
 def _reversed_windows(ys, y_weight, n):
     """``ys (B, m, d)``, ``y_weight (B, m)`` -> reversed, zero-padded by ``n - 1`` on
-    both sides: ``(B, d, m + 2n - 2)`` and ``(B, m + 2n - 2)``."""
+    both sides: ``(d, B, m + 2n - 2)`` and ``(B, m + 2n - 2)``."""
     pad = n - 1
-    yr = jnp.pad(jnp.flip(jnp.swapaxes(ys, 1, 2), -1), ((0, 0), (0, 0), (pad, pad)))
+    yr = jnp.pad(jnp.flip(jnp.transpose(ys, (2, 0, 1)), -1), ((0, 0), (0, 0), (pad, pad)))
     wr = jnp.pad(jnp.flip(y_weight, -1), ((0, 0), (pad, pad)))
     return yr, wr
 
@@ -56,13 +56,13 @@ class _Diagonal:
         w = zt.shape[-1]
         rows = lo + jnp.arange(w)
         off = n - 1 + m - 1 - k + lo
-        yw = lax.dynamic_slice_in_dim(yr, off, w, axis=-1)  # (B, d, w): y[k - i]
+        yw = lax.dynamic_slice_in_dim(yr, off, w, axis=-1)  # (d, B, w): y[k - i]
         self.weight = lax.dynamic_slice_in_dim(wr, off, w, axis=-1)  # (B, w)
         j = k - rows
         self.rows = rows
         self.ok = (j >= 0) & (j < m) & (rows - j <= up) & (j - rows <= right)
         self.diff = zt - yw
-        self.sq = jnp.sum(self.diff * self.diff, axis=-2)
+        self.sq = jnp.sum(self.diff * self.diff, axis=0)
         self.metric = metric
         if metric == "sqeuclidean":
             local = self.sq
@@ -73,19 +73,19 @@ class _Diagonal:
         self.cost = jnp.where(self.ok, self.weight * local, _engine.BIG)
 
     def cost_gradient(self, e_k):
-        """``e_k * d cost / d z`` on the diagonal's rows, ``(B, d, w)``."""
+        """``e_k * d cost / d z`` on the diagonal's rows, ``(d, B, w)``."""
         if self.metric == "sqeuclidean":
             scale = 2.0 * e_k * self.weight
         else:  # d sqrt(sq) / d z = diff / sqrt(sq), 0 where the samples coincide
             scale = jnp.where(self.pos, e_k * self.weight / self.root, 0.0)
-        return jnp.where(self.ok, scale, 0.0)[:, None, :] * self.diff
+        return jnp.where(self.ok, scale, 0.0)[None] * self.diff
 
 
 def _setup(zs, ys, y_weight, band):
     n, m = zs.shape[1], ys.shape[1]
     up, right = _geometry(n, m, band)
     yr, wr = _reversed_windows(ys, y_weight, n)
-    return n, m, up, right, yr, wr, jnp.swapaxes(zs, 1, 2)  # zt: (B, d, n)
+    return n, m, up, right, yr, wr, jnp.transpose(zs, (2, 0, 1))  # zt: (d, B, n)
 
 
 def _forward(zs, ys, y_weight, gamma, band, metric, keep=True):
@@ -163,7 +163,7 @@ def _values_bwd(metric, res, g):
     # d value / d gamma = (value - <E, D>) / gamma (see soft._gamma_gradient)
     dgamma = jnp.sum(g * (values - e_dot_d) / gamma)
     return (
-        jnp.swapaxes(dz, 1, 2) * g[:, None, None],
+        jnp.transpose(dz, (1, 2, 0)) * g[:, None, None],
         jnp.zeros_like(ys),
         jnp.zeros_like(y_weight),
         jnp.reshape(dgamma, jnp.shape(gamma)).astype(gamma.dtype),
