@@ -10,6 +10,7 @@ vmap over data sets of different sizes.
 
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -271,8 +272,18 @@ def fit_gmm(
             raise ValueError(
                 f"init means must have shape {(K, x.shape[1])}, got {gmm0.means.shape}"
             )
-    else:
-        gmm0 = initialize(key, x, K, sample_weight=w, init=init, reg=reg, time_dim=time_dim)
+        return _em(x, w, gmm0, reg, tol, max_iter)
+    if init not in INITS:
+        raise ValueError(f"init must be one of {INITS}, got {init!r}")
+    reg, tol = jnp.asarray(reg, x.dtype), jnp.asarray(tol, x.dtype)
+    return _fit_core(key, x, w, reg, tol, K, init, max_iter, time_dim)
+
+
+@partial(jax.jit, static_argnames=("K", "init", "max_iter", "time_dim"))
+def _fit_core(key, x, w, reg, tol, K, init, max_iter, time_dim):
+    """Initialization and EM as one program (eagerly, the initialization alone
+    dispatched and compiled dozens of small ops per shape)."""
+    gmm0 = initialize(key, x, K, sample_weight=w, init=init, reg=reg, time_dim=time_dim)
     return _em(x, w, gmm0, reg, tol, max_iter)
 
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import weakref
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -150,6 +151,7 @@ class Calibration(NamedTuple):
     after_mm: jax.Array
 
 
+@partial(jax.jit, static_argnames=("config", "nao"))  # one program, not ~300 eager ops
 def calibrate(key, config: Config, nao) -> Calibration:
     """Calibrate the motion capture against the Nao's kinematics (eq. 3.1)."""
     k_q, k_noise = jax.random.split(key)
@@ -202,6 +204,7 @@ def sample(key, config: Config, n_subjects: int, n_trials: int, *, subjects=None
     return Trials(*per_subject(subjects))
 
 
+@partial(jax.jit, static_argnames=("config", "nao"))  # one program, not ~300 eager ops
 def estimate_bias(key, config: Config, nao, H, subject):
     """Bias (3.3): human marker minus robot hand, both captured grasping one object.
 
@@ -254,6 +257,7 @@ class Tables(NamedTuple):
     grasp: jax.Array
 
 
+@partial(jax.jit, static_argnames=("config", "nao", "n_tables"))
 def new_tables(key, config: Config, nao, n_tables: int) -> Tables:
     """``n_tables`` poses: grasp points at random right-arm configurations, yaw within
     ``+-table_yaw_deg``."""
