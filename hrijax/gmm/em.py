@@ -122,6 +122,11 @@ def log_likelihood(gmm: GMM, x, sample_weight=None):
     else:
         w = as_float(sample_weight, "sample_weight", (x.shape[0],))
         check_positive(w, "sample_weight", allow_zero=True)
+    return _mean_log_likelihood(gmm, x, w)
+
+
+@jax.jit
+def _mean_log_likelihood(gmm: GMM, x, w):
     _, norm = _e_step(gmm, x.T)
     return jnp.sum(w * norm) / jnp.sum(w)
 

@@ -15,6 +15,7 @@ responsibilities ``beta_k(x) ~ pi_k N(x | mu_k^i, S_k^ii)`` (3.5). The mean is
 
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -72,7 +73,13 @@ def gmr(gmm: GMM, query, in_dims, out_dims, *, covariance: str = "total") -> GMR
         raise ValueError(f"query must have shape (Q, {i.size}), got {q.shape}")
     q = q.astype(gmm.means.dtype)
     check_finite(q, "query")
+    return _gmr_core(gmm, q, tuple(i.tolist()), tuple(o.tolist()), covariance)
 
+
+@partial(jax.jit, static_argnames=("i", "o", "covariance"))
+def _gmr_core(gmm: GMM, q, i, o, covariance):
+    """:func:`gmr` after validation, one program (``i``, ``o``: index tuples)."""
+    i, o = np.asarray(i), np.asarray(o)
     mu_i, mu_o = gmm.means[:, i], gmm.means[:, o]
     S = gmm.covariances
     S_ii, S_oi, S_oo = S[:, i][:, :, i], S[:, o][:, :, i], S[:, o][:, :, o]
