@@ -7,6 +7,7 @@ the world frame; batch with ``jax.vmap``. ``nao`` is a :class:`~hrijax.sim.nao.N
 
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -37,18 +38,23 @@ def _kinematics(nao, q):
         return mjx.kinematics(nao.mjx, data)
 
 
+@partial(jax.jit, static_argnums=(0, 2))
+def _site_pose(nao, q, i):
+    # jitted: called eagerly, MJX's kinematics dispatched (and compiled) ~100 small ops
+    d = _kinematics(nao, q)
+    return d.site_xpos[i], d.site_xmat[i].reshape(3, 3)
+
+
 def forward_kinematics(nao, q, site: str = "RHand") -> jax.Array:
     """World position ``(3,)`` of ``site`` at configuration ``q`` ``(nq,)``."""
     q = _check_q(nao, q)
-    return _kinematics(nao, q).site_xpos[_site_id(nao, site)]
+    return _site_pose(nao, q, _site_id(nao, site))[0]
 
 
 def site_pose(nao, q, site: str = "RHand"):
     """World ``(position (3,), rotation (3, 3))`` of ``site`` at ``q``."""
     q = _check_q(nao, q)
-    d = _kinematics(nao, q)
-    i = _site_id(nao, site)
-    return d.site_xpos[i], d.site_xmat[i].reshape(3, 3)
+    return _site_pose(nao, q, _site_id(nao, site))
 
 
 def site_jacobian(nao, q, site: str = "RHand") -> jax.Array:
