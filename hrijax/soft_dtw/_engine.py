@@ -341,14 +341,15 @@ def blocks(n, m, n_blocks):
     return out
 
 
-def batched_hard_values(D, n_eff, m_eff, n_blocks: int = 16):
+def batched_hard_values(D, n_eff, m_eff, n_blocks: int = 8):
     """DTW values of B pairs from ``(n, m, B)`` costs (eq. 2.7), ``(B,)``.
 
     Anti-diagonal DP over all pairs at once; each step gathers the diagonal's
     contiguous ``B``-vectors from the flat ``(n m, B)`` costs (flat index
     ``k + i (m - 1)``), so no skewed copy of the costs is ever made. The diagonals run
     in ``n_blocks`` runs (:func:`blocks`), each on only the rows it touches: at
-    ``n = m`` about 55 % of the cells of the full ``(K, n)`` sweep with 16 runs.
+    ``n = m`` about 60 % of the cells of the full ``(K, n)`` sweep with 8 runs (more
+    runs, fewer cells but more loops to compile).
     """
     n, m, B = D.shape
     # materialize the costs once: without the barrier XLA may fuse their computation
