@@ -71,6 +71,18 @@ def test_pairwise_matches_dtaidistance(x64, rng):
     assert np.all(np.diag(P) == 0)
 
 
+def test_pairwise_with_lengths_and_band_matches_single_pairs(x64, rng):
+    """The blocked all-pairs kernel (runs of anti-diagonals on the rows they touch)
+    gives every pair's value, wherever its last cell falls."""
+    xs = rng.normal(size=(5, 23, 2))
+    lengths = np.array([23, 9, 17, 1, 20])
+    for band in (None, 3):
+        P = np.asarray(pairwise_dtw(xs, lengths=lengths, band=band))
+        for i, j in zip(*np.triu_indices(5, 1), strict=True):
+            ref = dtw_distance(xs[i], xs[j], lengths=(lengths[i], lengths[j]), band=band)
+            assert P[i, j] == pytest.approx(float(ref), rel=1e-12)
+
+
 def test_pairwise_does_not_recompile(rng):
     dtw_module = sys.modules["hrijax.soft_dtw.dtw"]
 
