@@ -189,6 +189,12 @@ def sample(key, config: Config, n_subjects: int, n_trials: int, *, subjects=None
     subjects = pick_subjects(
         key, config, n_subjects, n_trials, subjects, (default_reach_subjects, random_reach_subjects)
     )
+    return _sample_core(key, subjects, config, n_trials)
+
+
+@partial(jax.jit, static_argnames=("config", "n_trials"))
+def _sample_core(key, subjects, config: Config, n_trials: int) -> Trials:
+    """:func:`sample` after picking the subjects: one program."""
     k_pose, k_reach = jax.random.split(key)
     u = jax.random.uniform(k_pose, (n_trials, 3), minval=-1.0, maxval=1.0)
     offset = jnp.asarray(config.marker_offset)

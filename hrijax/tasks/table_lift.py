@@ -16,6 +16,7 @@ The closed loop itself (:func:`lift_trial`, :func:`lift_arm`) is
 from __future__ import annotations
 
 import dataclasses
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -147,14 +148,23 @@ def sample(
         key, config, n_subjects, n_trials, subjects, (default_lift_subjects, random_lift_subjects)
     )
     speed = config.speed if speed is None else speed
+    shape = (n_subjects, n_trials)
+    profile = (config.n_steps, config.irregular)
+    return _sample_core(key, subjects, speed, config.obs_noise, shape, *profile)
+
+
+@partial(jax.jit, static_argnames=("shape", "n_steps", "irregular"))
+def _sample_core(key, subjects, speed, obs_noise, shape, n_steps, irregular) -> Trials:
+    """:func:`sample` after picking the subjects: one program (eagerly, hundreds of ops;
+    only the shapes and the profile are static, so every speed shares it)."""
     subjects = subjects._replace(lift_time=subjects.lift_time / speed)
-    keys = jax.random.split(key, n_subjects * n_trials).reshape(n_subjects, n_trials, -1)
+    keys = jax.random.split(key, shape[0] * shape[1]).reshape(*shape, -1)
 
     def one(k, s):
-        return 1e3 * intended_lift(k, s, n_steps=config.n_steps, irregular=config.irregular)
+        return 1e3 * intended_lift(k, s, n_steps=n_steps, irregular=irregular)
 
     z = jax.vmap(lambda ks, s: jax.vmap(lambda k: one(k, s))(ks))(keys, subjects)
-    noise = jnp.full((n_subjects, n_trials), config.obs_noise, z.dtype)
+    noise = jnp.full(shape, obs_noise, z.dtype)
     return Trials(z, keys, subjects, noise)
 
 
