@@ -14,7 +14,6 @@ Angles in rad, the four thesis angles in the order of :data:`JOINTS`.
 from __future__ import annotations
 
 import dataclasses
-from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -131,13 +130,6 @@ def sample(
         subjects,
         (default_gesture_subjects, random_gesture_subjects),
     )
-    return _sample_core(key, subjects, config, n_trials, gesture)
-
-
-@partial(jax.jit, static_argnames=("config", "n_trials", "gesture"))
-def _sample_core(key, subjects, config: Config, n_trials: int, gesture: str) -> Trials:
-    """:func:`sample` after picking the subjects: one program (eagerly the vmapped
-    capture dispatched and compiled a few hundred small ops)."""
     k_demo, k_cap = jax.random.split(key)
     demo_keys = jax.random.split(k_demo, n_trials)
     cap_keys = jax.random.split(k_cap, n_trials)
