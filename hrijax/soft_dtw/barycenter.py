@@ -197,8 +197,9 @@ def soft_dtw_barycenter(
         result).
       devices: optional sequence of devices to split the series over at every
         objective evaluation, e.g. ``jax.devices()`` (on a CPU, one host device per
-        core: ``jax.config.update("jax_num_cpu_devices", n)`` before JAX starts); the
-        same result up to float rounding.
+        core: ``jax.config.update("jax_num_cpu_devices", n)`` before JAX starts). The
+        objective is the same up to float rounding; over many L-BFGS iterations the
+        rounding can move the iterate a little (1e-3 of the data's scale measured).
 
     Returns:
       :class:`BarycenterResult`.

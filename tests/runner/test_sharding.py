@@ -38,7 +38,9 @@ def test_sharded_map_on_two_host_devices():
         ref = soft_dtw_barycenter(holey, 0.5, **kw)
         got = soft_dtw_barycenter(holey, 0.5, devices=jax.devices(), **kw)
         np.testing.assert_allclose(np.asarray(got.losses), np.asarray(ref.losses), rtol=1e-5)
-        np.testing.assert_allclose(np.asarray(got.barycenter), np.asarray(ref.barycenter), atol=1e-4)
+        np.testing.assert_allclose(
+            np.asarray(got.barycenter), np.asarray(ref.barycenter), atol=1e-4
+        )
         print("ok")
         """
     )
