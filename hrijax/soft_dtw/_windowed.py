@@ -35,12 +35,6 @@ __all__ = ["soft_dtw_to_data"]
 _N_BLOCKS = 8
 
 
-def _geometry(n, m, band):
-    up = jnp.maximum(0, n - m) + band  # the band widened by the length difference
-    right = jnp.maximum(0, m - n) + band
-    return up, right
-
-
 def _reversed_windows(ys, y_weight, n):
     """``ys (B, m, d)``, ``y_weight (B, m)`` -> reversed, zero-padded by ``n - 1`` on
     both sides: ``(d, B, m + 2n - 2)`` and ``(B, m + 2n - 2)``."""
@@ -55,7 +49,7 @@ class _Diagonal:
     ``BIG`` outside the matrix and the band, with what the gradient needs
     (``diff = z_i - y_{k-i}``, the sample weights, the squared distance)."""
 
-    def __init__(self, k, lo, zt, yr, wr, n, m, up, right, metric):
+    def __init__(self, k, lo, zt, yr, wr, n, m, band, metric):
         w = zt.shape[-1]
         rows = lo + jnp.arange(w)
         off = n - 1 + m - 1 - k + lo
@@ -63,7 +57,7 @@ class _Diagonal:
         self.weight = lax.dynamic_slice_in_dim(wr, off, w, axis=-1)  # (B, w)
         j = k - rows
         self.rows = rows
-        self.ok = (j >= 0) & (j < m) & (rows - j <= up) & (j - rows <= right)
+        self.ok = (j >= 0) & _engine._allowed(rows, j, n, m, band)  # the matrix and band
         self.diff = zt - yw
         self.sq = jnp.sum(self.diff * self.diff, axis=0)
         self.metric = metric
@@ -84,17 +78,16 @@ class _Diagonal:
         return jnp.where(self.ok, scale, 0.0)[None] * self.diff
 
 
-def _setup(zs, ys, y_weight, band):
+def _setup(zs, ys, y_weight):
     n, m = zs.shape[1], ys.shape[1]
-    up, right = _geometry(n, m, band)
     yr, wr = _reversed_windows(ys, y_weight, n)
-    return n, m, up, right, yr, wr, jnp.transpose(zs, (2, 0, 1))  # zt: (d, B, n)
+    return n, m, yr, wr, jnp.transpose(zs, (2, 0, 1))  # zt: (d, B, n)
 
 
 def _forward(zs, ys, y_weight, gamma, band, metric, keep=True):
     """Values ``(B,)`` and, with ``keep``, the accumulated costs of every block,
     ``[(k1 - k0, B, w)]`` (the backward's input; without it the loops store nothing)."""
-    n, m, up, right, yr, wr, zt = _setup(zs, ys, y_weight, band)
+    n, m, yr, wr, zt = _setup(zs, ys, y_weight)
     p1, p2 = _engine._initial(n, zs.dtype, (zs.shape[0],))  # pad first: index r + 1 is row r
     Rs = []
     for k0, k1, lo, hi in _engine.blocks(n, m, _N_BLOCKS):
@@ -102,7 +95,7 @@ def _forward(zs, ys, y_weight, gamma, band, metric, keep=True):
 
         def body(carry, k, lo=lo, zb=zb):
             q1, q2 = carry
-            s = _Diagonal(k, lo, zb, yr, wr, n, m, up, right, metric).cost
+            s = _Diagonal(k, lo, zb, yr, wr, n, m, band, metric).cost
             best = _engine._softmin3(q1[:, :-1], q1[:, 1:], q2[:, :-1], gamma)
             # materialized once: left to itself XLA fuses it into the carry's update
             # and runs ~1.8x slower when the loop stores nothing
@@ -127,7 +120,7 @@ def _values_fwd(zs, ys, y_weight, gamma, band, metric):
 
 def _values_bwd(metric, res, g):
     zs, ys, y_weight, gamma, band, Rs, values = res
-    n, m, up, right, yr, wr, zt = _setup(zs, ys, y_weight, band)
+    n, m, yr, wr, zt = _setup(zs, ys, y_weight)
     B, K = zs.shape[0], n + m - 1
     # successors' E and G on diagonals k+1, k+2; pad last: index r is row r, n the pad
     e1 = jnp.zeros((B, n + 1), zs.dtype)
@@ -143,7 +136,7 @@ def _values_bwd(metric, res, g):
         def body(carry, xs, lo=lo, zb=zb):
             f1, h1, f2, h2, dzb, ed = carry
             k, r_k = xs
-            diag = _Diagonal(k, lo, zb, yr, wr, n, m, up, right, metric)
+            diag = _Diagonal(k, lo, zb, yr, wr, n, m, band, metric)
             r = jnp.where(diag.ok, r_k, _engine.BIG)
             g_k = jnp.where(diag.ok, r_k - diag.cost, -_engine.BIG)
             e_k = (
