@@ -220,11 +220,31 @@ def backtrack(acc, n_eff, m_eff):
         ok = (i >= 0) & (j >= 0) & (i < n) & (j < m)
         return jnp.where(ok, acc[jnp.clip(i + j, 0, K - 1), jnp.clip(i, 0, n - 1)], 2 * BIG)
 
+    def cheapest(i, j):
+        return jnp.argmin(jnp.stack([at(i - 1, j - 1), at(i - 1, j), at(i, j - 1)]))
+
+    return _walk(cheapest, K, n_eff, m_eff)
+
+
+def backtrack_moves(moves, n_eff, m_eff):
+    """:func:`backtrack` from the moves the DP kept: ``moves`` ``(K, n)`` skewed int,
+    each cell's cheapest predecessor (0 the diagonal, 1 up, 2 left)."""
+    K, n = moves.shape
+
+    def stored(i, j):
+        return moves[jnp.clip(i + j, 0, K - 1), jnp.clip(i, 0, n - 1)]
+
+    return _walk(stored, K, n_eff, m_eff)
+
+
+def _walk(move_at, K, n_eff, m_eff):
+    """Follow ``move_at(i, j)`` (0 diagonal, 1 up, 2 left) from the last cell to
+    ``(0, 0)``; the ``(K, 2)`` path from ``(0, 0)`` padded with ``-1``, and its length."""
+
     def body(carry, _):
         i, j, done = carry
         point = jnp.where(done, -1, jnp.stack([i, j]))
-        cand = jnp.stack([at(i - 1, j - 1), at(i - 1, j), at(i, j - 1)])
-        move = jnp.argmin(cand)
+        move = move_at(i, j)
         di = jnp.where(move == 2, 0, 1)
         dj = jnp.where(move == 1, 0, 1)
         finished = done | ((i == 0) & (j == 0))

@@ -1,4 +1,4 @@
-"""Soft-DTW of B pairs with the local costs computed inside the DP (no cost matrix).
+"""Soft-DTW and DTW of B pairs with the local costs computed inside the DP (no cost matrix).
 
 The fast path behind :func:`~hrijax.soft_dtw.soft_dtw_barycenter`, whose objective is
 the soft-DTW from one moving series ``z`` to fixed data. The anti-diagonal
@@ -16,6 +16,13 @@ the skewed layout. A value and its gradient at 20 pairs of 250 x 1 samples took
 
 The data side ``ys``, ``y_weight`` is constant: its gradient is not computed (the
 public wrapper stops it).
+
+The hard DTW (:func:`dtw_to_data`, :func:`dtw_paths_to_data`) runs the same blocked
+sweep with the min-plus recursion of eq. 2.7; for paths it keeps one int8 move per
+cell (the cheapest predecessor) instead of the accumulated costs. Under ``vmap``
+(generalization runs it per dimension and per problem) the rows stay in the vector
+dimension: generalize's template selection and paths at 4 problems x 4 joints x 5
+demos of 250 samples took 93-119 ms with the cost-matrix kernels and 21 ms here.
 """
 
 from __future__ import annotations
@@ -36,10 +43,12 @@ _N_BLOCKS = 8
 
 
 def _reversed_windows(ys, y_weight, n):
-    """``ys (B, m, d)``, ``y_weight (B, m)`` -> reversed, zero-padded by ``n - 1`` on
-    both sides: ``(d, B, m + 2n - 2)`` and ``(B, m + 2n - 2)``."""
+    """``ys (B, m, d)``, ``y_weight (B, m)`` or None -> reversed, zero-padded by
+    ``n - 1`` on both sides: ``(d, B, m + 2n - 2)`` and ``(B, m + 2n - 2)`` or None."""
     pad = n - 1
     yr = jnp.pad(jnp.flip(jnp.transpose(ys, (2, 0, 1)), -1), ((0, 0), (0, 0), (pad, pad)))
+    if y_weight is None:
+        return yr, None
     wr = jnp.pad(jnp.flip(y_weight, -1), ((0, 0), (pad, pad)))
     return yr, wr
 
@@ -54,7 +63,8 @@ class _Diagonal:
         rows = lo + jnp.arange(w)
         off = n - 1 + m - 1 - k + lo
         yw = lax.dynamic_slice_in_dim(yr, off, w, axis=-1)  # (d, B, w): y[k - i]
-        self.weight = lax.dynamic_slice_in_dim(wr, off, w, axis=-1)  # (B, w)
+        # (B, w) sample weights; None: every sample costs in full (hard DTW)
+        self.weight = None if wr is None else lax.dynamic_slice_in_dim(wr, off, w, axis=-1)
         j = k - rows
         self.rows = rows
         self.ok = (j >= 0) & _engine._allowed(rows, j, n, m, band)  # the matrix and band
@@ -67,7 +77,9 @@ class _Diagonal:
             self.pos = self.sq > 0
             self.root = jnp.sqrt(jnp.where(self.pos, self.sq, 1.0))
             local = jnp.where(self.pos, self.root, 0.0)
-        self.cost = jnp.where(self.ok, self.weight * local, _engine.BIG)
+        if self.weight is not None:
+            local = self.weight * local
+        self.cost = jnp.where(self.ok, local, _engine.BIG)
 
     def cost_gradient(self, e_k):
         """``e_k * d cost / d z`` on the diagonal's rows, ``(d, B, w)``."""
@@ -84,28 +96,42 @@ def _setup(zs, ys, y_weight):
     return n, m, yr, wr, jnp.transpose(zs, (2, 0, 1))  # zt: (d, B, n)
 
 
-def _forward(zs, ys, y_weight, gamma, band, metric, keep=True):
-    """Values ``(B,)`` and, with ``keep``, the accumulated costs of every block,
-    ``[(k1 - k0, B, w)]`` (the backward's input; without it the loops store nothing)."""
+def _sweep(zs, ys, y_weight, band, metric, update):
+    """Run the anti-diagonals in blocks: ``update(cost, q1, q2) -> (new, out)`` gives
+    each diagonal's values from its local costs ``(B, w)`` and the two previous
+    diagonals (padded first: index ``r + 1`` is row ``r``). Returns the values at the
+    last cell ``(B,)`` and ``[(lo, hi, outs (k1 - k0, B, w))]`` per block."""
     n, m, yr, wr, zt = _setup(zs, ys, y_weight)
-    p1, p2 = _engine._initial(n, zs.dtype, (zs.shape[0],))  # pad first: index r + 1 is row r
-    Rs = []
+    p1, p2 = _engine._initial(n, zs.dtype, (zs.shape[0],))
+    outs = []
     for k0, k1, lo, hi in _engine.blocks(n, m, _N_BLOCKS):
         zb = zt[:, :, lo:hi]
 
         def body(carry, k, lo=lo, zb=zb):
             q1, q2 = carry
-            s = _Diagonal(k, lo, zb, yr, wr, n, m, band, metric).cost
-            best = _engine._softmin3(q1[:, :-1], q1[:, 1:], q2[:, :-1], gamma)
-            # materialized once: left to itself XLA fuses it into the carry's update
-            # and runs ~1.8x slower when the loop stores nothing
-            new = lax.optimization_barrier(jnp.minimum(s + best, _engine.BIG))
-            return (q1.at[:, 1:].set(new), q1), (new if keep else None)
+            new, out = update(_Diagonal(k, lo, zb, yr, wr, n, m, band, metric).cost, q1, q2)
+            return (q1.at[:, 1:].set(new), q1), out
 
-        (q1, q2), R = lax.scan(body, (p1[:, lo : hi + 1], p2[:, lo : hi + 1]), jnp.arange(k0, k1))
-        p1, p2 = p1.at[:, lo : hi + 1].set(q1), p2.at[:, lo : hi + 1].set(q2)
-        Rs.append(R)
-    return p1[:, n], Rs  # the last diagonal's last row: cell (n - 1, m - 1)
+        sl = slice(lo, hi + 1)
+        (q1, q2), out = lax.scan(body, (p1[:, sl], p2[:, sl]), jnp.arange(k0, k1))
+        p1, p2 = p1.at[:, sl].set(q1), p2.at[:, sl].set(q2)
+        outs.append((lo, hi, out))
+    return p1[:, n], outs  # the last diagonal's last row: cell (n - 1, m - 1)
+
+
+def _forward(zs, ys, y_weight, gamma, band, metric, keep=True):
+    """Values ``(B,)`` and, with ``keep``, the accumulated costs of every block,
+    ``[(k1 - k0, B, w)]`` (the backward's input; without it the loops store nothing)."""
+
+    def update(s, q1, q2):
+        best = _engine._softmin3(q1[:, :-1], q1[:, 1:], q2[:, :-1], gamma)
+        # materialized once: left to itself XLA fuses it into the carry's update
+        # and runs ~1.8x slower when the loop stores nothing
+        new = lax.optimization_barrier(jnp.minimum(s + best, _engine.BIG))
+        return new, (new if keep else None)
+
+    values, outs = _sweep(zs, ys, y_weight, band, metric, update)
+    return values, [R for _, _, R in outs]
 
 
 @partial(jax.custom_vjp, nondiff_argnums=(5,))
@@ -186,3 +212,47 @@ def soft_dtw_to_data(zs, ys, gamma, band, metric: str = "sqeuclidean", y_weight=
         y_weight = jnp.ones(ys.shape[:2], ys.dtype)
     ys, y_weight = lax.stop_gradient(ys), lax.stop_gradient(y_weight)
     return _values(zs, ys, y_weight, gamma, jnp.asarray(band), metric)
+
+
+def _hard_forward(zs, ys, band, metric, keep_moves):
+    """Hard DTW (eq. 2.7) from ``zs (B, n, d)`` to ``ys (B, m, d)``: values ``(B,)`` and,
+    with ``keep_moves``, each cell's cheapest predecessor ``(K, B, n)`` int8 (0 the
+    diagonal, 1 up, 2 left; ties in that order, as :func:`_engine.backtrack`)."""
+
+    def update(s, q1, q2):
+        up, left, diag = q1[:, :-1], q1[:, 1:], q2[:, :-1]
+        up_left = jnp.minimum(up, left)
+        new = jnp.minimum(s + jnp.minimum(up_left, diag), _engine.BIG)
+        if not keep_moves:
+            return new, None
+        move = jnp.where(diag <= up_left, 0, jnp.where(up <= left, 1, 2))
+        return new, move.astype(jnp.int8)
+
+    values, outs = _sweep(zs, ys, None, band, metric, update)
+    if not keep_moves:
+        return values, None
+    n = zs.shape[1]  # back to the full row range (rows outside a run are never read)
+    moves = [jnp.pad(mv, ((0, 0), (0, 0), (lo, n - hi))) for lo, hi, mv in outs]
+    return values, jnp.concatenate(moves)
+
+
+def dtw_to_data(zs, ys, band, metric: str = "euclidean"):
+    """Hard DTW values ``(B,)`` of the pairs ``zs (B, n, d)``, ``ys (B, m, d)``.
+
+    Full lengths, ``band`` an int scalar (``n + m``: no band); the values of
+    :func:`~hrijax.soft_dtw.dtw.dtw` up to float rounding. Unvalidated: a building block.
+    """
+    return _hard_forward(zs, ys, jnp.asarray(band), metric, keep_moves=False)[0]
+
+
+def dtw_paths_to_data(zs, ys, band, metric: str = "euclidean"):
+    """As :func:`dtw_to_data`, with the optimal paths: ``(values (B,), paths (B, K, 2),
+    lengths (B,))`` in :func:`~hrijax.soft_dtw.dtw.dtw`'s format (rows from ``(0, 0)``,
+    ``-1`` after ``lengths``), ``K = n + m - 1``. The DP keeps one int8 move per cell
+    instead of the accumulated costs, so the backtrack reads a quarter of the memory.
+    """
+    n, m = zs.shape[1], ys.shape[1]
+    values, moves = _hard_forward(zs, ys, jnp.asarray(band), metric, keep_moves=True)
+    walk = jax.vmap(_engine.backtrack_moves, (1, None, None))
+    paths, lengths = walk(moves, jnp.asarray(n), jnp.asarray(m))
+    return values, paths, lengths

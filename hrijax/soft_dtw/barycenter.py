@@ -20,8 +20,7 @@ import optax
 from hrijax._checks import as_batch, as_series, check_int, check_positive
 from hrijax._parallel import check_devices, split_over
 from hrijax.soft_dtw import _engine
-from hrijax.soft_dtw._windowed import soft_dtw_to_data
-from hrijax.soft_dtw.dtw import _dtw_core
+from hrijax.soft_dtw._windowed import dtw_paths_to_data, soft_dtw_to_data
 
 __all__ = ["BarycenterResult", "dba", "soft_dtw_barycenter"]
 
@@ -77,22 +76,20 @@ def _converged(losses, tol):
 def _dba_core(xs, weights, init, band, n_iter, tol):
     L = init.shape[0]
     T = xs.shape[1]
-    full_x = jnp.asarray(T)
 
     def step(z, _):
-        res = jax.vmap(_dtw_core.__wrapped__, (None, 0, None, None, None, None))(
-            z, xs, band, jnp.asarray(L), full_x, "sqeuclidean"
-        )
-        ok = res.path[..., 0] >= 0  # (N, K)
-        seg = jnp.where(ok, res.path[..., 0], L)
-        vals = xs[jnp.arange(xs.shape[0])[:, None], jnp.clip(res.path[..., 1], 0, T - 1)]
+        zs = jnp.broadcast_to(z, (xs.shape[0], *z.shape))
+        distance, path, _ = dtw_paths_to_data(zs, xs, band, "sqeuclidean")
+        ok = path[..., 0] >= 0  # (N, K)
+        seg = jnp.where(ok, path[..., 0], L)
+        vals = xs[jnp.arange(xs.shape[0])[:, None], jnp.clip(path[..., 1], 0, T - 1)]
         w = jnp.where(ok, weights[:, None], 0.0)
         sums = jax.ops.segment_sum(
             (w[..., None] * vals).reshape(-1, xs.shape[2]), seg.reshape(-1), num_segments=L + 1
         )[:L]
         counts = jax.ops.segment_sum(w.reshape(-1), seg.reshape(-1), num_segments=L + 1)[:L]
         new = sums / jnp.maximum(counts, 1e-30)[:, None]
-        return new, jnp.sum(weights * res.distance)
+        return new, jnp.sum(weights * distance)
 
     z, losses = jax.lax.scan(step, init, None, length=n_iter)
     return BarycenterResult(z, losses, _converged(losses, tol))

@@ -11,7 +11,7 @@ import numpy as np
 
 from hrijax._checks import as_batch, as_series
 from hrijax._parallel import check_devices, split_over
-from hrijax.soft_dtw import _engine
+from hrijax.soft_dtw import _engine, _windowed
 
 __all__ = ["DTWResult", "dtw", "dtw_distance", "frechet_distance", "pairwise_dtw"]
 
@@ -99,9 +99,20 @@ def dtw(x, y, *, band=None, lengths=None, metric: str = "euclidean") -> DTWResul
     return _dtw_core(x, y, b, ne, me, metric)
 
 
+@partial(jax.jit, static_argnames="metric")
+def _full_distance_core(x, y, band, metric):
+    return _windowed.dtw_to_data(x[None], y[None], band, metric)[0]
+
+
 def dtw_distance(x, y, *, band=None, lengths=None, metric: str = "euclidean"):
-    """DTW distance only (:func:`dtw` without the path; faster, less memory)."""
+    """DTW distance only (:func:`dtw` without the path; faster, less memory).
+
+    Without ``lengths`` the local costs are computed inside the DP (no cost matrix;
+    about 3x faster under ``vmap``), with them the padded cost-matrix kernel runs.
+    """
     x, y, b, ne, me = prepare_pair(x, y, band, lengths, metric)
+    if lengths is None:
+        return _full_distance_core(x, y, b, metric)
     return _distance_core(x, y, b, ne, me, metric)
 
 

@@ -54,7 +54,7 @@ def _mdtw_block(raw, band):
     T = raw.shape[1]
     filled = jax.vmap(_pchip_fill)(raw)
     missing = jnp.isnan(raw).any(axis=2)  # (N, T) interpolated samples
-    template, res = template_paths(filled, band)
+    template, paths = template_paths(filled, band)
     tmiss = missing[template]
 
     def warp_one(path, miss, x):
@@ -73,7 +73,7 @@ def _mdtw_block(raw, band):
         kept = jax.ops.segment_sum(xj, seg, T + 1)[:T] / jnp.maximum(cnt, 1)[:, None]
         return jnp.where((cnt > 0)[:, None], kept, x[jr])
 
-    aligned = jax.vmap(warp_one)(res.path, missing, raw)
+    aligned = jax.vmap(warp_one)(paths, missing, raw)
     return aligned, template
 
 

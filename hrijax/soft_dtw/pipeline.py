@@ -17,8 +17,8 @@ import numpy as np
 
 from hrijax._checks import as_batch, check_positive
 from hrijax.series import _moving_average, check_window
-from hrijax.soft_dtw import _engine
-from hrijax.soft_dtw.dtw import _dtw_core, _pairwise_core, pairwise_dtw
+from hrijax.soft_dtw import _engine, _windowed
+from hrijax.soft_dtw.dtw import pairwise_dtw
 
 __all__ = [
     "GeneralizeResult",
@@ -125,26 +125,27 @@ class GeneralizeResult(NamedTuple):
 
 
 def template_paths(xs, band):
-    """Template (least summed DTW distance) and the DTW of it to every series.
+    """Template (least summed DTW distance) and the DTW paths of it to every series.
 
-    ``xs`` ``(N, T, k)`` finite; returns ``(template index, DTWResult batched over N)``.
+    ``xs (N, T, k)`` finite; returns the template index and the ``(N, 2T - 1, 2)``
+    paths (:class:`~hrijax.soft_dtw.dtw.DTWResult`'s format). The pairs and the
+    paths run through the kernel that computes the costs inside the DP
+    (``_windowed``: rows in the vector dimension, so batches under ``vmap`` stay
+    wide; the paths from one int8 move per cell).
     """
-    N, T = xs.shape[:2]
-    full = jnp.asarray(T)
-    # the N (N - 1) / 2 pairs through the batched kernel, as pairwise_dtw does
+    N = xs.shape[0]
     iu, ju = (jnp.asarray(a) for a in np.triu_indices(N, k=1))
-    dist = _pairwise_core.__wrapped__(xs, iu, ju, band, jnp.full((N,), T), "euclidean")
-    template = jnp.argmin(dist.sum(axis=1))
-    res = jax.vmap(_dtw_core.__wrapped__, (None, 0, None, None, None, None))(
-        xs[template], xs, band, full, full, "euclidean"
-    )
-    return template, res
+    d = _windowed.dtw_to_data(xs[iu], xs[ju], band)
+    dist = jnp.zeros((N, N), d.dtype).at[iu, ju].set(d)
+    template = jnp.argmin((dist + dist.T).sum(axis=1))
+    _, paths, _ = _windowed.dtw_paths_to_data(jnp.broadcast_to(xs[template], xs.shape), xs, band)
+    return template, paths
 
 
 def _align_block(xs, band):
     """Template selection and warp for one block of dims: ``(N, T, k)`` -> aligned."""
-    template, res = template_paths(xs, band)
-    aligned = jax.vmap(warp_to, (None, 0, 0))(xs[template], xs, res.path)
+    template, paths = template_paths(xs, band)
+    aligned = jax.vmap(warp_to, (None, 0, 0))(xs[template], xs, paths)
     return aligned, template
 
 

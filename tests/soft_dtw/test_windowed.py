@@ -64,3 +64,53 @@ def test_unknown_metric():
     z = jnp.zeros((1, 3, 1))
     with pytest.raises(ValueError, match="metric must be"):
         _windowed.soft_dtw_to_data(z, z, 0.1, 6, "cosine")
+
+
+@pytest.mark.parametrize(
+    ("n_blocks", "n", "m", "band", "metric"),
+    [
+        (1, 9, 7, 2, "euclidean"),
+        (8, 9, 7, 2, "euclidean"),
+        (8, 30, 30, None, "euclidean"),
+        (3, 6, 11, 1, "sqeuclidean"),
+        (8, 1, 5, None, "euclidean"),
+        (8, 5, 1, None, "sqeuclidean"),
+    ],
+)
+def test_hard_paths_match_the_cost_matrix_kernel(
+    x64, rng, monkeypatch, n_blocks, n, m, band, metric
+):
+    """Hard DTW from in-loop costs and int8 moves: the values and the paths of
+    ``dtw`` (accumulated costs + backtrack), ties included (integer-valued series)."""
+    from hrijax.soft_dtw.dtw import _dtw_core
+
+    monkeypatch.setattr(_windowed, "_N_BLOCKS", n_blocks)
+    B = 6
+    b = n + m if band is None else band
+    for zs, ys in (
+        (rng.normal(size=(B, n, 2)), rng.normal(size=(B, m, 2))),
+        (rng.integers(0, 3, size=(B, n, 1)) * 1.0, rng.integers(0, 3, size=(B, m, 1)) * 1.0),
+    ):
+        zs, ys = jnp.asarray(zs), jnp.asarray(ys)
+        ref = jax.vmap(_dtw_core, (0, 0, None, None, None, None))(
+            zs, ys, jnp.asarray(b), jnp.asarray(n), jnp.asarray(m), metric
+        )
+        values, paths, lengths = _windowed.dtw_paths_to_data(zs, ys, b, metric)
+        np.testing.assert_allclose(values, ref.distance, rtol=1e-12)
+        values_only = _windowed.dtw_to_data(zs, ys, b, metric)
+        np.testing.assert_allclose(values_only, ref.distance, rtol=1e-12)
+        np.testing.assert_array_equal(paths, ref.path)
+        np.testing.assert_array_equal(lengths, ref.path_length)
+
+
+def test_dtw_distance_without_lengths_is_the_padded_kernel(x64, rng):
+    """``dtw_distance`` takes the in-loop path without ``lengths``; the same value
+    as with full ``lengths`` (the cost-matrix kernel), with and without a band."""
+    from hrijax.soft_dtw import dtw_distance
+
+    x, y = rng.normal(size=(17, 3)), rng.normal(size=(12, 3))
+    for band in (None, 2):
+        for metric in ("euclidean", "sqeuclidean"):
+            fast = dtw_distance(x, y, band=band, metric=metric)
+            padded = dtw_distance(x, y, band=band, metric=metric, lengths=(17, 12))
+            np.testing.assert_allclose(fast, padded, rtol=1e-12)
