@@ -22,7 +22,8 @@ sweep with the min-plus recursion of eq. 2.7; for paths it keeps one int8 move p
 cell (the cheapest predecessor) instead of the accumulated costs. Under ``vmap``
 (generalization runs it per dimension and per problem) the rows stay in the vector
 dimension: generalize's template selection and paths at 4 problems x 4 joints x 5
-demos of 250 samples took 93-119 ms with the cost-matrix kernels and 21 ms here.
+demos of 250 samples took 93-119 ms with the cost-matrix kernels and 31 ms here
+(22 ms with 8 runs, which compile about 2 s longer per program).
 """
 
 from __future__ import annotations
@@ -40,6 +41,9 @@ __all__ = ["soft_dtw_to_data"]
 # runs of anti-diagonals, each on the rows it touches: about 60 % of the cells of the
 # full (K, n) layout at n = m; more runs, more (small) loops to compile
 _N_BLOCKS = 8
+# the hard DTW's runs: each costs about 0.5 s of compile per program; 4 ran a
+# generalization at 7.6 ms per problem (8: 6.5 ms, 1: 10.3 ms) and compiled 1.9 s faster
+_HARD_BLOCKS = 4
 
 
 def _reversed_windows(ys, y_weight, n):
@@ -96,7 +100,7 @@ def _setup(zs, ys, y_weight):
     return n, m, yr, wr, jnp.transpose(zs, (2, 0, 1))  # zt: (d, B, n)
 
 
-def _sweep(zs, ys, y_weight, band, metric, update):
+def _sweep(zs, ys, y_weight, band, metric, update, n_blocks):
     """Run the anti-diagonals in blocks: ``update(cost, q1, q2) -> (new, out)`` gives
     each diagonal's values from its local costs ``(B, w)`` and the two previous
     diagonals (padded first: index ``r + 1`` is row ``r``). Returns the values at the
@@ -104,7 +108,7 @@ def _sweep(zs, ys, y_weight, band, metric, update):
     n, m, yr, wr, zt = _setup(zs, ys, y_weight)
     p1, p2 = _engine._initial(n, zs.dtype, (zs.shape[0],))
     outs = []
-    for k0, k1, lo, hi in _engine.blocks(n, m, _N_BLOCKS):
+    for k0, k1, lo, hi in _engine.blocks(n, m, n_blocks):
         zb = zt[:, :, lo:hi]
 
         def body(carry, k, lo=lo, zb=zb):
@@ -130,7 +134,7 @@ def _forward(zs, ys, y_weight, gamma, band, metric, keep=True):
         new = lax.optimization_barrier(jnp.minimum(s + best, _engine.BIG))
         return new, (new if keep else None)
 
-    values, outs = _sweep(zs, ys, y_weight, band, metric, update)
+    values, outs = _sweep(zs, ys, y_weight, band, metric, update, _N_BLOCKS)
     return values, [R for _, _, R in outs]
 
 
@@ -228,7 +232,7 @@ def _hard_forward(zs, ys, band, metric, keep_moves):
         move = jnp.where(diag <= up_left, 0, jnp.where(up <= left, 1, 2))
         return new, move.astype(jnp.int8)
 
-    values, outs = _sweep(zs, ys, None, band, metric, update)
+    values, outs = _sweep(zs, ys, None, band, metric, update, _HARD_BLOCKS)
     if not keep_moves:
         return values, None
     n = zs.shape[1]  # back to the full row range (rows outside a run are never read)

@@ -84,7 +84,7 @@ def test_hard_paths_match_the_cost_matrix_kernel(
     ``dtw`` (accumulated costs + backtrack), ties included (integer-valued series)."""
     from hrijax.soft_dtw.dtw import _dtw_core
 
-    monkeypatch.setattr(_windowed, "_N_BLOCKS", n_blocks)
+    monkeypatch.setattr(_windowed, "_HARD_BLOCKS", n_blocks)
     B = 6
     b = n + m if band is None else band
     for zs, ys in (
