@@ -218,7 +218,7 @@ def soft_dtw_to_data(zs, ys, gamma, band, metric: str = "sqeuclidean", y_weight=
     return _values(zs, ys, y_weight, gamma, jnp.asarray(band), metric)
 
 
-def _hard_forward(zs, ys, band, metric, keep_moves):
+def _hard_forward(zs, ys, band, metric, keep_moves, n_blocks=_HARD_BLOCKS):
     """Hard DTW (eq. 2.7) from ``zs (B, n, d)`` to ``ys (B, m, d)``: values ``(B,)`` and,
     with ``keep_moves``, each cell's cheapest predecessor ``(K, B, n)`` int8 (0 the
     diagonal, 1 up, 2 left; ties in that order, as :func:`_engine.backtrack`)."""
@@ -232,7 +232,7 @@ def _hard_forward(zs, ys, band, metric, keep_moves):
         move = jnp.where(diag <= up_left, 0, jnp.where(up <= left, 1, 2))
         return new, move.astype(jnp.int8)
 
-    values, outs = _sweep(zs, ys, None, band, metric, update, _HARD_BLOCKS)
+    values, outs = _sweep(zs, ys, None, band, metric, update, n_blocks)
     if not keep_moves:
         return values, None
     n = zs.shape[1]  # back to the full row range (rows outside a run are never read)
@@ -240,13 +240,14 @@ def _hard_forward(zs, ys, band, metric, keep_moves):
     return values, jnp.concatenate(moves)
 
 
-def dtw_to_data(zs, ys, band, metric: str = "euclidean"):
+def dtw_to_data(zs, ys, band, metric: str = "euclidean", n_blocks: int = _HARD_BLOCKS):
     """Hard DTW values ``(B,)`` of the pairs ``zs (B, n, d)``, ``ys (B, m, d)``.
 
     Full lengths, ``band`` an int scalar (``n + m``: no band); the values of
-    :func:`~hrijax.soft_dtw.dtw.dtw` up to float rounding. Unvalidated: a building block.
+    :func:`~hrijax.soft_dtw.dtw.dtw` up to float rounding. ``n_blocks``: runs of
+    anti-diagonals (more: fewer cells, longer compile). Unvalidated: a building block.
     """
-    return _hard_forward(zs, ys, jnp.asarray(band), metric, keep_moves=False)[0]
+    return _hard_forward(zs, ys, jnp.asarray(band), metric, False, n_blocks)[0]
 
 
 def dtw_paths_to_data(zs, ys, band, metric: str = "euclidean"):
@@ -256,7 +257,7 @@ def dtw_paths_to_data(zs, ys, band, metric: str = "euclidean"):
     instead of the accumulated costs, so the backtrack reads a quarter of the memory.
     """
     n, m = zs.shape[1], ys.shape[1]
-    values, moves = _hard_forward(zs, ys, jnp.asarray(band), metric, keep_moves=True)
+    values, moves = _hard_forward(zs, ys, jnp.asarray(band), metric, True)
     walk = jax.vmap(_engine.backtrack_moves, (1, None, None))
     paths, lengths = walk(moves, jnp.asarray(n), jnp.asarray(m))
     return values, paths, lengths

@@ -81,6 +81,11 @@ def test_pairwise_with_lengths_and_band_matches_single_pairs(x64, rng):
         for i, j in zip(*np.triu_indices(5, 1), strict=True):
             ref = dtw_distance(xs[i], xs[j], lengths=(lengths[i], lengths[j]), band=band)
             assert P[i, j] == pytest.approx(float(ref), rel=1e-12)
+        # without lengths: the in-loop cost kernel, two pairs per step (10 pairs)
+        full = np.asarray(pairwise_dtw(xs, band=band))
+        for i, j in zip(*np.triu_indices(5, 1), strict=True):
+            ref = dtw_distance(xs[i], xs[j], lengths=(23, 23), band=band)
+            assert full[i, j] == pytest.approx(float(ref), rel=1e-12)
 
 
 def test_pairwise_does_not_recompile(rng):
