@@ -143,8 +143,9 @@ def method_fns(config):
         bary = _per_dim(lambda x: sd.dba(x, n_iter=config.dba_iters).barycenter, filled)
         return sd.moving_average(bary, config.smooth_window)
 
-    def soft_barycenter(h):
-        init = interpolation(h)
+    def soft_barycenter(h, init=None):
+        """``init``: the interpolation method's result for ``h`` (computed if None)."""
+        init = interpolation(h) if init is None else init
         # gamma and the step follow the data's scale (rad for joints, mm for LASA)
         scale = jnp.nanstd(h, axis=(0, 1))  # (d,)
 
@@ -203,30 +204,50 @@ class Evaluator:
     arrays stay in cache. The problems are split across the local devices
     (:func:`~hrijax.runner.sharding.device_map`; one per core under ``hrijax
     reproduce``), each mapping its share.
+
+    The soft barycenter starts from the interpolation method's generalizations, which
+    that method's program returns beside its errors (not computed twice).
     """
 
     def __init__(self, config):
         fns = method_fns(config)
 
-        def mapped(f, batch):
-            def run(holey, truth):
+        def mapped(f, batch, keep=False):
+            """``run(holey (S, D, N, T, d), truth (S, T, d), *extra (S, D, ...))`` ->
+            errors ``(S, D)`` (and, with ``keep``, the generalizations (S, D, T, d))."""
+
+            def one(a, t, *extra):
+                gen = f(a, *extra)
+                return (_error(gen, t), gen) if keep else _error(gen, t)
+
+            def run(holey, truth, *extra):
                 S, D = holey.shape[:2]
-                flat = holey.reshape(S * D, *holey.shape[2:])
+                flat = [x.reshape(S * D, *x.shape[2:]) for x in (holey, *extra)]
                 truths = jnp.repeat(truth, D, axis=0)
-                err = device_map(lambda a, t: _error(f(a), t), flat, truths, batch_size=batch)
-                return err.reshape(S, D)
+                out = device_map(one, flat[0], truths, *flat[1:], batch_size=batch)
+                return jax.tree.map(lambda x: x.reshape(S, D, *x.shape[1:]), out)
 
             return jax.jit(run)
 
+        self.methods = config.methods
         self.fns = {
             m: mapped(
-                fns[m], config.sdtw_batch_size if m == "soft_barycenter" else config.batch_size
+                fns[m],
+                config.sdtw_batch_size if m == "soft_barycenter" else config.batch_size,
+                keep=m == "interpolation",
             )
             for m in config.methods
         }
 
     def __call__(self, holey, truth):
-        return {m: np.asarray(f(holey, truth)) for m, f in self.fns.items()}
+        errors, init = self.fns["interpolation"](holey, truth)
+        out = {"interpolation": np.asarray(errors)}
+        for m in self.methods:
+            if m == "soft_barycenter":
+                out[m] = np.asarray(self.fns[m](holey, truth, init))
+            elif m != "interpolation":
+                out[m] = np.asarray(self.fns[m](holey, truth))
+        return {m: out[m] for m in self.methods}
 
 
 def _damage(key, demos, gap, fraction, draws):
