@@ -79,19 +79,21 @@ def run_all(config):
     trials = task.sample(k_trial, config, 5, config.n_trials, subjects="default")
     hand = config.params
     t0 = time.perf_counter()
-    # the variants (prediction, delay, oracle) are traced switches: one compile for all
+    # the variants (prediction, delay, oracle, confidence kind) are traced switches: one
+    # compile for all
     longest = max((config.actuation_delay, *config.delays))
 
     @jax.jit
-    def evaluate_traced(tr, p, predict, delay, oracle):
+    def evaluate_traced(tr, p, predict, delay, oracle, predictive):
         return task.evaluate(
             tr, q_table, p, arm=arm, predict=predict, actuation_delay=delay, oracle=oracle,
-            max_delay=longest,
+            max_delay=longest, confidence_kind=predictive,
         ).rmse  # fmt: skip
 
-    def evaluate(tr, p, predict, delay, oracle):
+    def evaluate(tr, p, predict, delay, oracle, predictive=False):
         p = jax.tree.map(lambda a: jnp.asarray(a, jnp.float32), p)  # tuned or hand-set: one dtype
-        return evaluate_traced(tr, p, jnp.asarray(predict), jnp.asarray(delay), jnp.asarray(oracle))
+        switches = (jnp.asarray(x) for x in (predict, delay, oracle, predictive))
+        return evaluate_traced(tr, p, *switches)
 
     human_human = jax.jit(task.human_human)  # the same shapes for both speeds: one compile
     # one trial's whole trace (Figs. 4.4, 4.5, 4.7): one compile for both calls
@@ -123,10 +125,9 @@ def run_all(config):
             ],  # fmt: skip
             "human_human_mm": float(np.mean(human_human(raw).rmse)),
         }
-    predictive = jax.jit(
-        lambda p: task.evaluate(trials, q_table, p, arm=arm, confidence_kind="predictive").rmse
-    )
-    out["rmse_predictive_conf"] = np.asarray(predictive(hand)).tolist()
+    out["rmse_predictive_conf"] = np.asarray(
+        evaluate(trials, hand, True, config.actuation_delay, False, predictive=True)
+    ).tolist()
     # one trial traced for Figs. 4.4/4.5
     trace = trace_one(first_trial(trials), hand)
     kf = K.kf_filter(K.constant_acceleration_model(1.0, config.q, config.r), trace.z1_obs)

@@ -167,10 +167,7 @@ def lift_controller(
     the observed human height ``z1_obs``, then the mixed action (eq. 4.10, or reactive
     only) added to the commanded height, clipped to ``[0, z_max]``. Args as
     :func:`lift_trial`."""
-    if confidence_kind not in ("thesis", "predictive"):
-        raise ValueError(
-            f"confidence_kind must be 'thesis' or 'predictive', got {confidence_kind!r}"
-        )
+    predictive = _predictive_switch(confidence_kind)
     K.check_phi(params.phi)
     env = TableLiftEnv() if env is None else env
     dtype = jnp.result_type(float) if dtype is None else dtype
@@ -186,10 +183,18 @@ def lift_controller(
     def step(state, z_obs, z2):
         cmd, kf, prev_pred, prev_var, sums = state
         # confidence: likelihood of this observation under last step's prediction (4.8, 4.9)
-        if confidence_kind == "thesis":
-            lik = K.likelihood(z_obs, prev_pred, prev_var)
-        else:
-            lik = K.predictive_confidence(z_obs, prev_pred, prev_var, model.R[0, 0])
+        if isinstance(predictive, bool):
+            lik = (
+                K.predictive_confidence(z_obs, prev_pred, prev_var, model.R[0, 0])
+                if predictive
+                else K.likelihood(z_obs, prev_pred, prev_var)
+            )
+        else:  # a traced switch, as ``predict``
+            lik = jnp.where(
+                predictive,
+                K.predictive_confidence(z_obs, prev_pred, prev_var, model.R[0, 0]),
+                K.likelihood(z_obs, prev_pred, prev_var),
+            )
         sums, conf = K.confidence_step(sums, lik, phi)
         kf, step_out = K.kf_step(model, kf, z_obs)
         pred, var = step_out.prediction, step_out.pred_variance
@@ -205,6 +210,24 @@ def lift_controller(
         return (cmd, kf, pred[0], var[0, 0], sums), LiftCommand(cmd, action, conf, prev_pred)
 
     return LiftController(init, step)
+
+
+def _predictive_switch(confidence_kind):
+    """``"thesis"`` -> False, ``"predictive"`` -> True; a bool array (True:
+    predictive) stays traced."""
+    if isinstance(confidence_kind, str):
+        if confidence_kind not in ("thesis", "predictive"):
+            raise ValueError(
+                f"confidence_kind must be 'thesis' or 'predictive', got {confidence_kind!r}"
+            )
+        return confidence_kind == "predictive"
+    kind = jnp.asarray(confidence_kind)
+    if kind.shape != () or kind.dtype != jnp.bool_:
+        raise TypeError(
+            "confidence_kind must be 'thesis', 'predictive' or a scalar bool array (True: "
+            f"predictive), got {kind.dtype} of shape {kind.shape}"
+        )
+    return kind
 
 
 def _soft_reactive(env: TableLiftEnv, policy_moves, incline, relax):
@@ -280,9 +303,10 @@ def lift_trial(
       max_delay: the longest ``actuation_delay`` (static int; default
         ``actuation_delay`` itself).
 
-    ``predict``, ``oracle`` and ``actuation_delay`` may also be traced (a bool or int
-    array, e.g. jit arguments): then one compiled loop serves every variant, with the
-    numbers of the static ones.
+    ``predict``, ``oracle``, ``actuation_delay`` and ``confidence_kind`` (a bool,
+    True for ``"predictive"``) may also be traced (a bool or int array, e.g. jit
+    arguments): then one compiled loop serves every variant, with the numbers of the
+    static ones.
     """
     max_delay = _check_delay(actuation_delay, max_delay)
     env = TableLiftEnv() if env is None else env

@@ -199,8 +199,9 @@ def evaluate(
     LiftParams(p, 1.0, 70.0)))(phis)`` is a phi sweep compiled once. ``arm``:
     :func:`lift_arm` for the Nao in MJX, None for an ideal arm. ``predict=False``:
     the reactive controller alone (Table 4.1's "without prediction").
-    ``actuation_delay``, ``oracle``, ``max_delay``: as :func:`lift_trial` (``predict``,
-    ``oracle`` and ``actuation_delay`` may be traced: one compile for every variant).
+    ``actuation_delay``, ``oracle``, ``max_delay``, ``confidence_kind``: as
+    :func:`lift_trial` (``predict``, ``oracle``, ``actuation_delay`` and
+    ``confidence_kind`` may be traced: one compile for every variant).
     """
 
     def trial(k, z, s, noise):

@@ -149,26 +149,38 @@ def test_actuation_delay_oracle_and_speed_calibration(lift_setup):
 
 
 def test_traced_switches_give_the_static_variants(lift_setup):
-    """predict / actuation_delay / oracle as jit arguments: one compile, the same lifts."""
+    """predict / actuation_delay / oracle / confidence kind as jit arguments: one
+    compile, the same lifts."""
     q, subjects, z = lift_setup
     s0 = jax.tree.map(lambda a: a[0], subjects)
     params = T.LiftParams(0.45, 1.0, 70.0)
     key = jax.random.PRNGKey(4)
     traced = jax.jit(
-        lambda p, d, o: (
+        lambda p, d, o, c: (
             T.lift_trial(
-                key, z[0], s0, q, params, predict=p, actuation_delay=d, oracle=o, max_delay=2
+                key, z[0], s0, q, params, predict=p, actuation_delay=d, oracle=o, max_delay=2,
+                confidence_kind=c,
             ).z2
         )
-    )
-    for predict, delay, oracle in [(True, 0, False), (False, 0, False), (True, 2, False),
-                                   (False, 1, False), (True, 0, True)]:  # fmt: skip
+    )  # fmt: skip
+    variants = [(True, 0, False, False), (False, 0, False, False), (True, 2, False, False),
+                (False, 1, False, False), (True, 0, True, False), (True, 0, False, True),
+                (True, 1, False, True)]  # fmt: skip
+    outs = []
+    for predict, delay, oracle, predictive in variants:
         static = T.lift_trial(
-            key, z[0], s0, q, params, predict=predict, actuation_delay=delay, oracle=oracle
-        ).z2
-        got = traced(jnp.asarray(predict), jnp.asarray(delay), jnp.asarray(oracle))
+            key, z[0], s0, q, params, predict=predict, actuation_delay=delay, oracle=oracle,
+            confidence_kind="predictive" if predictive else "thesis",
+        ).z2  # fmt: skip
+        got = traced(*(jnp.asarray(x) for x in (predict, delay, oracle, predictive)))
         np.testing.assert_array_equal(np.asarray(got), np.asarray(static))
+        outs.append(np.asarray(static))
+    assert not np.array_equal(outs[0], outs[5])  # the confidence kind changes the lift
     assert traced._cache_size() == 1
+    with pytest.raises(TypeError, match="confidence_kind must be"):
+        T.lift_trial(key, z[0], s0, q, params, confidence_kind=jnp.asarray(1))
+    with pytest.raises(ValueError, match="confidence_kind must be"):
+        T.lift_trial(key, z[0], s0, q, params, confidence_kind="bayes")
     with pytest.raises(ValueError, match="max_delay"):
         jax.jit(lambda d: T.lift_trial(key, z[0], s0, q, params, actuation_delay=d).z2)(1)
     with pytest.raises(ValueError, match="actuation_delay"):
