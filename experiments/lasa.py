@@ -4,8 +4,9 @@ Wiring only: the protocol, the methods and the measures are
 :mod:`hrijax.tasks.lasa` (its docstring states every choice). This script runs every
 method on every shape, leave one demonstration out, writes the per-shape and the
 summary tables and a figure, checks our GMR against scikit-learn + ``gmr`` at the
-same K, and prints each method's time (fit + reproduce, all shapes), which stays out
-of the result tables so that reruns give identical files.
+same K, and prints each method's time (fit + reproduce, all shapes; its compile share
+from JAX's compile events, not a second run), which stays out of the result tables
+so that reruns give identical files.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hrijax.runner.store import indented, pyplot
+from hrijax.runner.timing import compile_seconds
 from hrijax.tasks import lasa as task
 
 from ._data import lasa_demos, lasa_shapes
@@ -60,13 +62,11 @@ def _method_cell(config, method, f, names):
     """One method on every shape: errors ``(S, N)`` per measure, K, seconds, and the
     fold-0 reproductions of the figure's shapes."""
     key = jax.random.PRNGKey(config.seed)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), compile_seconds()
     if method in ("gmr", "tpgmm"):
         paths, K, _ = task.select_components(key, f, method, config)
-        cold = time.perf_counter() - t0
-        t1 = time.perf_counter()
-        jax.block_until_ready(task.select_components(key, f, method, config)[0])
-        seconds = {"cold": cold, "warm": time.perf_counter() - t1}
+        # the compile share from JAX's own events (a warm rerun would cost the run again)
+        seconds = {"cold": time.perf_counter() - t0, "compiling": compile_seconds() - c0}
         K = [int(k) for k in K]
     else:
         paths = (task.reproduce_dmp if method == "dmp" else task.reproduce_promp)(f, config)
@@ -224,11 +224,15 @@ def run(config: Config, store) -> str:
         lines.append(
             "   (GMR check against scikit-learn + gmr skipped: needs the test or bench extra)"
         )
-    timing = ", ".join(
-        f"{LABELS[m]} {c['seconds']['cold']:.1f} s"
-        + (f" ({c['seconds']['warm']:.1f} s once compiled)" if "warm" in c["seconds"] else "")
-        for m, c in cells.items()
-    )
+
+    def seconds(s):
+        if "compiling" in s:
+            return f"{s['cold']:.1f} s ({s['compiling']:.1f} s of it compiling)"
+        if "warm" in s:  # a cell from before the compile share was measured
+            return f"{s['cold']:.1f} s ({s['warm']:.1f} s once compiled)"
+        return f"{s['cold']:.1f} s"
+
+    timing = ", ".join(f"{LABELS[m]} {seconds(c['seconds'])}" for m, c in cells.items())
     lines.append(f"   time, fit + reproduce, all shapes and folds: {timing}")
     lines.append(_figure(config, store, names, f, cells))
     return "\n".join(lines)
