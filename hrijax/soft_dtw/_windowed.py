@@ -53,8 +53,19 @@ def _reversed_windows(ys, y_weight, n):
     yr = jnp.pad(jnp.flip(jnp.transpose(ys, (2, 0, 1)), -1), ((0, 0), (0, 0), (pad, pad)))
     if y_weight is None:
         return yr, None
-    wr = jnp.pad(jnp.flip(y_weight, -1), ((0, 0), (pad, pad)))
+    wr = jnp.pad(jnp.flip(_vmapped_axes_first(y_weight), -1), ((0, 0), (pad, pad)))
     return yr, wr
+
+
+def _vmapped_axes_first(x):
+    """``x`` with any axes that ``vmap`` added moved to the front (the values are
+    unchanged): transpose's batching rule puts the batch axis first, and the two
+    reversals cancel in an unbatched program. ``ys`` and ``zs`` get this from their
+    own transposes. Without it, weights vmapped over a minor axis (the barycenter per
+    dimension of ``(N, T, d)`` demos) were transposed window by window inside the DP
+    loop: 151 -> 120 ms per chapter 2 barycenter problem with it."""
+    rev = tuple(range(x.ndim))[::-1]
+    return lax.transpose(lax.transpose(x, rev), rev)
 
 
 class _Diagonal:
