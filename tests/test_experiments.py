@@ -76,3 +76,32 @@ def test_paired_win():
     assert not paired_win(base + 0.1, base)
     noisy = base + np.where(np.arange(20) % 2, 0.5, -0.5)
     assert not paired_win(noisy, base)  # lower and higher in turn: no win
+
+
+def test_missing_data_grid_compiles_each_method_once_per_data_shape():
+    """Cells of one data shape (other gaps and fractions) reuse every method's program,
+    and the soft barycenter's start is the interpolation program's result: its errors
+    equal those of the method computing its own start."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from experiments import missing_data as md
+
+    config = md.Config(
+        n_steps=40, gestures=("letter_N",), gap_lengths=(5,), fractions=(0.2,), draws=2,
+        lasa_shapes=(), sdtw_iters=2, sensitivity_steps=(40,),
+    )  # fmt: skip
+    demos = jnp.cumsum(0.05 * jax.random.normal(jax.random.PRNGKey(0), (1, 4, 40, 2)), axis=2)
+    truth = demos.mean(1)
+    evaluator = md.Evaluator(config)
+    for i, (gap, fraction) in enumerate([(5, 0.2), (8, 0.4)]):
+        holey = md._damage(jax.random.PRNGKey(i), demos, gap, fraction, config.draws)
+        errors = evaluator(holey, truth)
+    assert list(errors) == list(config.methods)
+    assert {m: f._cache_size() for m, f in evaluator.fns.items()} == dict.fromkeys(
+        config.methods, 1
+    )
+    own_start = md.method_fns(config)["soft_barycenter"]
+    direct = [md._error(own_start(h), truth[0]) for h in holey[0]]
+    np.testing.assert_allclose(errors["soft_barycenter"][0], direct, rtol=1e-5)
