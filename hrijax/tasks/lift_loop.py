@@ -183,33 +183,31 @@ def lift_controller(
     def step(state, z_obs, z2):
         cmd, kf, prev_pred, prev_var, sums = state
         # confidence: likelihood of this observation under last step's prediction (4.8, 4.9)
-        if isinstance(predictive, bool):
-            lik = (
-                K.predictive_confidence(z_obs, prev_pred, prev_var, model.R[0, 0])
-                if predictive
-                else K.likelihood(z_obs, prev_pred, prev_var)
-            )
-        else:  # a traced switch, as ``predict``
-            lik = jnp.where(
-                predictive,
-                K.predictive_confidence(z_obs, prev_pred, prev_var, model.R[0, 0]),
-                K.likelihood(z_obs, prev_pred, prev_var),
-            )
+        lik = _switch(
+            predictive,
+            lambda: K.predictive_confidence(z_obs, prev_pred, prev_var, model.R[0, 0]),
+            lambda: K.likelihood(z_obs, prev_pred, prev_var),
+        )
         sums, conf = K.confidence_step(sums, lik, phi)
         kf, step_out = K.kf_step(model, kf, z_obs)
         pred, var = step_out.prediction, step_out.pred_variance
         proactive = pred[0] - z2
         reactive = _soft_reactive(env, policy_moves, z2 - z_obs, relax)
-        if isinstance(predict, bool):
-            action = mix_actions(conf, proactive, reactive) if predict else reactive
-        else:  # a traced switch: one compiled loop serves both variants
-            action = jnp.where(predict, mix_actions(conf, proactive, reactive), reactive)
+        action = _switch(predict, lambda: mix_actions(conf, proactive, reactive), lambda: reactive)
         if relax <= 0:
             action = env.step * jnp.round(action / env.step)
         cmd = jnp.clip(cmd + action, 0.0, z_max)
         return (cmd, kf, pred[0], var[0, 0], sums), LiftCommand(cmd, action, conf, prev_pred)
 
     return LiftController(init, step)
+
+
+def _switch(flag, if_true, if_false):
+    """``if_true()`` or ``if_false()``: chosen in Python for a static bool, by
+    ``jnp.where`` for a traced one (one compiled loop serves both variants)."""
+    if isinstance(flag, bool):
+        return if_true() if flag else if_false()
+    return jnp.where(flag, if_true(), if_false())
 
 
 def _predictive_switch(confidence_kind):
