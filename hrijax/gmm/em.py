@@ -131,19 +131,35 @@ def _mean_log_likelihood(gmm: GMM, x, w):
     return jnp.sum(w * norm) / jnp.sum(w)
 
 
-def _m_step(xt, w, resp, reg):
-    """M-step from responsibilities ``(K, N)``, samples ``xt (d, N)``, weights ``(N,)``."""
+def _m_step(xt, w, resp, reg, active=None):
+    """M-step from responsibilities ``(K, N)``, samples ``xt (d, N)``, weights ``(N,)``.
+
+    ``active (K,)`` bool or None (all): a switched-off component gets weight exactly 0,
+    mean 0 and the identity covariance, so it stays off (``log 0`` in every E-step)
+    and never makes a NaN.
+    """
     r = resp * w[None]
     nk = jnp.sum(r, axis=1) + 10 * jnp.finfo(xt.dtype).eps  # as scikit-learn
     means = jnp.einsum("kn,dn->kd", r, xt) / nk[:, None]
     diff = xt[None] - means[:, :, None]  # (K, d, N)
     covs = jnp.einsum("kin,kjn->kij", r[:, None, :] * diff, diff) / nk[:, None, None]
-    covs = covs + reg * jnp.eye(xt.shape[0], dtype=xt.dtype)[None]
+    eye = jnp.eye(xt.shape[0], dtype=xt.dtype)[None]
+    covs = covs + reg * eye
+    if active is not None:
+        nk = jnp.where(active, nk, 0.0)
+        means = jnp.where(active[:, None], means, 0.0)
+        covs = jnp.where(active[:, None, None], covs, eye)
     return GMM(nk / jnp.sum(nk), means, covs)
 
 
-def _kmeans_pp(key, x, w, K):
-    """k-means++ seeding (D^2 sampling, weighted): ``(K, d)`` centres."""
+def _active(K: int, n_active):
+    """``(K,)`` bool, the first ``n_active`` components on (None: all)."""
+    return None if n_active is None else jnp.arange(K, dtype=jnp.int32) < n_active
+
+
+def _kmeans_pp(key, x, w, K, n_active=None):
+    """k-means++ seeding (D^2 sampling, weighted): ``(K, d)`` centres (only the first
+    ``n_active`` picked; the rest stay 0)."""
     k0, key = jax.random.split(key)
     first = jax.random.categorical(k0, jnp.log(w))
     centres = jnp.zeros((K, x.shape[1]), x.dtype).at[0].set(x[first])
@@ -152,11 +168,12 @@ def _kmeans_pp(key, x, w, K):
         centres, key = carry
         key, sub = jax.random.split(key)
         d2 = _sq_dists(x, centres)  # (N, K)
-        d2 = jnp.where(jnp.arange(K)[None] < i, d2, jnp.inf).min(axis=1)
+        d2 = jnp.where(jnp.arange(K, dtype=jnp.int32)[None] < i, d2, jnp.inf).min(axis=1)
         logits = jnp.log(jnp.maximum(w * d2, 1e-300))
         return centres.at[i].set(x[jax.random.categorical(sub, logits)]), key
 
-    centres, _ = lax.fori_loop(1, K, pick, (centres, key))
+    upper = jnp.asarray(K if n_active is None else n_active, jnp.int32)
+    centres, _ = lax.fori_loop(jnp.int32(1), upper, pick, (centres, key))
     return centres
 
 
@@ -167,8 +184,10 @@ def _sq_dists(x, centres):
     return sum((x[:, None, i] - centres[None, :, i]) ** 2 for i in range(x.shape[1]))
 
 
-def _hard_resp(x, centres):
+def _hard_resp(x, centres, active=None):
     d2 = _sq_dists(x, centres)
+    if active is not None:
+        d2 = jnp.where(active[None], d2, jnp.inf)
     return jax.nn.one_hot(jnp.argmin(d2, axis=1), centres.shape[0], dtype=x.dtype)
 
 
@@ -182,6 +201,7 @@ def initialize(
     reg=1e-6,
     kmeans_iter: int = 10,
     time_dim: int = 0,
+    n_active=None,
 ) -> GMM:
     """Initial mixture from hard assignments.
 
@@ -189,33 +209,39 @@ def initialize(
     default initialization is k-means too). ``"time"``: the samples split into
     ``K`` equal slices of ``x[:, time_dim]`` (the trajectory initialization of
     Calinon et al. used by the thesis). ``"random"``: random responsibilities.
+    ``n_active``: as :func:`fit_gmm` (the first ``n_active`` components are
+    initialized as a ``K = n_active`` mixture would be, the rest switched off).
     """
     w = jnp.ones(x.shape[0], x.dtype) if sample_weight is None else sample_weight
     K = n_components
+    active = _active(K, n_active)
+    k_on = K if n_active is None else n_active  # the components in use (maybe traced)
     if init == "kmeans++":
-        centres = _kmeans_pp(key, x, w, K)
+        centres = _kmeans_pp(key, x, w, K, n_active)
 
         def lloyd(_, c):
-            r = _hard_resp(x, c) * w[:, None]
+            r = _hard_resp(x, c, active) * w[:, None]
             n = jnp.sum(r, 0)
             return jnp.where(n[:, None] > 0, (r.T @ x) / jnp.maximum(n, 1e-12)[:, None], c)
 
         centres = lax.fori_loop(0, kmeans_iter, lloyd, centres)
-        resp = _hard_resp(x, centres)
+        resp = _hard_resp(x, centres, active)
     elif init == "time":
         t = x[:, time_dim]
         big = jnp.finfo(x.dtype).max
         lo = jnp.min(jnp.where(w > 0, t, big))
         hi = jnp.max(jnp.where(w > 0, t, -big))
         s = (t - lo) / jnp.maximum(hi - lo, 1e-12)
-        idx = jnp.clip(jnp.floor(s * K).astype(jnp.int32), 0, K - 1)
+        idx = jnp.clip(jnp.floor(s * jnp.asarray(k_on, x.dtype)).astype(jnp.int32), 0, k_on - 1)
         resp = jax.nn.one_hot(idx, K, dtype=x.dtype)
     elif init == "random":
         resp = jax.random.uniform(key, (x.shape[0], K), x.dtype)
+        if active is not None:
+            resp = jnp.where(active[None], resp, 0.0)
         resp = resp / jnp.sum(resp, 1, keepdims=True)
     else:
         raise ValueError(f"init must be one of {INITS}, got {init!r}")
-    return _m_step(x.T, w, resp.T, reg)
+    return _m_step(x.T, w, resp.T, reg, active)
 
 
 def _validate(data, n_components, sample_weight, reg, tol):
@@ -250,6 +276,7 @@ def fit_gmm(
     max_iter: int = 100,
     tol: float = 1e-3,
     time_dim: int = 0,
+    n_active=None,
 ) -> tuple[GMM, EMInfo]:
     """Fit a full-covariance GMM by EM.
 
@@ -264,12 +291,19 @@ def fit_gmm(
       reg: added to covariance diagonals (data units squared) after every M-step.
       max_iter: EM iterations at most (static). tol: stop when the mean
         log-likelihood per sample changes by less than ``tol`` (scikit-learn's rule).
+      n_active: optional int (may be traced) in ``1..n_components``: only the first
+        ``n_active`` components are fitted; the others keep weight exactly 0 (mean 0,
+        identity covariance), so GMR, likelihoods and sampling ignore them. The fit
+        equals the ``n_components = n_active`` fit up to float rounding (for the
+        ``"time"`` and ``"kmeans++"`` initializations; ``"random"`` draws all
+        ``n_components`` columns), so one compiled program sweeps the model size.
 
     Returns:
       ``(gmm, info)``: the mixture after the last M-step and :class:`EMInfo`.
     """
     x, K, w = _validate(data, n_components, sample_weight, reg, tol)
     max_iter = check_int(max_iter, "max_iter", minimum=1)
+    n_active = check_active(n_active, K)
     w = jnp.ones(x.shape[0], x.dtype) if w is None else w
     if isinstance(init, GMM):
         gmm0 = GMM(*(jnp.asarray(a, x.dtype) for a in init))
@@ -277,25 +311,46 @@ def fit_gmm(
             raise ValueError(
                 f"init means must have shape {(K, x.shape[1])}, got {gmm0.means.shape}"
             )
-        return _em(x, w, gmm0, reg, tol, max_iter)
+        return _em(x, w, gmm0, reg, tol, max_iter, _active(K, n_active))
     if init not in INITS:
         raise ValueError(f"init must be one of {INITS}, got {init!r}")
     reg, tol = jnp.asarray(reg, x.dtype), jnp.asarray(tol, x.dtype)
-    return _fit_core(key, x, w, reg, tol, K, init, max_iter, time_dim)
+    return _fit_core(key, x, w, reg, tol, K, init, max_iter, time_dim, n_active)
+
+
+def check_active(n_active, K: int):
+    """``n_active`` (None, or an int in ``1..K``; a traced value passes unchecked) as
+    an int32 array or None."""
+    if n_active is None:
+        return None
+    if is_concrete(n_active):
+        value = np.asarray(n_active)
+        if value.shape != () or not np.issubdtype(value.dtype, np.integer):
+            raise TypeError(f"n_active must be an int, got {n_active!r}")
+        if not 1 <= int(value) <= K:
+            raise ValueError(f"n_active must lie in 1..n_components = {K}, got {int(value)}")
+    return jnp.asarray(n_active, jnp.int32)
 
 
 @partial(jax.jit, static_argnames=("K", "init", "max_iter", "time_dim"))
-def _fit_core(key, x, w, reg, tol, K, init, max_iter, time_dim):
+def _fit_core(key, x, w, reg, tol, K, init, max_iter, time_dim, n_active=None):
     """Initialization and EM as one program (eagerly, the initialization alone
     dispatched and compiled dozens of small ops per shape)."""
-    gmm0 = initialize(key, x, K, sample_weight=w, init=init, reg=reg, time_dim=time_dim)
-    return _em(x, w, gmm0, reg, tol, max_iter)
+    gmm0 = initialize(
+        key, x, K, sample_weight=w, init=init, reg=reg, time_dim=time_dim, n_active=n_active
+    )
+    return _em(x, w, gmm0, reg, tol, max_iter, _active(K, n_active))
 
 
-def _em(x, w, gmm0, reg, tol, max_iter):
+def _em(x, w, gmm0, reg, tol, max_iter, active=None):
     xt = x.T
     return run_em(
-        lambda g: _e_step(g, xt), lambda r: _m_step(xt, w, r, reg), gmm0, w, tol, max_iter
+        lambda g: _e_step(g, xt),
+        lambda r: _m_step(xt, w, r, reg, active),
+        gmm0,
+        w,
+        tol,
+        max_iter,
     )
 
 

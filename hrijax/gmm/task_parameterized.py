@@ -31,7 +31,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from hrijax._checks import as_float, check_int, check_positive
-from hrijax.gmm.em import GMM, EMInfo, _log_probs_kn, _m_step, _validate, initialize, run_em
+from hrijax.gmm.em import (
+    GMM,
+    EMInfo,
+    _active,
+    _log_probs_kn,
+    _m_step,
+    _validate,
+    check_active,
+    initialize,
+    run_em,
+)
 from hrijax.gmm.regression import GMRResult, gmr
 
 __all__ = [
@@ -169,6 +179,7 @@ def fit_tpgmm(
     max_iter: int = 100,
     tol: float = 1e-3,
     time_dim: int = 0,
+    n_active=None,
 ) -> tuple[TPGMM, EMInfo]:
     """Fit a TP-GMM by EM: one set of responsibilities shared by the frames.
 
@@ -181,6 +192,9 @@ def fit_tpgmm(
         on the stacked samples) or a :class:`TPGMM` to start from.
       reg, max_iter, tol, time_dim: as :func:`~hrijax.gmm.fit_gmm` (``reg`` is added
         to every frame's covariance diagonals; ``time_dim`` indexes frame 0).
+      n_active: optional int (may be traced): only the first ``n_active`` components
+        are fitted, the rest keep weight 0 (as :func:`~hrijax.gmm.fit_gmm`), so one
+        compiled fit sweeps the model size.
 
     Returns:
       ``(tpgmm, info)``: the model after the last M-step and its :class:`EMInfo`
@@ -188,6 +202,7 @@ def fit_tpgmm(
     """
     x, K, w = _validate_tp(data, n_components, sample_weight, reg, tol)
     max_iter = check_int(max_iter, "max_iter", minimum=1)
+    n_active = check_active(n_active, K)
     P, N, d = x.shape
     w = jnp.ones(N, x.dtype) if w is None else w
     if isinstance(init, TPGMM):
@@ -199,16 +214,17 @@ def fit_tpgmm(
             )
     else:
         stacked = jnp.moveaxis(x, 0, 1).reshape(N, P * d)
-        tp0 = _split(
-            initialize(key, stacked, K, sample_weight=w, init=init, reg=reg, time_dim=time_dim),
-            P,
-        )
-    return _tp_em(x, w, tp0, reg, tol, max_iter)
+        gmm0 = initialize(
+            key, stacked, K, sample_weight=w, init=init, reg=reg, time_dim=time_dim,
+            n_active=n_active,
+        )  # fmt: skip
+        tp0 = _split(gmm0, P)
+    return _tp_em(x, w, tp0, reg, tol, max_iter, _active(K, n_active))
 
 
-def _tp_em(x, w, tp0, reg, tol, max_iter):
+def _tp_em(x, w, tp0, reg, tol, max_iter, active=None):
     xt = jnp.swapaxes(x, 1, 2)  # (P, d, N)
-    m_step = jax.vmap(_m_step, in_axes=(0, None, None, None))
+    m_step = jax.vmap(_m_step, in_axes=(0, None, None, None, None))
 
     def e_step(tp):
         wlp = _tp_log_probs_kn(tp, xt)
@@ -216,7 +232,7 @@ def _tp_em(x, w, tp0, reg, tol, max_iter):
         return wlp - norm[None], norm
 
     def m(resp):
-        per_frame = m_step(xt, w, resp, reg)
+        per_frame = m_step(xt, w, resp, reg, active)
         return TPGMM(per_frame.weights[0], per_frame.means, per_frame.covariances)
 
     return run_em(e_step, m, tp0, w, tol, max_iter)

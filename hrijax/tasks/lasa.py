@@ -125,9 +125,11 @@ def _in_frames(paths):
     return local.reshape(2, -1, 3)
 
 
-def _one_fold(key, train, held, K: int, method: str, config: Config):
+def _one_fold(key, train, held, K: int, method: str, config: Config, n_active=None):
     """Reproduce ``held (T, 2)`` from ``train (M, T, 2)``: ``(path (T, 2), held-out ll)``."""
-    kw = dict(init="time", reg=config.reg, max_iter=config.max_iter, tol=config.tol)
+    kw = dict(
+        init="time", reg=config.reg, max_iter=config.max_iter, tol=config.tol, n_active=n_active
+    )
     T = held.shape[0]
     t = jnp.linspace(0.0, 1.0, T, dtype=held.dtype)
     if method == "gmr":
@@ -150,21 +152,32 @@ class Reproduction(NamedTuple):
 
 
 @partial(jax.jit, static_argnames=("K", "method", "config"))
-def reproduce_gmm(key, f: Folds, K: int, method: str = "gmr", config: Config = Config()):
+def reproduce_gmm(
+    key, f: Folds, K: int, method: str = "gmr", config: Config = Config(), n_active=None
+):
     """``"gmr"`` or ``"tpgmm"`` reproductions of every fold with ``K`` components:
-    one compiled call over all shapes and folds. Returns :class:`Reproduction`."""
-    one = lambda tr, h: _one_fold(key, tr, h, K, method, config)  # noqa: E731
+    one compiled call over all shapes and folds. Returns :class:`Reproduction`.
+
+    ``n_active``: optional int (traced, so one compile serves every value): only the
+    first ``n_active`` of the ``K`` components are used (the fits of ``K =
+    n_active`` up to float rounding, at the cost of ``K`` components)."""
+    one = lambda tr, h: _one_fold(key, tr, h, K, method, config, n_active)  # noqa: E731
     return Reproduction(*jax.vmap(jax.vmap(one))(f.train, f.held))
 
 
 def select_components(key, f: Folds, method: str = "gmr", config: Config = Config()):
     """K per shape by the held-out mean log-likelihood: ``(paths (S, N, T, 2), K (S,),
-    log_likelihood (nK, S))`` for the candidates ``min_components..max_components``."""
+    log_likelihood (nK, S))`` for the candidates ``min_components..max_components``.
+
+    Every candidate runs through one compiled program with ``max_components``
+    components, the unused ones switched off (:func:`reproduce_gmm`'s ``n_active``):
+    on the 30 LASA shapes at K = 2..10 this compiled 2 programs instead of 18."""
     if method not in ("gmr", "tpgmm"):
         raise ValueError(f"method must be 'gmr' or 'tpgmm', got {method!r}")
     config.validate()
     Ks = np.arange(config.min_components, config.max_components + 1)
-    runs = [reproduce_gmm(key, f, int(K), method, config) for K in Ks]
+    K_max = config.max_components
+    runs = [reproduce_gmm(key, f, K_max, method, config, jnp.int32(K)) for K in Ks]
     ll = np.stack([np.asarray(r.log_likelihood).mean(-1) for r in runs])  # (nK, S)
     best = np.argmax(ll, axis=0)
     paths = np.stack([np.asarray(runs[b].paths[s]) for s, b in enumerate(best)])

@@ -148,3 +148,29 @@ def test_degenerate_inputs(x64, rng):
         G.gmr(g, np.zeros((1, 1)), [0], [0, 1])
     with pytest.raises(ValueError, match="query"):
         G.gmr(g, np.zeros((1, 2)), [0], [1])
+
+
+@pytest.mark.parametrize("init", ["time", "kmeans++"])
+def test_switched_off_components_leave_the_fit_unchanged(x64, rng, init):
+    # trajectories (t, x, y): one compiled fit with K = 6 sweeps K = 2..6
+    t = np.tile(np.linspace(0, 1, 50), 3)
+    X = np.c_[t, np.sin(3 * t) + 0.05 * rng.normal(size=t.size), t**2]
+    key = jax.random.PRNGKey(3)
+    fit = jax.jit(lambda n: G.fit_gmm(key, X, 6, init=init, tol=1e-9, n_active=n))
+    for K in (2, 4, 6):
+        g, info = fit(K)
+        ref, ref_info = G.fit_gmm(key, X, K, init=init, tol=1e-9)
+        np.testing.assert_allclose(g.weights[:K], ref.weights, atol=1e-10)
+        np.testing.assert_allclose(g.means[:K], ref.means, atol=1e-8)
+        np.testing.assert_allclose(g.covariances[:K], ref.covariances, atol=1e-8)
+        assert int(info.n_iter) == int(ref_info.n_iter)
+        assert np.all(np.asarray(g.weights[K:]) == 0)
+        np.testing.assert_allclose(G.log_likelihood(g, X), G.log_likelihood(ref, X), atol=1e-9)
+        q = np.linspace(0, 1, 7)
+        np.testing.assert_allclose(
+            G.gmr(g, q, [0], [1, 2]).mean, G.gmr(ref, q, [0], [1, 2]).mean, atol=1e-8
+        )
+    with pytest.raises(ValueError, match="n_active"):
+        G.fit_gmm(key, X, 3, n_active=4)
+    with pytest.raises(TypeError, match="n_active"):
+        G.fit_gmm(key, X, 3, n_active=2.5)

@@ -179,3 +179,27 @@ def test_bad_inputs_raise(x64, rng):
         G.fit_tpgmm(jax.random.PRNGKey(0), X[:1], 3, init=tp)
     with pytest.raises(ValueError, match="rotations must be"):
         G.task_frames(jnp.eye(2), jnp.zeros(2))
+
+
+def test_switched_off_components_leave_the_tpgmm_unchanged(x64, rng):
+    t = np.tile(np.linspace(0, 1, 40), 3)
+    X = np.c_[t, np.cos(2 * t) + 0.05 * rng.normal(size=t.size), t]
+    frames = np.stack([X, X - np.r_[0.0, 1.0, 0.5]])  # (2, N, 3)
+    key = jax.random.PRNGKey(0)
+    fit = jax.jit(lambda n: G.fit_tpgmm(key, frames, 5, init="time", tol=1e-9, n_active=n))
+    for K in (2, 5):
+        tp, info = fit(K)
+        ref, ref_info = G.fit_tpgmm(key, frames, K, init="time", tol=1e-9)
+        np.testing.assert_allclose(tp.means[:, :K], ref.means, atol=1e-8)
+        np.testing.assert_allclose(tp.covariances[:, :K], ref.covariances, atol=1e-8)
+        assert int(info.n_iter) == int(ref_info.n_iter)
+        np.testing.assert_allclose(
+            G.tp_log_likelihood(tp, frames), G.tp_log_likelihood(ref, frames), atol=1e-9
+        )
+        A = np.broadcast_to(np.eye(3), (2, 3, 3))
+        b = np.array([[0.0, 0.1, 0.0], [0.0, 0.9, 0.4]])
+        q = np.linspace(0, 1, 5)
+        np.testing.assert_allclose(
+            G.tp_gmr(tp, A, b, q, [0], [1, 2]).mean, G.tp_gmr(ref, A, b, q, [0], [1, 2]).mean,
+            atol=1e-8,
+        )  # fmt: skip

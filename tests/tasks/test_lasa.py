@@ -88,6 +88,17 @@ def test_select_components_takes_the_best_held_out_likelihood(folds):
         lasa.select_components(jax.random.PRNGKey(0), folds, "dmp", CONFIG)
 
 
+def test_one_program_for_every_candidate_K_equals_each_K_alone(folds):
+    # select_components runs K = 2..3 as 3 components with the rest switched off
+    key = jax.random.PRNGKey(0)
+    for method in ("gmr", "tpgmm"):
+        for K in (2, 3):
+            alone = lasa.reproduce_gmm(key, folds, K, method, CONFIG)
+            shared = lasa.reproduce_gmm(key, folds, 3, method, CONFIG, jnp.int32(K))
+            np.testing.assert_allclose(shared.paths, alone.paths, atol=1e-3)  # mm
+            np.testing.assert_allclose(shared.log_likelihood, alone.log_likelihood, rtol=1e-4)
+
+
 def test_evaluate_and_summarize(folds):
     paths = folds.held + 1.0  # every sample off by (1, 1) mm
     errors = lasa.evaluate(paths, folds)
