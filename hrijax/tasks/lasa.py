@@ -57,6 +57,8 @@ __all__ = [
 ]
 
 METHODS = ("gmr", "tpgmm", "dmp", "promp")
+# select_components' candidate K per compiled program (see there)
+K_GROUP = 3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -169,15 +171,21 @@ def select_components(key, f: Folds, method: str = "gmr", config: Config = Confi
     """K per shape by the held-out mean log-likelihood: ``(paths (S, N, T, 2), K (S,),
     log_likelihood (nK, S))`` for the candidates ``min_components..max_components``.
 
-    Every candidate runs through one compiled program with ``max_components``
-    components, the unused ones switched off (:func:`reproduce_gmm`'s ``n_active``):
-    on the 30 LASA shapes at K = 2..10 this compiled 2 programs instead of 18."""
+    The candidates run in groups of :data:`K_GROUP` consecutive K, each group through
+    one program compiled at its largest K with the unused components switched off
+    (:func:`reproduce_gmm`'s ``n_active``: the same fits up to float rounding). On
+    the 30 LASA shapes at K = 2..10 (GMR, then TP-GMM; each call's run overlaps the
+    next compile): one program per K took 20.0 and 35.0 s, one program for all
+    (every fit at K = 10) 19.9 and 36.9 s, groups of 3 took 16.3 and 32.3 s."""
     if method not in ("gmr", "tpgmm"):
         raise ValueError(f"method must be 'gmr' or 'tpgmm', got {method!r}")
     config.validate()
     Ks = np.arange(config.min_components, config.max_components + 1)
-    K_max = config.max_components
-    runs = [reproduce_gmm(key, f, K_max, method, config, jnp.int32(K)) for K in Ks]
+    runs = []
+    for g in range(0, len(Ks), K_GROUP):
+        group = Ks[g : g + K_GROUP]
+        compiled_K = int(group[-1])
+        runs += [reproduce_gmm(key, f, compiled_K, method, config, jnp.int32(K)) for K in group]
     ll = np.stack([np.asarray(r.log_likelihood).mean(-1) for r in runs])  # (nK, S)
     best = np.argmax(ll, axis=0)
     paths = np.stack([np.asarray(runs[b].paths[s]) for s, b in enumerate(best)])
