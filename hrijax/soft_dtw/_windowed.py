@@ -39,8 +39,10 @@ from hrijax.soft_dtw import _engine
 __all__ = ["soft_dtw_to_data"]
 
 # runs of anti-diagonals, each on the rows it touches: about 60 % of the cells of the
-# full (K, n) layout at n = m; more runs, more (small) loops to compile
-_N_BLOCKS = 8
+# full (K, n) layout at n = m with 8; more runs, more (small) loops to compile. A
+# chapter 2 grid cell's soft barycenters (80 problems, 512-bit vectors) took 4.15 s
+# with 8, 3.74 s with 10 (the same compile time) and 3.70 s with 12 (0.6 s more)
+_N_BLOCKS = 10
 # the hard DTW's runs: each costs about 0.5 s of compile per program; 4 ran a
 # generalization at 7.6 ms per problem (8: 6.5 ms, 1: 10.3 ms) and compiled 1.9 s faster
 _HARD_BLOCKS = 4
