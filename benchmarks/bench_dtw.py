@@ -16,14 +16,11 @@ import numpy as np
 
 from benchmarks.common import report, time_call
 from hrijax import soft_dtw as sd
-from hrijax.runner.cpu import prefer_wide_vectors
 
 
 def main(n_series: int = 20, T: int = 200, d: int = 4, gamma: float = 0.1):
     # one CPU host device per core (the peers use every core); single-device rows run
-    # on the first, the "split" row shares the pairs out; 512-bit vectors on an
-    # AVX-512 CPU, as `hrijax reproduce`. Must precede any JAX work.
-    prefer_wide_vectors()
+    # on the first, the "split" row shares the pairs out. Must precede any JAX work.
     try:
         jax.config.update("jax_num_cpu_devices", os.cpu_count() or 1)
     except RuntimeError:  # JAX already started in this process: keep its devices

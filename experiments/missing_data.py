@@ -227,7 +227,7 @@ class Evaluator:
                 out = device_map(one, flat[0], truths, *flat[1:], batch_size=batch)
                 return jax.tree.map(lambda x: x.reshape(S, D, *x.shape[1:]), out)
 
-            return jax.jit(run)
+            return jax.jit(run, compiler_options=sd.kernel_compiler_options())
 
         self.methods = config.methods
         self.fns = {

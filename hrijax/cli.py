@@ -17,17 +17,12 @@ import numpy as np
 def _cpu_devices(args) -> None:
     """One CPU host device per core (``--cpu-devices``, default: every core of this
     process's share), so ``device_map``/``sharded_map`` sweeps run on all cores; set
-    before JAX starts its backends. An ``XLA_FLAGS`` device count set by the user wins.
-    Also asks XLA for 512-bit vectors on an AVX-512 CPU
-    (:func:`hrijax.runner.cpu.prefer_wide_vectors`)."""
+    before JAX starts its backends. An ``XLA_FLAGS`` device count set by the user wins."""
     import os
 
     import jax
 
-    from hrijax.runner.cpu import prefer_wide_vectors
     from hrijax.runner.distributed import DistributedArgsError
-
-    prefer_wide_vectors()
 
     if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
         return

@@ -1,9 +1,12 @@
 """DTW, soft-DTW, generalization of demonstrations and missing data (thesis ch. 2).
 
 Core functions take ONE pair / one set of demos; batch with ``jax.vmap``.
-``pairwise_dtw`` is the one batched helper (all pairs).
+``pairwise_dtw`` is the one batched helper (all pairs). The jitted functions compile
+with :func:`kernel_compiler_options` (512-bit vectors on an AVX-512 CPU); pass them to
+your own ``jax.jit`` around these functions to get the same kernels.
 """
 
+from hrijax._xla import wide_vector_options as kernel_compiler_options
 from hrijax.series import (  # re-exported: the series tools' home is hrijax.series
     missing_mask,
     moving_average,
@@ -34,6 +37,7 @@ __all__ = [
     "generalize",
     "generalize_interpolated",
     "generalize_mdtw",
+    "kernel_compiler_options",
     "missing_mask",
     "moving_average",
     "pairwise_dtw",

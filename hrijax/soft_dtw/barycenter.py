@@ -10,7 +10,6 @@ history and ``converged`` instead of stopping in Python.
 
 from __future__ import annotations
 
-from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -19,6 +18,7 @@ import optax
 
 from hrijax._checks import as_batch, as_series, check_int, check_positive
 from hrijax._parallel import check_devices, split_over
+from hrijax._xla import wide_jit
 from hrijax.soft_dtw import _engine
 from hrijax.soft_dtw._windowed import dtw_paths_to_data, soft_dtw_to_data
 
@@ -72,7 +72,7 @@ def _converged(losses, tol):
     return jnp.abs(prev - last) <= tol * jnp.maximum(jnp.abs(last), 1e-12)
 
 
-@partial(jax.jit, static_argnames="n_iter")
+@wide_jit(static_argnames="n_iter")
 def _dba_core(xs, weights, init, band, n_iter, tol):
     L = init.shape[0]
     T = xs.shape[1]
@@ -118,7 +118,7 @@ def dba(xs, *, weights=None, init=None, n_iter: int = 10, band=None, tol: float 
     return _dba_core(xs, weights, init, b, n_iter, jnp.asarray(tol, xs.dtype))
 
 
-@partial(jax.jit, static_argnames=("n_iter", "metric", "optimizer", "devices"))
+@wide_jit(static_argnames=("n_iter", "metric", "optimizer", "devices"))
 def _sdtw_bary_core(xs, weights, init, gamma, band, n_iter, tol, metric, optimizer, lr, devices):
     N = xs.shape[0]
     present = (~jnp.isnan(xs).any(axis=2)).astype(xs.dtype)  # (N, T): missing costs nothing

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -12,6 +11,7 @@ from jax import lax
 
 from hrijax._checks import as_batch, as_series
 from hrijax._parallel import check_devices, split_over
+from hrijax._xla import wide_jit
 from hrijax.soft_dtw import _engine, _windowed
 
 __all__ = ["DTWResult", "dtw", "dtw_distance", "frechet_distance", "pairwise_dtw"]
@@ -54,7 +54,7 @@ def prepare_pair(x, y, band, lengths, metric):
     return x, y, b, ne, me
 
 
-@partial(jax.jit, static_argnames="metric")
+@wide_jit(static_argnames="metric")
 def _dtw_core(x, y, band, ne, me, metric):
     n, m = x.shape[0], y.shape[0]
     D = _engine.pair_cost(x, y, metric)
@@ -66,7 +66,7 @@ def _dtw_core(x, y, band, ne, me, metric):
     return DTWResult(distance, path, length, jnp.where(cost >= _engine.BIG, jnp.inf, cost))
 
 
-@partial(jax.jit, static_argnames="metric")
+@wide_jit(static_argnames="metric")
 def _distance_core(x, y, band, ne, me, metric):
     n, m = x.shape[0], y.shape[0]
     D = _engine.pair_cost(x, y, metric)
@@ -100,7 +100,7 @@ def dtw(x, y, *, band=None, lengths=None, metric: str = "euclidean") -> DTWResul
     return _dtw_core(x, y, b, ne, me, metric)
 
 
-@partial(jax.jit, static_argnames="metric")
+@wide_jit(static_argnames="metric")
 def _full_distance_core(x, y, band, metric):
     return _windowed.dtw_to_data(x[None], y[None], band, metric)[0]
 
@@ -117,7 +117,7 @@ def dtw_distance(x, y, *, band=None, lengths=None, metric: str = "euclidean"):
     return _distance_core(x, y, b, ne, me, metric)
 
 
-@jax.jit
+@wide_jit
 def _frechet_core(x, y, band, ne, me):
     n, m = x.shape[0], y.shape[0]
     D = _engine.pair_cost(x, y, "euclidean")
@@ -163,7 +163,7 @@ def _full_distances(a, b, band, metric):
     return lax.map(one, (a, b), batch_size=_PAIRS_PER_STEP)[:, 0]
 
 
-@partial(jax.jit, static_argnames=("metric", "devices", "full"))
+@wide_jit(static_argnames=("metric", "devices", "full"))
 def _pairwise_core(xs, iu, ju, band, lengths, metric, devices=None, full=False):
     def distances(a, b, la, lb):
         if full:  # every series at its full length: the faster kernel

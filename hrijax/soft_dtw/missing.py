@@ -7,12 +7,11 @@ Missing samples are ``NaN`` (the library's one convention). The gap tools
 
 from __future__ import annotations
 
-from functools import partial
-
 import jax
 import jax.numpy as jnp
 
 from hrijax._checks import as_batch, check_positive, is_concrete
+from hrijax._xla import wide_jit
 from hrijax.series import _moving_average, _pchip_column, _pchip_fill, check_window
 from hrijax.soft_dtw import _engine
 from hrijax.soft_dtw.pipeline import (
@@ -77,7 +76,7 @@ def _mdtw_block(raw, band):
     return aligned, template
 
 
-@partial(jax.jit, static_argnames=("per_dim", "smooth_window"))
+@wide_jit(static_argnames=("per_dim", "smooth_window"))
 def _mdtw_core(raw, band, eps, per_dim, smooth_window):
     aligned, template = align_blocks(_mdtw_block, raw, band, per_dim)
     mean = _weighted_average(aligned, eps)  # NaN where no demo has data

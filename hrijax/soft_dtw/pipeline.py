@@ -8,7 +8,6 @@ option.
 
 from __future__ import annotations
 
-from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -16,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hrijax._checks import as_batch, check_positive
+from hrijax._xla import wide_jit
 from hrijax.series import _moving_average, check_window
 from hrijax.soft_dtw import _engine, _windowed
 from hrijax.soft_dtw.dtw import pairwise_dtw
@@ -162,7 +162,7 @@ def align_blocks(block_fn, xs, band, per_dim: bool):
     return aligned, template[None]
 
 
-@partial(jax.jit, static_argnames=("per_dim", "smooth_window"))
+@wide_jit(static_argnames=("per_dim", "smooth_window"))
 def _generalize_core(xs, band, eps, per_dim, smooth_window):
     aligned, template = align_blocks(_align_block, xs, band, per_dim)
     mean = _weighted_average(aligned, eps)

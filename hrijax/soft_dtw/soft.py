@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 
 from hrijax._checks import as_float, check_positive
+from hrijax._xla import wide_jit
 from hrijax.soft_dtw import _engine
 from hrijax.soft_dtw.dtw import prepare_pair
 
@@ -114,7 +115,7 @@ def soft_dtw_from_cost(D, gamma, *, band=None, lengths=None):
     return _soft_value(D, _engine.valid_mask(n, m, ne, me, b), gamma, ne, me)
 
 
-@partial(jax.jit, static_argnames="metric")
+@wide_jit(static_argnames="metric")
 def _soft_dtw_core(x, y, gamma, band, ne, me, metric):
     n, m = x.shape[0], y.shape[0]
     D = _engine.pair_cost(x, y, metric)
