@@ -297,6 +297,7 @@ def fit_gmm(
         equals the ``n_components = n_active`` fit up to float rounding (for the
         ``"time"`` and ``"kmeans++"`` initializations; ``"random"`` draws all
         ``n_components`` columns), so one compiled program sweeps the model size.
+        Not with a given starting :class:`GMM` (``ValueError``).
 
     Returns:
       ``(gmm, info)``: the mixture after the last M-step and :class:`EMInfo`.
@@ -306,12 +307,13 @@ def fit_gmm(
     n_active = check_active(n_active, K)
     w = jnp.ones(x.shape[0], x.dtype) if w is None else w
     if isinstance(init, GMM):
+        _no_active_with_given_init(n_active)
         gmm0 = GMM(*(jnp.asarray(a, x.dtype) for a in init))
         if gmm0.means.shape != (K, x.shape[1]):
             raise ValueError(
                 f"init means must have shape {(K, x.shape[1])}, got {gmm0.means.shape}"
             )
-        return _em(x, w, gmm0, reg, tol, max_iter, _active(K, n_active))
+        return _em(x, w, gmm0, reg, tol, max_iter)
     if init not in INITS:
         raise ValueError(f"init must be one of {INITS}, got {init!r}")
     reg, tol = jnp.asarray(reg, x.dtype), jnp.asarray(tol, x.dtype)
@@ -330,6 +332,16 @@ def check_active(n_active, K: int):
         if not 1 <= int(value) <= K:
             raise ValueError(f"n_active must lie in 1..n_components = {K}, got {int(value)}")
     return jnp.asarray(n_active, jnp.int32)
+
+
+def _no_active_with_given_init(n_active):
+    """A given starting model has its own components: ``n_active`` would switch them
+    off only after the first E-step, so the two are refused together."""
+    if n_active is not None:
+        raise ValueError(
+            "n_active needs init 'kmeans++', 'time' or 'random'; a given starting model "
+            "sets its own components (give the switched-off ones weight 0 instead)"
+        )
 
 
 @partial(jax.jit, static_argnames=("K", "init", "max_iter", "time_dim"))

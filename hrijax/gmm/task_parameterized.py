@@ -37,6 +37,7 @@ from hrijax.gmm.em import (
     _active,
     _log_probs_kn,
     _m_step,
+    _no_active_with_given_init,
     _validate,
     check_active,
     initialize,
@@ -206,6 +207,7 @@ def fit_tpgmm(
     P, N, d = x.shape
     w = jnp.ones(N, x.dtype) if w is None else w
     if isinstance(init, TPGMM):
+        _no_active_with_given_init(n_active)
         tp0 = TPGMM(*(jnp.asarray(a, x.dtype) for a in init))
         if tp0.means.shape != (P, K, d) or tp0.covariances.shape != (P, K, d, d):
             raise ValueError(

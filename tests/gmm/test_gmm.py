@@ -174,3 +174,5 @@ def test_switched_off_components_leave_the_fit_unchanged(x64, rng, init):
         G.fit_gmm(key, X, 3, n_active=4)
     with pytest.raises(TypeError, match="n_active"):
         G.fit_gmm(key, X, 3, n_active=2.5)
+    with pytest.raises(ValueError, match="n_active needs init"):
+        G.fit_gmm(key, X, 2, init=G.fit_gmm(key, X, 2)[0], n_active=1)
