@@ -40,6 +40,7 @@ import numpy as np
 
 from hrijax import gmm as G
 from hrijax import metrics
+from hrijax.gmm.em import check_active
 
 __all__ = [
     "METHODS",
@@ -153,16 +154,20 @@ class Reproduction(NamedTuple):
     log_likelihood: jax.Array
 
 
-@partial(jax.jit, static_argnames=("K", "method", "config"))
 def reproduce_gmm(
     key, f: Folds, K: int, method: str = "gmr", config: Config = Config(), n_active=None
 ):
     """``"gmr"`` or ``"tpgmm"`` reproductions of every fold with ``K`` components:
     one compiled call over all shapes and folds. Returns :class:`Reproduction`.
 
-    ``n_active``: optional int (traced, so one compile serves every value): only the
-    first ``n_active`` of the ``K`` components are used (the fits of ``K =
-    n_active`` up to float rounding, at the cost of ``K`` components)."""
+    ``n_active``: optional int in ``1..K`` (traced, so one compile serves every
+    value): only the first ``n_active`` of the ``K`` components are used (the fits of
+    ``K = n_active`` up to float rounding, at the cost of ``K`` components)."""
+    return _reproduce_core(key, f, K, method, config, check_active(n_active, K))
+
+
+@partial(jax.jit, static_argnames=("K", "method", "config"))
+def _reproduce_core(key, f: Folds, K: int, method: str, config: Config, n_active):
     one = lambda tr, h: _one_fold(key, tr, h, K, method, config, n_active)  # noqa: E731
     return Reproduction(*jax.vmap(jax.vmap(one))(f.train, f.held))
 

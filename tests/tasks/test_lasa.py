@@ -97,6 +97,8 @@ def test_one_program_for_every_candidate_K_equals_each_K_alone(folds):
             shared = lasa.reproduce_gmm(key, folds, 3, method, CONFIG, jnp.int32(K))
             np.testing.assert_allclose(shared.paths, alone.paths, atol=1e-3)  # mm
             np.testing.assert_allclose(shared.log_likelihood, alone.log_likelihood, rtol=1e-4)
+    with pytest.raises(ValueError, match="n_active"):
+        lasa.reproduce_gmm(key, folds, 3, "gmr", CONFIG, 4)
 
 
 def test_evaluate_and_summarize(folds):
