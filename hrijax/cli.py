@@ -42,6 +42,41 @@ def _cpu_devices(args) -> None:
             ) from None
 
 
+def _jobs(args, names, processes) -> int:
+    """How many experiments run at once (``--jobs``; default: one per core)."""
+    import os
+
+    from hrijax.runner.distributed import DistributedArgsError
+
+    if args.run_report is not None:  # a child of a parallel run runs its one experiment
+        return 1
+    if args.jobs is not None and args.jobs < 1:
+        raise DistributedArgsError(f"--jobs must be >= 1, got {args.jobs}")
+    if processes.count > 1:
+        if (args.jobs or 1) > 1:
+            raise DistributedArgsError("--jobs > 1 cannot be combined with --num-processes")
+        return 1
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return max(1, min(len(names), args.jobs if args.jobs is not None else cores or 1))
+
+
+def _child_command(args, name, report) -> list[str]:
+    """The ``hrijax reproduce`` command line that runs ``name`` alone, with this
+    run's settings, and writes its :class:`~hrijax.runner.jobs.RunRecord` to ``report``."""
+    from hrijax.runner.jobs import child_python
+
+    cmd = [*child_python(), "reproduce", name, "--out", args.out, "--run-report", str(report)]
+    cmd += ["--quick"] * args.quick + ["--force"] * args.force
+    cmd += [x for kv in args.set or () for x in ("--set", kv)]
+    if args.no_compile_cache:
+        cmd.append("--no-compile-cache")
+    elif args.compile_cache:
+        cmd += ["--compile-cache", args.compile_cache]
+    if args.cpu_devices is not None:
+        cmd += ["--cpu-devices", str(args.cpu_devices)]
+    return cmd
+
+
 def _reproduce(args) -> int:
     from hrijax.runner import distributed
 
@@ -58,23 +93,63 @@ def _reproduce(args) -> int:
 
     names = args.names or list(EXPERIMENTS)
     overrides = parse_set(args.set)
-    runs = []
+    jobs = _jobs(args, names, processes)
+    runs, failed = [], []
 
     def waiting(pid):
         print(f"{args.out} is in use by another hrijax run (pid {pid}); waiting for it")
 
-    # one run per results folder at a time (processes of one distributed run share it)
-    lock = lock_store(Path(args.out), on_wait=waiting) if processes.count == 1 else None
+    # one run per results folder at a time (processes of one distributed run share it;
+    # the children of a parallel run work under their parent's lock)
+    alone = processes.count == 1 and args.run_report is None
+    lock = lock_store(Path(args.out), on_wait=waiting) if alone else None
+    t0 = time.perf_counter()
     with lock or contextlib.nullcontext(), interrupts_remembered():
-        _run_experiments(args, names, overrides, processes, runs)
+        if jobs > 1:
+            failed = _run_in_children(args, names, overrides, jobs, runs)
+        else:
+            _run_experiments(args, names, overrides, processes, runs)
         raise_if_interrupted()  # a Ctrl-C that Python dropped (see interrupts_remembered)
+    if args.run_report is not None:
+        runs[0].dump(Path(args.run_report))
+        return 0
+    if jobs > 1:
+        print(f"all: {time.perf_counter() - t0:.1f} s wall, {jobs} experiments at a time")
     if processes.index == 0:
         claims = write_claims(Path(args.out), quick=args.quick)
         if claims is not None:
             print(f"claims: {claims}")
-        print(f"index: {write_index(Path(args.out), runs, quick=args.quick, processes=processes)}")
+        index = write_index(Path(args.out), runs, quick=args.quick, processes=processes, jobs=jobs)
+        print(f"index: {index}")
     distributed.shutdown()
+    if failed:
+        print(f"hrijax reproduce: {', '.join(failed)} failed (see above)", file=sys.stderr)
+        return 1
     return 0
+
+
+def _run_in_children(args, names, overrides, jobs, runs) -> list[str]:
+    """Every experiment in a child process, ``jobs`` at a time (:mod:`hrijax.runner.jobs`);
+    the configs are checked here first, so a bad key fails once, before any child starts.
+    Appends the records of those that ran to ``runs``; returns the names that failed."""
+    from hrijax.runner import load_config, load_experiment
+    from hrijax.runner.jobs import run_jobs
+
+    for name in names:
+        module, path = load_experiment(name)
+        load_config(module.Config, path, quick=args.quick, overrides=overrides)
+    print(
+        f"running {len(names)} experiments, {jobs} at a time, each in a process of its own "
+        "(--jobs 1: one after another in this one); each one's output comes when it ends"
+    )
+    done, failed = run_jobs(
+        names,
+        lambda name, report: _child_command(args, name, report),
+        jobs,
+        on_done=lambda text: print(text, flush=True),
+    )
+    runs += done
+    return failed
 
 
 def _run_experiments(args, names, overrides, processes, runs) -> None:
@@ -86,6 +161,7 @@ def _run_experiments(args, names, overrides, processes, runs) -> None:
         load_config,
         load_experiment,
     )
+    from hrijax.runner.jobs import RunRecord
     from hrijax.runner.timing import (
         compile_profile,
         compile_seconds,
@@ -113,7 +189,8 @@ def _run_experiments(args, names, overrides, processes, runs) -> None:
         if top:
             most = ", ".join(f"{f} {s:.1f} s ({c}x)" for f, s, c in top)
             print(f"   most compile time: {most}")
-        runs.append((name, store, seconds, compiling))
+        seed = store.config.get("seed", "-")
+        runs.append(RunRecord(name, seed, seconds, compiling, list(store.outputs)))
         distributed.barrier(f"hrijax-{name}")
 
 
@@ -274,6 +351,15 @@ def main(argv=None) -> int:
         help="CPU host devices that sweeps are split over (default: one per core; 1 per "
         "process with --num-processes)",
     )
+    rep.add_argument(
+        "--jobs",
+        type=int,
+        default=None,
+        metavar="J",
+        help="experiments run at once, each in a process of its own (default: one per core; "
+        "1: one after another in this process)",
+    )
+    rep.add_argument("--run-report", default=None, help=argparse.SUPPRESS)  # a child's record
     multi = rep.add_argument_group("several processes (jax.distributed; --out on a shared disk)")
     multi.add_argument("--num-processes", type=int, default=None, metavar="N")
     multi.add_argument("--process-id", type=int, default=None, metavar="I")

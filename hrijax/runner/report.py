@@ -75,13 +75,16 @@ def write_claims(out: Path, *, quick: bool = False) -> Path | None:
     return path
 
 
-def write_index(out: Path, runs, *, quick: bool = False, processes=(0, 1)) -> Path:
+def write_index(
+    out: Path, runs, *, quick: bool = False, processes=(0, 1), jobs: int = 1
+) -> Path:
     """Write ``out/index.md``: versions, machine, per experiment its seed, time and
     every table and figure (with a one-line caption); experiments found in ``out``
     from earlier runs are listed after, by their files.
 
     Args:
-      runs: ``[(name, ResultStore, seconds, compile_seconds)]`` of this run, in order.
+      runs: this run's :class:`~hrijax.runner.jobs.RunRecord` s, in order.
+      jobs: experiments that ran at once (their times then overlap).
     """
     import jax
 
@@ -95,8 +98,7 @@ def write_index(out: Path, runs, *, quick: bool = False, processes=(0, 1)) -> Pa
         "| experiment | what | seed | time (s) | of it compiling (s) |",
         "|---|---|---|---|---|",
     ]
-    for name, store, seconds, compile_s in runs:
-        seed = store.config.get("seed", "-")
+    for name, seed, seconds, compile_s, _ in runs:
         lines.append(
             f"| [{name}](#{name}) | {EXPERIMENTS.get(name, '')} | {seed} | {seconds:.1f} "
             f"| {compile_s:.1f} |"
@@ -105,17 +107,18 @@ def write_index(out: Path, runs, *, quick: bool = False, processes=(0, 1)) -> Pa
     lines += [
         "",
         f"Settings: {'--quick' if quick else 'default configs'}; "
-        f"{processes[1]} process(es), {len(jax.local_devices())} local device(s) ({devices}).",
+        f"{processes[1]} process(es), {len(jax.local_devices())} local device(s) ({devices})"
+        + (f"; {jobs} experiments at a time, each in a process of its own." if jobs > 1 else "."),
         f"Machine: {platform.platform()}, {os.cpu_count()} CPU cores, "
         f"Python {sys.version.split()[0]}.",
         "Versions: " + ", ".join(f"{p} {_version(p)}" for p in _PACKAGES) + ".",
         "",
     ]
     done = set()
-    for name, store, *_ in runs:
+    for name, _, _, _, outputs in runs:
         done.add(name)
         lines += [f"## {name}", ""]
-        for kind, path, caption in store.outputs:
+        for kind, path, caption in outputs:
             if kind == "figure":
                 lines.append(f"- figure: [{caption}]({_link(out, path)})")
             else:
