@@ -136,19 +136,36 @@ def _sweep(zs, ys, y_weight, band, metric, update, n_blocks):
     return p1[:, n], outs  # the last diagonal's last row: cell (n - 1, m - 1)
 
 
+def _softmin3_weights(a, b, c, gamma):
+    """:func:`~hrijax.soft_dtw._engine._softmin3` of three predecessors and the share of
+    each in it, ``(value, (w_a, w_b, w_c))`` (the shares sum to 1): the weights the
+    backward recursion needs, computed here once instead of again there."""
+    lo = jnp.minimum(jnp.minimum(a, b), c)
+    inv = 1.0 / gamma
+    ea, eb, ec = (jnp.exp((lo - x) * inv) for x in (a, b, c))  # one of them is exp(0)
+    total = ea + eb + ec  # >= 1
+    share = 1.0 / total
+    return lo - gamma * jnp.log(total), (ea * share, eb * share, ec * share)
+
+
 def _forward(zs, ys, y_weight, gamma, band, metric, keep=True):
-    """Values ``(B,)`` and, with ``keep``, the accumulated costs of every block,
-    ``[(k1 - k0, B, w)]`` (the backward's input; without it the loops store nothing)."""
+    """Values ``(B,)`` and, with ``keep``, each block's softmin shares of every cell's
+    predecessors (up, left, diagonal), ``[3 x (k1 - k0, B, w)]``: the backward's
+    input. Without it the loops store nothing and the softmin takes two exps."""
 
     def update(s, q1, q2):
-        best = _engine._softmin3(q1[:, :-1], q1[:, 1:], q2[:, :-1], gamma)
+        up, left, diag = q1[:, :-1], q1[:, 1:], q2[:, :-1]
+        if keep:
+            best, shares = _softmin3_weights(up, left, diag, gamma)
+        else:
+            best, shares = _engine._softmin3(up, left, diag, gamma), None
         # materialized once: left to itself XLA fuses it into the carry's update
         # and runs ~1.8x slower when the loop stores nothing
         new = lax.optimization_barrier(jnp.minimum(s + best, _engine.BIG))
-        return new, (new if keep else None)
+        return new, shares
 
     values, outs = _sweep(zs, ys, y_weight, band, metric, update, _N_BLOCKS)
-    return values, [R for _, _, R in outs]
+    return values, [shares for _, _, shares in outs]
 
 
 @partial(jax.custom_vjp, nondiff_argnums=(5,))
@@ -157,46 +174,52 @@ def _values(zs, ys, y_weight, gamma, band, metric):
 
 
 def _values_fwd(zs, ys, y_weight, gamma, band, metric):
-    values, Rs = _forward(zs, ys, y_weight, gamma, band, metric)
-    return values, (zs, ys, y_weight, gamma, band, Rs, values)
+    values, shares = _forward(zs, ys, y_weight, gamma, band, metric)
+    return values, (zs, ys, y_weight, gamma, band, shares, values)
 
 
 def _values_bwd(metric, res, g):
-    zs, ys, y_weight, gamma, band, Rs, values = res
+    """Cuturi & Blondel 2017, Alg. 2 with the forward's shares: ``E`` of a cell is the
+    sum over its successors of the successor's ``E`` times the cell's share in the
+    successor's soft minimum, so the sweep carries those products (no exps here)."""
+    zs, ys, y_weight, gamma, band, shares, values = res
     n, m, yr, wr, zt = _setup(zs, ys, y_weight)
     B, K = zs.shape[0], n + m - 1
-    # successors' E and G on diagonals k+1, k+2; pad last: index r is row r, n the pad
-    e1 = jnp.zeros((B, n + 1), zs.dtype)
-    g1 = jnp.full((B, n + 1), -_engine.BIG, zs.dtype)
-    e2, g2 = e1, g1
+    # E times each share, of diagonals k+1 (up, left, diagonal) and k+2 (diagonal);
+    # padded last: index r is row r, n the pad
+    zero = jnp.zeros((B, n + 1), zs.dtype)
+    up1, left1, diag1, diag2 = zero, zero, zero, zero
     dz = jnp.zeros_like(zt)
     e_dot_d = jnp.zeros((B,), zs.dtype)
-    w = _engine.soft_weight
-    runs = list(zip(_engine.blocks(n, m, _N_BLOCKS), Rs, strict=True))
-    for (k0, k1, lo, hi), R in reversed(runs):
+    runs = list(zip(_engine.blocks(n, m, _N_BLOCKS), shares, strict=True))
+    for (k0, k1, lo, hi), share in reversed(runs):
         zb = zt[:, :, lo:hi]
 
         def body(carry, xs, lo=lo, zb=zb):
-            f1, h1, f2, h2, dzb, ed = carry
-            k, r_k = xs
+            u1, l1, d1, d2, dzb, ed = carry
+            k, (w_up, w_left, w_diag) = xs
             diag = _Diagonal(k, lo, zb, yr, wr, n, m, band, metric)
-            r = jnp.where(diag.ok, r_k, _engine.BIG)
-            g_k = jnp.where(diag.ok, r_k - diag.cost, -_engine.BIG)
-            e_k = (
-                w(f1[:, 1:], h1[:, 1:], r, gamma)
-                + w(f1[:, :-1], h1[:, :-1], r, gamma)
-                + w(f2[:, 1:], h2[:, 1:], r, gamma)
-            )
+            # successors (i + 1, j), (i, j + 1), (i + 1, j + 1) of row i = lo + r
+            e_k = u1[:, 1:] + l1[:, :-1] + d2[:, 1:]
             e_k = jnp.where((k == K - 1) & (diag.rows == n - 1), 1.0, e_k)
-            e_k = lax.optimization_barrier(e_k)  # computed once for its three uses
+            e_k = lax.optimization_barrier(jnp.where(diag.ok, e_k, 0.0))
             dzb = dzb + diag.cost_gradient(e_k)
             ed = ed + jnp.where(diag.ok, e_k * diag.cost, 0.0)
-            return (f1.at[:, :-1].set(e_k), h1.at[:, :-1].set(g_k), f1, h1, dzb, ed), None
+            new = (u1.at[:, :-1].set(e_k * w_up), l1.at[:, :-1].set(e_k * w_left))
+            return (*new, d1.at[:, :-1].set(e_k * w_diag), d1, dzb, ed), None
 
         sl = slice(lo, hi + 1)
-        init = (*(a[:, sl] for a in (e1, g1, e2, g2)), jnp.zeros_like(zb), jnp.zeros_like(R[0]))
-        (f1, h1, f2, h2, dzb, ed), _ = lax.scan(body, init, (jnp.arange(k0, k1), R), reverse=True)
-        e1, g1, e2, g2 = (a.at[:, sl].set(b) for a, b in ((e1, f1), (g1, h1), (e2, f2), (g2, h2)))
+        init = (
+            *(a[:, sl] for a in (up1, left1, diag1, diag2)),
+            jnp.zeros_like(zb),
+            jnp.zeros_like(share[0][0]),
+        )
+        (u1, l1, d1, d2, dzb, ed), _ = lax.scan(
+            body, init, (jnp.arange(k0, k1), share), reverse=True
+        )
+        up1, left1, diag1, diag2 = (
+            a.at[:, sl].set(b) for a, b in ((up1, u1), (left1, l1), (diag1, d1), (diag2, d2))
+        )
         dz = dz.at[:, :, lo:hi].add(dzb)
         e_dot_d = e_dot_d + ed.sum(-1)
     # d value / d gamma = (value - <E, D>) / gamma (see soft._gamma_gradient)

@@ -45,19 +45,30 @@ def test_matches_cost_matrix_kernel(x64, rng, monkeypatch, n_blocks, n, m, band,
 
 
 def test_float32_and_blocks_cover_every_diagonal(rng):
-    """In float32 at a barycenter-like size the value and gradient agree to float
-    rounding; every anti-diagonal lies in exactly one block."""
+    """In float32 at a barycenter-like size the value agrees with the float64 one to
+    float rounding, and so does the gradient: within 2e-5 of its largest entry (the
+    backward takes the forward's softmin shares, so no exponent is a difference of two
+    accumulated costs; the cost-matrix kernel in float32 is off by up to 3e-3 here);
+    every anti-diagonal lies in exactly one block."""
     for n, m in ((250, 250), (40, 90), (90, 40)):
         ks = [k for k0, k1, _, _ in _engine.blocks(n, m, 8) for k in range(k0, k1)]
         assert ks == list(range(n + m - 1))
-    zs = jnp.asarray(np.cumsum(rng.normal(size=(3, 120, 1)), 1), jnp.float32)
-    ys = jnp.asarray(np.cumsum(rng.normal(size=(3, 120, 1)), 1), jnp.float32)
+    z64 = np.cumsum(rng.normal(size=(3, 120, 1)), 1)
+    y64 = np.cumsum(rng.normal(size=(3, 120, 1)), 1)
     full = jnp.full(3, 120)
-    g = jnp.float32(0.5)
-    ref, dref = jax.value_and_grad(lambda z: batched_soft_dtw(z, ys, g, full, full, 240).sum())(zs)
-    got, dgot = jax.value_and_grad(lambda z: _windowed.soft_dtw_to_data(z, ys, g, 240).sum())(zs)
+    with jax.enable_x64(True):
+        zs, ys = jnp.asarray(z64), jnp.asarray(y64)
+        ref, dref = jax.value_and_grad(
+            lambda z: batched_soft_dtw(z, ys, 0.5, full, full, 240).sum()
+        )(zs)
+        ref, dref = np.asarray(ref), np.asarray(dref)
+    zs, ys = jnp.asarray(z64, jnp.float32), jnp.asarray(y64, jnp.float32)
+    got, dgot = jax.value_and_grad(
+        lambda z: _windowed.soft_dtw_to_data(z, ys, jnp.float32(0.5), 240).sum()
+    )(zs)
+    assert dgot.dtype == jnp.float32
     np.testing.assert_allclose(got, ref, rtol=1e-5)
-    np.testing.assert_allclose(dgot, dref, atol=1e-4 * float(jnp.abs(dref).max()))
+    np.testing.assert_allclose(dgot, dref, atol=2e-5 * float(np.abs(dref).max()))
 
 
 def test_unknown_metric():
