@@ -70,15 +70,15 @@ class _Job(NamedTuple):
     log: Path
     err: Path
     report: Path
-    started: float
 
 
 def run_jobs(names, command, jobs: int, *, on_done=print) -> tuple[list[RunRecord], list[str]]:
     """Run ``command(name, report_path) -> argv`` for every name, ``jobs`` at a time,
-    longest first, at most one of :data:`BOTH_CORES` at a time. As each ends, ``on_done`` gets its printed output (stdout; with
-    the tail of stderr where it failed). Returns the records of those that succeeded
-    (in ``names``' order) and the names that failed. Ctrl-C stops every child (their
-    finished cells are kept) and raises ``KeyboardInterrupt``."""
+    longest first, at most one of :data:`BOTH_CORES` at a time. As each ends,
+    ``on_done`` gets its printed output (stdout; with the tail of stderr where it
+    failed). Returns the records of those that succeeded (in ``names``' order) and the
+    names that failed. Ctrl-C stops every child (their finished cells are kept) and
+    raises ``KeyboardInterrupt``."""
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     queue = longest_first(names)
@@ -92,7 +92,7 @@ def run_jobs(names, command, jobs: int, *, on_done=print) -> tuple[list[RunRecor
             log, err, report = (tmp / f"{name}.{ext}" for ext in ("out", "err", "json"))
             with open(log, "w") as out, open(err, "w") as errors:
                 proc = subprocess.Popen(command(name, report), stdout=out, stderr=errors)
-            running.append(_Job(name, proc, log, err, report, time.perf_counter()))
+            running.append(_Job(name, proc, log, err, report))
 
         try:
             while queue or running:

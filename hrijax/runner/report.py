@@ -75,9 +75,7 @@ def write_claims(out: Path, *, quick: bool = False) -> Path | None:
     return path
 
 
-def write_index(
-    out: Path, runs, *, quick: bool = False, processes=(0, 1), jobs: int = 1
-) -> Path:
+def write_index(out: Path, runs, *, quick: bool = False, processes=(0, 1), jobs: int = 1) -> Path:
     """Write ``out/index.md``: versions, machine, per experiment its seed, time and
     every table and figure (with a one-line caption); experiments found in ``out``
     from earlier runs are listed after, by their files.

@@ -1,0 +1,131 @@
+"""Experiments in child processes (``hrijax reproduce --jobs``): order, exclusivity,
+failures, records, and the same files as one process."""
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hrijax import cli
+from hrijax.runner import jobs
+
+
+def _fake(tmp_path, fail=()):
+    """A command that logs its start and end times to ``tmp_path/<name>.times`` and
+    writes a RunRecord (or exits 3 for the names in ``fail``)."""
+
+    def command(name, report):
+        code = (
+            "import sys, time; from pathlib import Path; from hrijax.runner.jobs import RunRecord\n"
+            f"name, report = {name!r}, {str(report)!r}\n"
+            "t0 = time.time(); time.sleep(0.4)\n"
+            f"Path({str(tmp_path)!r}, name + '.times').write_text(f'{{t0}} {{time.time()}}')\n"
+            "print('== ' + name + ' ran')\n"
+            f"if name in {list(fail)!r}:\n"
+            "    print('broken', file=sys.stderr); sys.exit(3)\n"
+            "RunRecord(name, 7, 1.5, 0.5, [('table', Path('/x/t.md'), 'a table')]).dump(report)\n"
+        )
+        return [sys.executable, "-c", code]
+
+    return command
+
+
+def _times(tmp_path, name):
+    return [float(t) for t in (tmp_path / f"{name}.times").read_text().split()]
+
+
+def test_longest_first_and_never_two_that_use_both_cores(tmp_path):
+    names = ["gestures", "missing_data", "cooking", "lasa"]
+    assert jobs.longest_first(names) == ["missing_data", "lasa", "cooking", "gestures"]
+    printed = []
+    records, failed = jobs.run_jobs(names, _fake(tmp_path), 2, on_done=printed.append)
+    assert failed == [] and [r.name for r in records] == names  # in the order asked
+    assert records[0] == jobs.RunRecord(
+        "gestures", 7, 1.5, 0.5, [("table", Path("/x/t.md"), "a table")]
+    )
+    assert sorted(printed) == sorted(f"== {n} ran" for n in names)
+    md, lasa = _times(tmp_path, "missing_data"), _times(tmp_path, "lasa")
+    assert lasa[0] >= md[1] or md[0] >= lasa[1]  # one after the other
+    cooking = _times(tmp_path, "cooking")
+    assert cooking[0] < md[1]  # beside missing_data: two at a time
+
+
+def test_a_failed_child_is_reported_and_the_others_still_run(tmp_path):
+    printed = []
+    records, failed = jobs.run_jobs(
+        ["gestures", "cooking"], _fake(tmp_path, fail=("cooking",)), 2, on_done=printed.append
+    )
+    assert failed == ["cooking"] and [r.name for r in records] == ["gestures"]
+    (cooking,) = [p for p in printed if "cooking" in p]
+    assert "cooking failed (exit 3)" in cooking and "broken" in cooking
+    with pytest.raises(ValueError, match="jobs must be >= 1"):
+        jobs.run_jobs(["gestures"], _fake(tmp_path), 0)
+
+
+def test_child_command_carries_the_settings(tmp_path, capsys):
+    ns = argparse.Namespace(
+        out="res", quick=True, force=True, set=["draws=2", 'gestures=["sweep"]'],
+        no_compile_cache=False, compile_cache="cc", cpu_devices=1,
+    )  # fmt: skip
+    cmd = cli._child_command(ns, "missing_data", tmp_path / "r.json")
+    assert cmd[:3] == jobs.child_python()
+    assert cmd[3:7] == ["reproduce", "missing_data", "--out", "res"]
+    assert cmd[cmd.index("--run-report") + 1] == str(tmp_path / "r.json")
+    for flag in ("--quick", "--force"):
+        assert flag in cmd
+    assert cmd[cmd.index("--compile-cache") + 1] == "cc"
+    assert cmd[cmd.index("--cpu-devices") + 1] == "1"
+    assert [cmd[i + 1] for i, x in enumerate(cmd) if x == "--set"] == ns.set
+    assert (
+        cli.main(["reproduce", "gestures", "cooking", "--jobs", "0", "--out", str(tmp_path)]) == 2
+    )
+    assert "--jobs must be >= 1" in capsys.readouterr().err
+    # a bad key fails once, in the parent, before any child starts
+    bad = ["reproduce", "gestures", "cooking", "--jobs", "2", "--set", "sede=1"]
+    assert cli.main([*bad, "--out", str(tmp_path / "bad")]) == 2
+    assert "unknown config key 'sede'" in capsys.readouterr().err
+    assert not (tmp_path / "bad" / "gestures").exists()
+
+
+def _files(root):
+    """Every result file, cells without their wall-clock fields (``*_s`` keys)."""
+
+    def strip(x):
+        if isinstance(x, dict):
+            return {k: strip(v) for k, v in x.items() if not k.endswith("_s")}
+        return [strip(v) for v in x] if isinstance(x, list) else x
+
+    out = {}
+    for dirpath, dirs, names in os.walk(root):
+        dirs[:] = [d for d in dirs if d != ".jax_cache"]
+        for name in names:
+            if name in ("index.md", ".hrijax.lock"):
+                continue
+            path = os.path.join(dirpath, name)
+            data = open(path, "rb").read()
+            if os.path.basename(dirpath) == "cells":
+                data = json.dumps(strip(json.loads(data)))
+            out[os.path.relpath(path, root)] = data
+    return out
+
+
+@pytest.mark.slow  # about 75 s: two quick experiments, twice
+def test_two_jobs_write_the_files_of_one_process(tmp_path):
+    base = [sys.executable, "-m", "hrijax.cli", "reproduce", "gestures", "cooking", "--quick"]
+    for jobs_, out in (("1", "one"), ("2", "two")):
+        run = subprocess.run(
+            [*base, "--jobs", jobs_, "--out", str(tmp_path / out)],
+            capture_output=True, text=True, timeout=900,
+        )  # fmt: skip
+        assert run.returncode == 0, run.stderr[-3000:]
+    assert "2 experiments at a time" in run.stdout
+    one, two = _files(tmp_path / "one"), _files(tmp_path / "two")
+    assert sorted(one) == sorted(two) and "claims.md" in one
+    for name, data in one.items():
+        assert two[name] == data, name
+    index = (tmp_path / "two" / "index.md").read_text()
+    assert "2 experiments at a time" in index and "(gestures/table_2_1_v5.md)" in index
