@@ -8,7 +8,11 @@ and padded, ``y[k - i]`` for ``i = 0..n-1`` is the slice starting at
 ``n - 1 + m - 1 - k``. So there is no ``(B, n, m)`` cost array, no skewed copy of it
 and no unskewing of the gradient: the backward recursion (Cuturi & Blondel 2017,
 Alg. 2) accumulates ``d value / d z`` and ``<E, D>`` (for ``d value / d gamma``)
-as it goes. The diagonals run in blocks, each on only the rows its cells occupy
+as it goes, from each cell's softmin shares of its predecessors that the forward
+pass stored (three floats a cell instead of the accumulated cost; no exps in the
+backward, and in float32 a gradient within 1e-6 of the float64 one where
+recomputing ``exp((R_s - D_s - R) / gamma)`` from accumulated costs was off by up to
+2e-3 on random walks). The diagonals run in blocks, each on only the rows its cells occupy
 (:func:`~hrijax.soft_dtw._engine.blocks`), which skips most of the empty half of
 the skewed layout. A value and its gradient at 20 pairs of 250 x 1 samples took
 44 ms with :func:`~hrijax.soft_dtw.soft.batched_soft_dtw` and about 15 ms here (this
