@@ -9,7 +9,7 @@ and padded, ``y[k - i]`` for ``i = 0..n-1`` is the slice starting at
 and no unskewing of the gradient: the backward recursion (Cuturi & Blondel 2017,
 Alg. 2) accumulates ``d value / d z`` and ``<E, D>`` (for ``d value / d gamma``)
 as it goes, from each cell's softmin shares of its predecessors that the forward
-pass stored (three floats a cell instead of the accumulated cost; no exps in the
+pass stored (two floats a cell instead of the accumulated cost; no exps in the
 backward, and in float32 a gradient within 1e-6 of the float64 one where
 recomputing ``exp((R_s - D_s - R) / gamma)`` from accumulated costs was off by up to
 2e-3 on random walks). The diagonals run in blocks, each on only the rows its cells occupy
@@ -141,21 +141,25 @@ def _sweep(zs, ys, y_weight, band, metric, update, n_blocks):
 
 
 def _softmin3_weights(a, b, c, gamma):
-    """:func:`~hrijax.soft_dtw._engine._softmin3` of three predecessors and the share of
-    each in it, ``(value, (w_a, w_b, w_c))`` (the shares sum to 1): the weights the
-    backward recursion needs, computed here once instead of again there."""
+    """:func:`~hrijax.soft_dtw._engine._softmin3` of three predecessors and the shares
+    of the first two in it, ``(value, (w_a, w_b))`` (``w_c = 1 - w_a - w_b``): the
+    weights the backward recursion needs, computed here once instead of again there.
+    Two of the three are stored: the backward is bound by memory traffic (a chapter 2
+    grid cell's soft barycenters: 3.3-3.7 s storing three, 2.9-3.0 s storing two, the
+    same gradients to 1e-6 of their largest entry)."""
     lo = jnp.minimum(jnp.minimum(a, b), c)
     inv = 1.0 / gamma
     ea, eb, ec = (jnp.exp((lo - x) * inv) for x in (a, b, c))  # one of them is exp(0)
     total = ea + eb + ec  # >= 1
     share = 1.0 / total
-    return lo - gamma * jnp.log(total), (ea * share, eb * share, ec * share)
+    return lo - gamma * jnp.log(total), (ea * share, eb * share)
 
 
 def _forward(zs, ys, y_weight, gamma, band, metric, keep=True):
     """Values ``(B,)`` and, with ``keep``, each block's softmin shares of every cell's
-    predecessors (up, left, diagonal), ``[3 x (k1 - k0, B, w)]``: the backward's
-    input. Without it the loops store nothing and the softmin takes two exps."""
+    up and left predecessors, ``[2 x (k1 - k0, B, w)]``: the backward's input (the
+    diagonal one's is the rest of 1). Without it the loops store nothing and the
+    softmin takes two exps."""
 
     def update(s, q1, q2):
         up, left, diag = q1[:, :-1], q1[:, 1:], q2[:, :-1]
@@ -201,7 +205,8 @@ def _values_bwd(metric, res, g):
 
         def body(carry, xs, lo=lo, zb=zb):
             u1, l1, d1, d2, dzb, ed = carry
-            k, (w_up, w_left, w_diag) = xs
+            k, (w_up, w_left) = xs
+            w_diag = jnp.maximum(1.0 - w_up - w_left, 0.0)  # >= 0 despite rounding
             diag = _Diagonal(k, lo, zb, yr, wr, n, m, band, metric)
             # successors (i + 1, j), (i, j + 1), (i + 1, j + 1) of row i = lo + r
             e_k = u1[:, 1:] + l1[:, :-1] + d2[:, 1:]
