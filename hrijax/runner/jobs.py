@@ -12,6 +12,7 @@ index when all are done; each child reports what it wrote as a :class:`RunRecord
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
 import tempfile
@@ -115,7 +116,7 @@ def run_jobs(names, command, jobs: int, *, on_done=print) -> tuple[list[RunRecor
                     on_done(text.rstrip("\n"))
         except KeyboardInterrupt:
             for job in running:
-                job.proc.send_signal(2)  # SIGINT: the child keeps its finished cells
+                job.proc.send_signal(signal.SIGINT)  # the child keeps its finished cells
             for job in running:
                 try:
                     job.proc.wait(30)

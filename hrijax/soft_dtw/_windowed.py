@@ -145,8 +145,8 @@ def _softmin3_weights(a, b, c, gamma):
     of the first two in it, ``(value, (w_a, w_b))`` (``w_c = 1 - w_a - w_b``): the
     weights the backward recursion needs, computed here once instead of again there.
     Two of the three are stored: the backward is bound by memory traffic (a chapter 2
-    grid cell's soft barycenters: 3.3-3.7 s storing three, 2.9-3.0 s storing two, the
-    same gradients to 1e-6 of their largest entry)."""
+    grid cell's soft barycenters, runs interleaved: 3.3-3.9 s storing three, 2.9-3.5 s
+    storing two, the same gradients to 1e-6 of their largest entry)."""
     lo = jnp.minimum(jnp.minimum(a, b), c)
     inv = 1.0 / gamma
     ea, eb, ec = (jnp.exp((lo - x) * inv) for x in (a, b, c))  # one of them is exp(0)

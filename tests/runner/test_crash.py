@@ -1,6 +1,5 @@
 """Crash-safe sweeps: SIGKILL at any moment, rerun, the same results; one run per folder."""
 
-import json
 import os
 import signal
 import subprocess
@@ -13,6 +12,8 @@ import pytest
 
 from hrijax.runner import ResultStore
 from hrijax.runner.store import StoreBusy, lock_store, remove_stale_temporaries
+
+from ._results import result_files
 
 QUICK = ["--quick", "--set", "n_steps=40", "--set", 'gestures=["sweep", "knock"]']
 
@@ -68,30 +69,6 @@ def _reproduce(out, names=("gestures",), extra=QUICK):
     return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
-def _untimed(data: bytes) -> bytes:
-    """A cell's JSON without its wall-clock fields (``*_s`` keys): they differ by nature."""
-
-    def strip(x):
-        if isinstance(x, dict):
-            return {k: strip(v) for k, v in x.items() if not k.endswith("_s")}
-        return [strip(v) for v in x] if isinstance(x, list) else x
-
-    return json.dumps(strip(json.loads(data))).encode()
-
-
-def _files(root):
-    out = {}
-    for dirpath, dirs, names in os.walk(root):
-        dirs[:] = [d for d in dirs if d != ".jax_cache"]  # compiled programs, not results
-        for name in names:
-            if name not in ("index.md", ".hrijax.lock"):
-                path = os.path.join(dirpath, name)
-                data = open(path, "rb").read()
-                cell = os.path.basename(dirpath) == "cells" and name.endswith(".json")
-                out[os.path.relpath(path, root)] = _untimed(data) if cell else data
-    return out
-
-
 def _cells(out):
     return {p: p.stat().st_mtime_ns for p in out.glob("*/cells/*.json")}
 
@@ -118,7 +95,7 @@ def _kill_and_rerun(tmp_path, names, extra, kill_after_cells, kill_after_s):
     final = _reproduce(out, names, extra)
     assert final.wait(900) == 0, final.stderr.read()[-3000:]
     assert not list(out.rglob("*.tmp"))
-    ref, got = _files(tmp_path / "ref"), _files(out)
+    ref, got = result_files(tmp_path / "ref"), result_files(out)
     assert sorted(got) == sorted(ref)
     for name, data in ref.items():
         assert got[name] == data, name  # byte for byte, cells, tables and figures

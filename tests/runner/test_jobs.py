@@ -2,8 +2,6 @@
 failures, records, and the same files as one process."""
 
 import argparse
-import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -12,6 +10,8 @@ import pytest
 
 from hrijax import cli
 from hrijax.runner import jobs
+
+from ._results import result_files
 
 
 def _fake(tmp_path, fail=()):
@@ -91,28 +91,6 @@ def test_child_command_carries_the_settings(tmp_path, capsys):
     assert not (tmp_path / "bad" / "gestures").exists()
 
 
-def _files(root):
-    """Every result file, cells without their wall-clock fields (``*_s`` keys)."""
-
-    def strip(x):
-        if isinstance(x, dict):
-            return {k: strip(v) for k, v in x.items() if not k.endswith("_s")}
-        return [strip(v) for v in x] if isinstance(x, list) else x
-
-    out = {}
-    for dirpath, dirs, names in os.walk(root):
-        dirs[:] = [d for d in dirs if d != ".jax_cache"]
-        for name in names:
-            if name in ("index.md", ".hrijax.lock"):
-                continue
-            path = os.path.join(dirpath, name)
-            data = open(path, "rb").read()
-            if os.path.basename(dirpath) == "cells":
-                data = json.dumps(strip(json.loads(data)))
-            out[os.path.relpath(path, root)] = data
-    return out
-
-
 @pytest.mark.slow  # about 75 s: two quick experiments, twice
 def test_two_jobs_write_the_files_of_one_process(tmp_path):
     base = [sys.executable, "-m", "hrijax.cli", "reproduce", "gestures", "cooking", "--quick"]
@@ -123,7 +101,7 @@ def test_two_jobs_write_the_files_of_one_process(tmp_path):
         )  # fmt: skip
         assert run.returncode == 0, run.stderr[-3000:]
     assert "2 experiments at a time" in run.stdout
-    one, two = _files(tmp_path / "one"), _files(tmp_path / "two")
+    one, two = result_files(tmp_path / "one"), result_files(tmp_path / "two")
     assert sorted(one) == sorted(two) and "claims.md" in one
     for name, data in one.items():
         assert two[name] == data, name
