@@ -3,6 +3,14 @@
 All functions take ONE configuration ``q`` ``(nq,)`` (radians) and return metres in
 the world frame; batch with ``jax.vmap``. ``nao`` is a :class:`~hrijax.sim.nao.Nao`
 (static: close over it or pass it outside ``jit``).
+
+A site's pose is computed along its kinematic chain only (the bodies from the world
+to the site's body), from the model's body and joint tables, as MuJoCo's
+``mj_kinematics`` composes them (body offset, then each hinge about its anchor, each
+slide along its axis). It equals ``mjx.kinematics`` to float rounding (tested against
+C MuJoCo) and is far smaller: one IK program compiles in about a tenth of the time,
+and its Jacobian has one column per chain joint, not one per ``nq``. A chain with a
+ball or free joint falls back to ``mjx.kinematics``.
 """
 
 from __future__ import annotations
@@ -12,6 +20,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 from jax import lax
 
@@ -38,9 +47,73 @@ def _kinematics(nao, q):
         return mjx.kinematics(nao.mjx, data)
 
 
+_HINGE, _SLIDE = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
+
+
+def _chain(nao, site_id: int):
+    """Body ids from the world's first child to the body of site ``site_id``."""
+    m, body, ids = nao.mj, int(nao.mj.site_bodyid[site_id]), []
+    while body != 0:
+        ids.append(body)
+        body = int(m.body_parentid[body])
+    return ids[::-1]
+
+
+def _chain_joints(nao, site_id: int):
+    """qpos indices of the chain's joints (hinges and slides), root first; None if the
+    chain holds a ball or free joint (or a mocap body)."""
+    m, out = nao.mj, []
+    for b in _chain(nao, site_id):
+        if m.body_mocapid[b] >= 0:
+            return None
+        for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
+            if int(m.jnt_type[j]) not in (_HINGE, _SLIDE):
+                return None
+            out.append(int(m.jnt_qposadr[j]))
+    return out
+
+
+def _quat_matrix(quat) -> np.ndarray:
+    out = np.zeros(9)
+    mujoco.mju_quat2Mat(out, np.asarray(quat, np.float64))
+    return out.reshape(3, 3)
+
+
+def _axis_rotation(axis: np.ndarray, angle):
+    """Rotation matrix ``(3, 3)`` by ``angle`` (traced) about the unit ``axis``
+    (Rodrigues)."""
+    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
+
+
+def _chain_pose(nao, q, site_id: int):
+    """World ``(position (3,), rotation (3, 3))`` of a site along its chain, as
+    ``mj_kinematics``: ``p += R body_pos; R = R body_rot``, then per hinge ``R = R
+    rot(axis, q - qpos0)`` about the anchor ``jnt_pos``, per slide ``p += R axis (q -
+    qpos0)``; finally the site's offset."""
+    m, dt = nao.mj, q.dtype
+    R, p = jnp.eye(3, dtype=dt), jnp.zeros(3, dt)
+    for b in _chain(nao, site_id):
+        p = p + R @ m.body_pos[b].astype(dt)
+        R = R @ _quat_matrix(m.body_quat[b]).astype(dt)
+        for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
+            adr, offset = m.jnt_qposadr[j], m.jnt_pos[j].astype(dt)
+            angle = q[adr] - m.qpos0[adr].astype(dt)
+            if int(m.jnt_type[j]) == _SLIDE:
+                p = p + (R @ m.jnt_axis[j].astype(dt)) * angle
+            else:  # hinge: rotate about the anchor p + R offset
+                anchor = p + R @ offset
+                R = R @ _axis_rotation(m.jnt_axis[j], angle).astype(dt)
+                p = anchor - R @ offset
+    return p + R @ m.site_pos[site_id].astype(dt), R @ _quat_matrix(m.site_quat[site_id]).astype(dt)
+
+
 @partial(jax.jit, static_argnums=(0, 2))
 def _site_pose(nao, q, i):
-    # jitted: called eagerly, MJX's kinematics dispatched (and compiled) ~100 small ops
+    # jitted: called eagerly, one dispatch instead of a few dozen small ops
+    if _chain_joints(nao, i) is not None:
+        return _chain_pose(nao, q, i)
     d = _kinematics(nao, q)
     return d.site_xpos[i], d.site_xmat[i].reshape(3, 3)
 
@@ -119,7 +192,8 @@ def inverse_kinematics(
 
     def body(state):
         q, err, it = state
-        J = site_jacobian(nao, q, site)[:, joints]
+        # (3, len(joints)): forward mode over the moving joints only
+        J = jax.jacfwd(lambda qj: forward_kinematics(nao, q.at[joints].set(qj), site))(q[joints])
         JJt = J @ J.T + damping**2 * jnp.eye(3, dtype=J.dtype)
         dq = J.T @ jnp.linalg.solve(JJt, err)
         dq = jnp.clip(dq, -max_step, max_step)

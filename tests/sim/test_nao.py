@@ -50,6 +50,32 @@ def test_hand_positions_match_urdf_over_random_configurations(nao, x64):
     assert worst < 1e-6
 
 
+@pytest.mark.parametrize("chains", [("head", "left", "right"), ("right",)])
+def test_site_poses_equal_c_mujoco_kinematics(chains, x64):
+    """The chain kinematics against ``mj_kinematics``: every site, 20 configurations."""
+    nao = load_nao("v5", chains=chains)
+    m, d = nao.mj, mujoco.MjData(nao.mj)
+    pose = jax.jit(lambda q: [kin.site_pose(nao, q, m.site(i).name) for i in range(m.nsite)])
+    for q in np.random.default_rng(5).uniform(nao.lower, nao.upper, size=(20, m.nq)):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        for i, (p, R) in enumerate(pose(jnp.asarray(q))):
+            np.testing.assert_allclose(np.asarray(p), d.site_xpos[i], atol=1e-12)
+            np.testing.assert_allclose(np.asarray(R).ravel(), d.site_xmat[i], atol=1e-12)
+
+
+def test_a_chain_with_a_free_joint_takes_mjx_kinematics():
+    from types import SimpleNamespace
+
+    xml = """<mujoco><worldbody><body><freejoint/><geom size="0.1"/>
+      <body pos="0 0 0.2"><joint type="hinge"/><geom size="0.1"/><site name="tip"/></body>
+      </body></worldbody></mujoco>"""
+    m = mujoco.MjModel.from_xml_string(xml)
+    assert kin._chain_joints(SimpleNamespace(mj=m), 0) is None
+    nao = load_nao("v5")
+    assert kin._chain_joints(nao, nao.site_id("RHand")) == list(nao.arm_indices("R"))
+
+
 def test_jacobian_matches_finite_differences(nao, x64):
     q = jnp.asarray(np.random.default_rng(1).uniform(nao.lower, nao.upper))
     J = np.asarray(kin.site_jacobian(nao, q, "RHand"))
