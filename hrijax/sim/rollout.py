@@ -74,12 +74,17 @@ def step_period(nao, data, setpoints):
     """Advance MJX ``data`` by one control period: one ``mjx.step`` per row of
     ``setpoints (substeps, nu)`` (from :func:`servo_setpoints`). Returns the new data.
 
+    A batch of ``B`` simulations (``data`` with a leading ``B`` axis on every field,
+    ``setpoints (substeps, B, nu)``) steps as one vmapped ``mjx.step`` per substep.
     The one physics loop that :func:`rollout`, the table-lift arm and the MJX
     benchmark share.
     """
+    step = lambda d, u: mjx.step(nao.mjx, d.replace(ctrl=u))  # noqa: E731
+    if setpoints.ndim == 3:
+        step = jax.vmap(step)
 
     def physics(d, u):
-        return mjx.step(nao.mjx, d.replace(ctrl=u)), None
+        return step(d, u), None
 
     data, _ = lax.scan(physics, data, setpoints)
     return data
@@ -96,41 +101,63 @@ def rollout(
 ) -> RolloutResult:
     """Play a ``(T, nu)`` sequence of joint commands (one per control period) in MJX.
 
+    A batch, ``q_targets (..., T, nu)`` with ``q0 (..., nq)`` (or one ``(nq,)`` for
+    all), runs as one simulation of the whole batch: a scan over time of a vmapped
+    step. The same numbers as ``jax.vmap`` of single rollouts, and far cheaper to
+    trace (vmap of a scan re-batches its body until the carry's batching settles, and
+    MJX's step is large).
+
     Args:
       nao: :class:`~hrijax.sim.nao.Nao`.
-      q_targets: ``(T, nu)`` commanded joint angles, rad (actuators are in qpos order).
-      q0: ``(nq,)`` initial configuration at rest (default: ``nao.home``).
+      q_targets: ``(..., T, nu)`` commanded joint angles, rad (actuators are in qpos
+        order).
+      q0: ``(..., nq)`` or ``(nq,)`` initial configuration at rest (default:
+        ``nao.home``).
       control_dt: control period, seconds (thesis: 0.1).
       substeps: physics steps per period (default ``control_dt / timestep``).
       sites: names of the sites whose poses are recorded.
 
     Returns:
-      :class:`RolloutResult` sampled at the end of each period.
+      :class:`RolloutResult` sampled at the end of each period, each field with the
+      batch's leading axes.
     """
     q_targets = jnp.asarray(q_targets)
-    nu = nao.mj.nu
-    if q_targets.ndim != 2 or q_targets.shape[1] != nu:
-        raise ValueError(f"q_targets must have shape (T, {nu}), got {q_targets.shape}")
+    nu, nq = nao.mj.nu, nao.mj.nq
+    if q_targets.ndim < 2 or q_targets.shape[-1] != nu:
+        raise ValueError(f"q_targets must have shape (..., T, {nu}), got {q_targets.shape}")
     substeps = default_substeps(nao, control_dt) if substeps is None else int(substeps)
     if substeps < 1:
         raise ValueError(f"substeps must be >= 1, got {substeps}")
     dtype = jnp.result_type(float)
     q_targets = q_targets.astype(dtype)
     q0 = jnp.asarray(nao.home if q0 is None else q0, dtype)
-    if q0.shape != (nao.mj.nq,):
-        raise ValueError(f"q0 must have shape ({nao.mj.nq},), got {q0.shape}")
+    batch, T = q_targets.shape[:-2], q_targets.shape[-2]
+    if q0.shape not in ((nq,), (*batch, nq)):
+        raise ValueError(f"q0 must have shape ({nq},) or {(*batch, nq)}, got {q0.shape}")
     site_ids = np.array([nao.site_id(s) for s in sites])
-    T = q_targets.shape[0]
-    u = servo_setpoints(nao, q_targets, q0, substeps).reshape(T, substeps, nu)
+    B = int(np.prod(batch))
+    targets = q_targets.reshape(B, T, nu)
+    starts = jnp.broadcast_to(q0, (*batch, nq)).reshape(B, nq)
+    u = jax.vmap(lambda t, c: servo_setpoints(nao, t, c, substeps))(targets, starts)
+    u = u.reshape(B, T, substeps, nu)
 
     def period(d, u_period):
         d = step_period(nao, d, u_period)
-        out = (d.qpos, d.qvel, d.site_xpos[site_ids], d.site_xmat[site_ids].reshape(-1, 3, 3))
+        pos, rot = d.site_xpos.take(site_ids, axis=-2), d.site_xmat.take(site_ids, axis=-3)
+        out = (d.qpos, d.qvel, pos, rot.reshape(*pos.shape, 3))
         return d, out
 
     # MJX broadcasts implicitly; keep it working under a user's strict promotion setting
     with mjx_promotion():
-        data = mjx.make_data(nao.mjx).replace(qpos=q0, ctrl=q0)
-        data = mjx.forward(nao.mjx, data)
-        _, (qpos, qvel, pos, rot) = lax.scan(period, data, u)
+        # at rest at q0: no mjx.forward first, each mjx.step begins with one (a step
+        # reads only qpos, qvel, act, ctrl and time, the rest it recomputes)
+        data = mjx.make_data(nao.mjx)
+        if batch:  # time-major: (T, substeps, B, nu)
+            data = jax.tree.map(lambda a: jnp.broadcast_to(a, (B, *a.shape)), data)
+            data = data.replace(qpos=starts, ctrl=starts)
+            _, out = lax.scan(period, data, u.transpose(1, 2, 0, 3))
+            out = [jnp.moveaxis(x, 0, 1) for x in out]  # (B, T, ...)
+        else:
+            _, out = lax.scan(period, data.replace(qpos=starts[0], ctrl=starts[0]), u[0])
+    qpos, qvel, pos, rot = (x.reshape(*batch, *x.shape[1 if batch else 0 :]) for x in out)
     return RolloutResult(qpos, qvel, pos, rot)

@@ -168,13 +168,16 @@ def play(key, config: Config, nao, generalized, *, batch_map=None) -> Played:
     """Play ``generalized (B, T, 4)`` trajectories on the Nao's right arm in MJX and
     capture them as the demonstrations were (row ``i`` with ``fold_in(key, i)``).
 
-    ``batch_map(fn, *args)`` runs the vmapped rollout (default ``jax.jit(fn)(*args)``;
+    ``batch_map(fn, *args)`` runs the batched rollout (default ``jax.jit(fn)(*args)``;
     :func:`hrijax.runner.sharding.sharded_map` spreads it over devices).
     """
     gens = np.asarray(generalized)
     commands = np.stack([robot_commands(nao, g) for g in gens])
     q0 = jnp.asarray(commands[:, 0])
-    roll = jax.vmap(lambda c, q: rollout(nao, c, q0=q, control_dt=config.control_dt, sites=_SITES))
+
+    def roll(c, q):  # (B, T, nu), (B, nq): one batched simulation
+        return rollout(nao, c, q0=q, control_dt=config.control_dt, sites=_SITES)
+
     batch_map = batch_map or (lambda fn, *a: jax.jit(fn)(*a))
     res = batch_map(roll, jnp.asarray(commands, jnp.float32), q0)
     executed = jnp.stack(

@@ -297,7 +297,8 @@ def _executor(nao, control_dt: float):
     arm = nao.arm_indices("R")
     home = jnp.asarray(nao.home)
 
-    def one(path_table, R_i, p_i, q_start, from_start, H):
+    def plan(path_table, R_i, p_i, q_start, from_start, H):
+        """One path at one table: its targets ``(T, 3)``, commands ``(T, nq)``, start."""
         R_w, p_w = R_m @ R_i, geometry.from_frame(p_i, R_m, p_m)  # the table as captured
         world = geometry.from_frame(path_table, R_w, p_w)  # eqs. 3.10-3.12
         target = geometry.apply_homogeneous(H, world)  # robot frame via calibration
@@ -307,12 +308,17 @@ def _executor(nao, control_dt: float):
             return sol.q, sol.q
 
         _, qs = jax.lax.scan(ik_step, jnp.where(from_start, q_start, home), target)
-        q0 = jnp.where(from_start, q_start, qs[0])
-        res = rollout(nao, qs, q0=q0, control_dt=control_dt)
-        return res.site_pos[:, 0], target
+        return target, qs, jnp.where(from_start, q_start, qs[0])
 
-    per_table = jax.vmap(one, in_axes=(0, 0, 0, 0, None, None))
-    per_nao[control_dt] = jax.jit(jax.vmap(per_table, in_axes=(0, None, None, None, None, None)))
+    per_table = jax.vmap(plan, in_axes=(0, 0, 0, 0, None, None))
+    per_path = jax.vmap(per_table, in_axes=(0, None, None, None, None, None))
+
+    def run(paths, R, p, q_start, from_start, H):
+        target, qs, q0 = per_path(paths, R, p, q_start, from_start, H)
+        # every (path, table) in one batched MJX simulation
+        return rollout(nao, qs, q0=q0, control_dt=control_dt).site_pos[..., 0, :], target
+
+    per_nao[control_dt] = jax.jit(run)
     return per_nao[control_dt]
 
 

@@ -174,6 +174,17 @@ def test_rollout_vmaps_over_trials(nao):
     out = jax.jit(jax.vmap(lambda t: rollout(nao, t, q0=jnp.zeros(nao.mj.nq)).site_pos))(targets)
     assert out.shape == (3, 4, 1, 3)
     assert float(out[2, -1, 0, 2]) < float(out[0, -1, 0, 2])  # pitching down lowers the hand
+    # a batch in one call (one batched simulation): the same numbers, any leading axes
+    q0 = jnp.zeros((3, nao.mj.nq)).at[:, 0].set(jnp.array([0.0, 0.1, -0.1]))
+    one_by_one = jax.vmap(lambda t, q: rollout(nao, t, q0=q))(targets, q0)
+    batched = jax.jit(lambda t, q: rollout(nao, t, q0=q))(targets[None], q0[None])
+    for a, b in zip(one_by_one, batched, strict=True):
+        assert b.shape == (1, *a.shape)
+        np.testing.assert_allclose(np.asarray(b[0]), np.asarray(a), atol=1e-6)
+    shared = rollout(nao, targets, q0=jnp.zeros(nao.mj.nq)).site_pos  # one q0 for all
+    np.testing.assert_allclose(np.asarray(shared), np.asarray(out), atol=1e-6)
+    with pytest.raises(ValueError, match="q0 must have shape"):
+        rollout(nao, targets, q0=jnp.zeros((2, nao.mj.nq)))
 
 
 def test_bad_inputs(nao):
@@ -185,6 +196,8 @@ def test_bad_inputs(nao):
         kin.forward_kinematics(nao, jnp.zeros(3))
     with pytest.raises(ValueError, match="q_targets must have shape"):
         rollout(nao, jnp.zeros((4, 3)))
+    with pytest.raises(ValueError, match="q_targets must have shape"):
+        rollout(nao, jnp.zeros(nao.mj.nu))
     with pytest.raises(ValueError, match="control_dt"):
         rollout(nao, jnp.zeros((4, nao.mj.nu)), control_dt=0.0123)
 
