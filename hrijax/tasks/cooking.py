@@ -27,6 +27,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from hrijax import intent as I
 from hrijax.sim.subjects import SETUPS, default_cook_subjects, random_cook_subjects, transfer
@@ -128,12 +129,33 @@ def sample(
         key, config, n_subjects, n_trials, subjects, (default_cook_subjects, random_cook_subjects)
     )
     bowls = jnp.asarray(SETUPS[setup]["bowls"])
-    paths, target, pick, drop = _sample_core(
-        key, subjects, bowls, jnp.asarray(SETUPS[setup]["ingredients"]), n_subjects, n_trials,
+    shape = (n_subjects, n_trials)
+    M = n_subjects * n_trials
+    keys = jax.random.split(key, M)  # trial (s, n) is row s * n_trials + n
+    who = np.repeat(np.arange(n_subjects), n_trials)
+    # every trial-set size through one compiled program of _CHUNK trials (the last
+    # chunk padded with copies of the last trial, dropped again)
+    pad = np.r_[np.arange(M), np.full(-M % _CHUNK, M - 1)]
+    keys, who = keys[pad], who[pad]
+    settings = (
         config.n_steps, config.dt, config.hold, jnp.asarray(config.drop_spread),
         jnp.asarray(config.drop_height), jnp.asarray(config.capture_noise),
     )  # fmt: skip
-    shape = (n_subjects, n_trials)
+    spots = jnp.asarray(SETUPS[setup]["ingredients"])
+    chunks = [
+        _sample_chunk(
+            keys[i : i + _CHUNK],
+            jax.tree.map(lambda a, w=who[i : i + _CHUNK]: jnp.asarray(a)[w], subjects),
+            bowls,
+            spots,
+            *settings,
+        )
+        for i in range(0, len(pad), _CHUNK)
+    ]
+    paths, target, pick, drop = (
+        jnp.concatenate(parts)[:M].reshape(*shape, *parts[0].shape[1:])
+        for parts in zip(*chunks, strict=True)
+    )
     return Trials(
         paths,
         target,
@@ -144,13 +166,15 @@ def sample(
     )
 
 
-@partial(jax.jit, static_argnums=(4, 5, 6, 7, 8))
-def _sample_core(
-    key, subjects, bowls, spots, n_subjects, n_trials, n_steps, dt, hold, spread, height, noise
-):
-    """:func:`sample`'s trials, one compile per (sizes, timing); the layout and the
-    release and capture settings traced (both setups and a drop-height sweep reuse it)."""
-    keys = jax.random.split(key, n_subjects * n_trials).reshape(n_subjects, n_trials, -1)
+_CHUNK = 256  # trials per call of the compiled sampler
+
+
+@partial(jax.jit, static_argnums=(4, 5, 6))
+def _sample_chunk(keys, subjects, bowls, spots, n_steps, dt, hold, spread, height, noise):
+    """:func:`sample`'s trials for ``keys (C, 2)`` and each trial's subject (a
+    ``CookSubject`` with leading axis ``C``): one compile per timing; the layout and
+    the release and capture settings traced (both setups and a drop-height sweep
+    reuse it)."""
 
     def one(k, s):
         k_spot, k_bowl, k_move, k_cap, k_drop = jax.random.split(k, 5)
@@ -162,7 +186,7 @@ def _sample_core(
         T = tr.moving.shape[0]
         return path, bowl, jnp.argmax(tr.moving), T - jnp.argmax(tr.moving[::-1])
 
-    return jax.vmap(lambda ks, s: jax.vmap(lambda k: one(k, s))(ks))(keys, subjects)
+    return jax.vmap(one)(keys, subjects)
 
 
 class Outcome(NamedTuple):

@@ -328,8 +328,8 @@ def lift_trial(
     if arm is not None:
         substeps = default_substeps(arm.nao, control_dt)
         q0 = jnp.asarray(arm.q_rest, dtype)
-        with mjx_promotion():
-            d0 = mjx.forward(arm.nao.mjx, mjx.make_data(arm.nao.mjx).replace(qpos=q0, ctrl=q0))
+        with mjx_promotion():  # at rest: each mjx.step begins with its own mjx.forward
+            d0 = mjx.make_data(arm.nao.mjx).replace(qpos=q0, ctrl=q0)
         robot0 = (d0, q0)
     else:
         robot0 = ()

@@ -32,13 +32,24 @@ def test_trials_shapes_and_timing(trials):
 
 def test_sample_compiles_once_for_both_setups_and_drop_heights(trials):
     config, tr = trials
-    before = T._sample_core._cache_size()
+    before = T._sample_chunk._cache_size()
     for setup, height in [(1, config.drop_height), (2, 0.1), (2, 0.05)]:
         at = dataclasses.replace(config, drop_height=height)
         other = T.sample(jax.random.PRNGKey(0), at, 2, 3, setup=setup, subjects="default")
         if setup == 1 and height == config.drop_height:
             np.testing.assert_array_equal(np.asarray(other.paths), np.asarray(tr.paths))
-    assert T._sample_core._cache_size() == before  # the fixture's sizes: compiled already
+    # any number of subjects and trials: the same program, over chunks of trials (here
+    # two subjects alike but for speed, their trials across a chunk's border)
+    from hrijax.sim.subjects import default_cook_subjects
+
+    one = jax.tree.map(lambda a: jnp.repeat(jnp.asarray(a)[:1], 2), default_cook_subjects())
+    pair = one._replace(speed=one.speed * jnp.array([1.0, 2.0]))
+    n = T._CHUNK // 2 + 20
+    many = T.sample(jax.random.PRNGKey(1), config, 2, n, subjects=pair)
+    chex.assert_shape(many.paths, (2, n, 80, 3))
+    assert T._sample_chunk._cache_size() == before  # the fixture's sizes: compiled already
+    moving = np.asarray(many.drop - many.pick, np.float64).mean(axis=1)  # (2,) steps
+    assert 1.7 < moving[0] / moving[1] < 2.3  # each trial moved at its own subject's speed
     high = np.asarray(other.paths[:, :, -1, 2])
     low = np.asarray(T.sample(jax.random.PRNGKey(0), dataclasses.replace(config, drop_height=0.0),
                               2, 3, setup=2, subjects="default").paths[:, :, -1, 2])  # fmt: skip
