@@ -270,14 +270,21 @@ class Evaluator:
         return {m: np.asarray(errors[m]) for m in self.methods}
 
 
+_MASK_CHUNK = 512  # masks per call: every cell and data set of a length bucket shares one program
+
+
 def _damage(key, demos, gap, fraction, draws):
-    """``(S, N, T, d)`` -> ``(S, draws, N, T, d)`` with random patches removed."""
-    S, N = demos.shape[:2]
-    keys = jax.random.split(key, S * draws * N).reshape(S, draws, N, -1)
-    remove = jax.vmap(
-        jax.vmap(jax.vmap(lambda k, x: sd.remove_segments(k, x, gap, fraction)), (0, None))
-    )
-    return remove(keys, demos)
+    """``(S, N, T, d)`` -> ``(S, draws, N, T, d)`` with random patches removed: demo
+    ``(s, draw, n)`` as ``remove_segments`` with key row ``(s * draws + draw) * N + n``
+    of ``split(key, S * draws * N)``. The masks are drawn in chunks of a fixed size."""
+    S, N, T = demos.shape[:3]
+    M = S * draws * N
+    keys = jax.random.split(key, M)
+    keys = jnp.concatenate([keys, jnp.repeat(keys[-1:], -M % _MASK_CHUNK, axis=0)])
+    mask_of = jax.vmap(lambda k: sd.missing_mask(k, T, gap, fraction))
+    masks = [mask_of(keys[i : i + _MASK_CHUNK]) for i in range(0, len(keys), _MASK_CHUNK)]
+    mask = jnp.concatenate(masks)[:M].reshape(S, draws, N, T)
+    return jnp.where(mask[..., None], jnp.nan, demos[:, None])
 
 
 # a cell is one (gap, fraction) of one data set: the grid's extent, the other data

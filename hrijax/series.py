@@ -128,7 +128,9 @@ def missing_mask(key, n_samples: int, gap_length: int, fraction: float) -> jax.A
         )
     if n_samples + 1 > _ONE_ROUND:  # jax.random.permutation sorts more than once
         return _mask_static(key, n_samples, n_miss, gap_length)
-    return _mask_core(key, n_samples, jnp.asarray(n_miss), jnp.asarray(gap_length))
+    size = max(128, 1 << n_samples.bit_length())  # a bucket of lengths, >= n_samples + 1
+    args = (jnp.asarray(n_samples), jnp.asarray(n_miss), jnp.asarray(gap_length))
+    return _mask_core(key, size, *args)[:n_samples]
 
 
 def _mask_static(key, n_samples: int, n_miss: int, gap_length: int):
@@ -170,25 +172,28 @@ def _permutation_prefix(key, n, size: int):
 
 
 @partial(jax.jit, static_argnums=1)
-def _mask_core(key, n_samples: int, n_miss, gap_length):
-    """:func:`missing_mask` with the counts traced: one compile per ``n_samples``."""
+def _mask_core(key, size: int, n_samples, n_miss, gap_length):
+    """:func:`missing_mask` with the length and counts traced, padded to a static
+    ``size >= n_samples + 1``: one compile per bucket of lengths (and batch shape). The
+    ``(size,)`` mask is False from ``n_samples`` on; its first ``n_samples`` are the
+    numbers of any other ``size`` (:func:`_permutation_prefix`)."""
     n_patches = (n_miss + gap_length - 1) // gap_length
     n_keep = n_samples - n_miss
     k_slots, k_order = jax.random.split(key)
-    p = jnp.arange(n_samples + 1)
+    p = jnp.arange(size)
     # slots: choice(k_slots, n_keep + 1, (n_patches,), replace=False), sorted, padded
-    slots = _permutation_prefix(k_slots, n_keep + 1, n_samples + 1)
-    slots = jnp.sort(jnp.where(p < n_patches, slots, n_samples + 1))
+    slots = _permutation_prefix(k_slots, n_keep + 1, size)
+    slots = jnp.sort(jnp.where(p < n_patches, slots, size))
     # lengths: gap_length each, the last one the rest, in random order; 0 beyond
-    order = _permutation_prefix(k_order, n_patches, n_samples + 1)
+    order = _permutation_prefix(k_order, n_patches, size)
     last = n_miss - gap_length * (n_patches - 1)
     lens = jnp.where(order == n_patches - 1, last, gap_length)
     lens = jnp.where(p < n_patches, lens, 0)
     starts = slots + jnp.cumsum(lens) - lens
     # +1 where a patch starts, -1 where it ends: the running sum is 1 inside a patch
-    edges = jnp.zeros(n_samples + 1, jnp.int32)
+    edges = jnp.zeros(size, jnp.int32)
     edges = edges.at[starts].add(1, mode="drop").at[starts + lens].add(-1, mode="drop")
-    return jnp.cumsum(edges)[:n_samples] > 0
+    return jnp.cumsum(edges) > 0
 
 
 def remove_segments(key, x, gap_length: int, fraction: float) -> jax.Array:

@@ -177,10 +177,11 @@ def test_bad_inputs():
             fn(demos, smooth_window=4)
 
 
-def test_missing_mask_compiles_once_per_length():
+def test_missing_mask_compiles_once_per_bucket_of_lengths():
     from hrijax.series import _mask_core
 
     before = _mask_core._cache_size()
-    for gap, frac in [(3, 0.2), (5, 0.4), (7, 0.5), (1, 0.1)]:
-        missing_mask(jax.random.PRNGKey(gap), 61, gap, frac)
-    assert _mask_core._cache_size() == before + 1  # one length, four grid cells
+    for T, gap, frac in [(61, 3, 0.2), (64, 5, 0.4), (100, 7, 0.5), (127, 1, 0.1)]:
+        mask = missing_mask(jax.random.PRNGKey(gap), T, gap, frac)
+        assert mask.shape == (T,) and int(mask.sum()) == round(frac * T)
+    assert _mask_core._cache_size() - before <= 1  # lengths up to 127: one program
