@@ -39,7 +39,7 @@ import numpy as np
 
 from hrijax import soft_dtw as sd
 from hrijax.runner.jobs import Hint
-from hrijax.runner.sharding import device_map
+from hrijax.runner.sharding import chunked_map, device_map
 from hrijax.runner.store import progress, pyplot
 
 from ._data import lasa_demos
@@ -278,12 +278,9 @@ def _damage(key, demos, gap, fraction, draws):
     ``(s, draw, n)`` as ``remove_segments`` with key row ``(s * draws + draw) * N + n``
     of ``split(key, S * draws * N)``. The masks are drawn in chunks of a fixed size."""
     S, N, T = demos.shape[:3]
-    M = S * draws * N
-    keys = jax.random.split(key, M)
-    keys = jnp.concatenate([keys, jnp.repeat(keys[-1:], -M % _MASK_CHUNK, axis=0)])
+    keys = jax.random.split(key, S * draws * N)
     mask_of = jax.vmap(lambda k: sd.missing_mask(k, T, gap, fraction))
-    masks = [mask_of(keys[i : i + _MASK_CHUNK]) for i in range(0, len(keys), _MASK_CHUNK)]
-    mask = jnp.concatenate(masks)[:M].reshape(S, draws, N, T)
+    mask = chunked_map(mask_of, keys, chunk=_MASK_CHUNK).reshape(S, draws, N, T)
     return jnp.where(mask[..., None], jnp.nan, demos[:, None])
 
 

@@ -1,5 +1,6 @@
-"""Splitting a batch over devices (private): the one ``shard_map`` helper behind
-``pairwise_dtw(devices=...)`` and :func:`hrijax.runner.sharding.device_map`."""
+"""Splitting a batch (private): over devices, the one ``shard_map`` helper behind
+``pairwise_dtw(devices=...)`` and :func:`hrijax.runner.sharding.device_map`; into
+fixed-size chunks, behind :func:`hrijax.runner.sharding.chunked_map`."""
 
 from __future__ import annotations
 
@@ -29,9 +30,25 @@ def split_over(devices, fn, *args):
     """
     k = len(devices)
     n = jax.tree.leaves(args)[0].shape[0]
-    pad = -n % k
-    if pad:
-        args = jax.tree.map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), args)
+    args = _pad_rows(args, -n % k)
     mesh = Mesh(np.array(devices), ("batch",), axis_types=(AxisType.Auto,))
     split = jax.shard_map(fn, mesh=mesh, in_specs=P("batch"), out_specs=P("batch"), check_vma=False)
     return jax.tree.map(lambda a: a[:n], split(*args))
+
+
+def _pad_rows(args, pad: int):
+    """Every leaf of ``args`` with its last row repeated ``pad`` more times."""
+    if not pad:
+        return args
+    return jax.tree.map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), args)
+
+
+def in_chunks(fn, size: int, *args):
+    """``fn(*args)`` for a batch function (leading axis in, leading axis out), called
+    on consecutive chunks of ``size`` rows (the last padded by repeating its last row,
+    the padding dropped again) and concatenated: every batch size runs through the
+    programs compiled for one chunk shape. Not traceable (a Python loop of calls)."""
+    n = jax.tree.leaves(args)[0].shape[0]
+    args = _pad_rows(jax.tree.map(jnp.asarray, args), -n % size)
+    parts = [fn(*jax.tree.map(lambda a, i=i: a[i : i + size], args)) for i in range(0, n, size)]
+    return jax.tree.map(lambda *p: jnp.concatenate(p)[:n], *parts)

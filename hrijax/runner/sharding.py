@@ -19,9 +19,9 @@ import numpy as np
 from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from hrijax._parallel import split_over
+from hrijax._parallel import in_chunks, split_over
 
-__all__ = ["device_map", "sharded_map"]
+__all__ = ["chunked_map", "device_map", "sharded_map"]
 
 
 def _devices_and_batch(name: str, args, devices):
@@ -79,3 +79,15 @@ def device_map(fn, *args, batch_size: int | None = None, devices=None):
     if len(devices) == 1 or n == 1:
         return local(*args)
     return split_over(devices, local, *args)
+
+
+def chunked_map(fn, *args, chunk: int):
+    """``fn(*args)`` for a batch function (leading axis in, leading axis out), called on
+    chunks of ``chunk`` rows (the last padded by repeating its last row and trimmed):
+    one compile for every batch size, where a call on the whole batch compiles once
+    per size. ``fn`` is called eagerly, once per chunk (jit it, or let the jitted
+    functions inside it compile)."""
+    if not isinstance(chunk, (int, np.integer)) or chunk < 1:
+        raise ValueError(f"chunk must be an int >= 1, got {chunk!r}")
+    _devices_and_batch("chunked_map", args, [])
+    return in_chunks(fn, int(chunk), *args)

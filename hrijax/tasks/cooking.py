@@ -27,9 +27,9 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from hrijax import intent as I
+from hrijax._parallel import in_chunks
 from hrijax.sim.subjects import SETUPS, default_cook_subjects, random_cook_subjects, transfer
 from hrijax.tasks._common import pick_subjects
 
@@ -132,29 +132,21 @@ def sample(
     shape = (n_subjects, n_trials)
     M = n_subjects * n_trials
     keys = jax.random.split(key, M)  # trial (s, n) is row s * n_trials + n
-    who = np.repeat(np.arange(n_subjects), n_trials)
-    # every trial-set size through one compiled program of _CHUNK trials (the last
-    # chunk padded with copies of the last trial, dropped again)
-    pad = np.r_[np.arange(M), np.full(-M % _CHUNK, M - 1)]
-    keys, who = keys[pad], who[pad]
+    trial_subjects = jax.tree.map(lambda a: jnp.repeat(jnp.asarray(a), n_trials, axis=0), subjects)
     settings = (
         config.n_steps, config.dt, config.hold, jnp.asarray(config.drop_spread),
         jnp.asarray(config.drop_height), jnp.asarray(config.capture_noise),
     )  # fmt: skip
     spots = jnp.asarray(SETUPS[setup]["ingredients"])
-    chunks = [
-        _sample_chunk(
-            keys[i : i + _CHUNK],
-            jax.tree.map(lambda a, w=who[i : i + _CHUNK]: jnp.asarray(a)[w], subjects),
-            bowls,
-            spots,
-            *settings,
-        )
-        for i in range(0, len(pad), _CHUNK)
-    ]
+    # every trial-set size through the one program compiled for _CHUNK trials
     paths, target, pick, drop = (
-        jnp.concatenate(parts)[:M].reshape(*shape, *parts[0].shape[1:])
-        for parts in zip(*chunks, strict=True)
+        a.reshape(*shape, *a.shape[1:])
+        for a in in_chunks(
+            lambda k, s: _sample_chunk(k, s, bowls, spots, *settings),
+            _CHUNK,
+            keys,
+            trial_subjects,
+        )
     )
     return Trials(
         paths,

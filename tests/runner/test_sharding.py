@@ -78,3 +78,24 @@ def test_device_map_on_one_device_is_lax_map():
 
     with pytest.raises(ValueError, match="devices"):
         soft_dtw_barycenter(series, 0.1, devices="cpu")
+
+
+def test_chunked_map_is_one_call_on_the_whole_batch_and_one_compile():
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    import pytest
+
+    from hrijax.runner.sharding import chunked_map
+
+    f = jax.jit(lambda x, y: (x * 2.0 + y[:, None], y.sum(axis=-1) if y.ndim > 1 else -y))
+    for n in (1, 5, 8, 13):  # below, at and across chunk borders
+        x, y = jnp.arange(n * 3.0).reshape(n, 3), jnp.arange(n * 1.0)
+        out = chunked_map(f, x, y, chunk=4)
+        for a, b in zip(out, f(x, y), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert f._cache_size() == 5  # four whole-batch sizes, one chunk shape
+    with pytest.raises(ValueError, match="chunk"):
+        chunked_map(f, x, y, chunk=0)
+    with pytest.raises(ValueError, match="same leading"):
+        chunked_map(f, x, y[:2], chunk=4)
