@@ -27,8 +27,9 @@ from ._data import lasa_demos, lasa_shapes
 
 DESCRIPTION = "Beyond ch. 3: LASA benchmark, GMR and TP-GMM vs DMP and ProMP (4 measures)"
 # how `hrijax reproduce` schedules it beside the others: seconds alone on the 2-core
-# reference machine (README, Speed); both cores: XLA runs the batched EM fits on both cores
-SCHEDULE = Hint(seconds=70.0, both_cores=True)
+# reference machine (README, Speed); both cores: the EM fits are split across one host
+# device per core
+SCHEDULE = Hint(seconds=50.0, both_cores=True)
 MEASURES = ("rmse", "sea", "dtw", "frechet")
 LABELS = {
     "gmr": "GMR (thesis)",

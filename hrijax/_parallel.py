@@ -1,5 +1,5 @@
 """Splitting a batch (private): over devices, the one ``shard_map`` helper behind
-``pairwise_dtw(devices=...)`` and :func:`hrijax.runner.sharding.device_map`; into
+``pairwise_dtw(devices=...)``, the LASA folds and :func:`hrijax.runner.sharding.device_map`; into
 fixed-size chunks, behind :func:`hrijax.runner.sharding.chunked_map`."""
 
 from __future__ import annotations
@@ -34,6 +34,21 @@ def split_over(devices, fn, *args):
     mesh = Mesh(np.array(devices), ("batch",), axis_types=(AxisType.Auto,))
     split = jax.shard_map(fn, mesh=mesh, in_specs=P("batch"), out_specs=P("batch"), check_vma=False)
     return jax.tree.map(lambda a: a[:n], split(*args))
+
+
+def map_split(fn, *args, batch_size=None, devices=None):
+    """``lax.map(fn, args, batch_size=batch_size)`` with the leading axis split evenly
+    across ``devices`` (default: every local device), each device mapping over its
+    share: the numbers of one device's ``lax.map``. Traceable; ``fn`` maps one element
+    (a pytree slice of ``args``) to a pytree. Unvalidated: see ``device_map``."""
+    devices = list(jax.local_devices() if devices is None else devices)
+
+    def local(*xs):
+        return jax.lax.map(lambda a: fn(*a), xs, batch_size=batch_size)
+
+    if len(devices) == 1 or jax.tree.leaves(args)[0].shape[0] == 1:
+        return local(*args)
+    return split_over(devices, local, *args)
 
 
 def _pad_rows(args, pad: int):

@@ -19,7 +19,7 @@ import numpy as np
 from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from hrijax._parallel import in_chunks, split_over
+from hrijax._parallel import in_chunks, map_split
 
 __all__ = ["chunked_map", "device_map", "sharded_map"]
 
@@ -71,14 +71,8 @@ def device_map(fn, *args, batch_size: int | None = None, devices=None):
     repeating its last element) to a multiple of the device count and the padding is
     dropped again. ``fn`` maps one element (a pytree slice of ``args``) to a pytree.
     """
-    devices, n = _devices_and_batch("device_map", args, devices)
-
-    def local(*xs):
-        return jax.lax.map(lambda a: fn(*a), xs, batch_size=batch_size)
-
-    if len(devices) == 1 or n == 1:
-        return local(*args)
-    return split_over(devices, local, *args)
+    devices, _ = _devices_and_batch("device_map", args, devices)
+    return map_split(fn, *args, batch_size=batch_size, devices=devices)
 
 
 def chunked_map(fn, *args, chunk: int):

@@ -53,6 +53,19 @@ def test_gmr_fold_equals_fit_gmm_and_gmr(folds):
     np.testing.assert_allclose(out.paths[1, 2], G.gmr(gm, t, [0], [1, 2]).mean, atol=1e-3)
 
 
+def test_every_fold_gets_the_numbers_of_its_fit_alone(folds):
+    # the folds run one after the other (each EM stops at its own convergence), not
+    # as a vmap whose batched reductions round differently
+    key = jax.random.PRNGKey(0)
+    for method in ("gmr", "tpgmm"):
+        out = lasa.reproduce_gmm(key, folds, 3, method, CONFIG, jnp.int32(2))
+        alone = jax.jit(lambda tr, h, m=method: lasa._one_fold(key, tr, h, 3, m, CONFIG, 2))
+        for s, i in np.ndindex(folds.held.shape[:2]):
+            path, ll = alone(folds.train[s, i], folds.held[s, i])
+            np.testing.assert_allclose(out.paths[s, i], path, rtol=0, atol=1e-5)  # mm
+            np.testing.assert_allclose(out.log_likelihood[s, i], ll, rtol=1e-6)
+
+
 def test_every_method_reproduces_from_the_held_out_start(folds):
     key = jax.random.PRNGKey(0)
     paths = {m: lasa.select_components(key, folds, m, CONFIG)[0] for m in ("gmr", "tpgmm")}
