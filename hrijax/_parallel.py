@@ -40,11 +40,20 @@ def map_split(fn, *args, batch_size=None, devices=None):
     """``lax.map(fn, args, batch_size=batch_size)`` with the leading axis split evenly
     across ``devices`` (default: every local device), each device mapping over its
     share: the numbers of one device's ``lax.map``. Traceable; ``fn`` maps one element
-    (a pytree slice of ``args``) to a pytree. Unvalidated: see ``device_map``."""
+    (a pytree slice of ``args``) to a pytree. Unvalidated: see ``device_map``.
+
+    A share longer than ``batch_size`` but not a multiple of it is padded (its last
+    row repeated) to the next multiple, where ``lax.map`` would run the remainder
+    through a second copy of ``fn`` batched at the remainder's size: twice the tracing
+    and compiling (the chapter 2 sensitivity's 10 problems a device in batches of 4:
+    5.2-5.8 s of compiling a program, 3.5 s for the 40 of the main grid)."""
     devices = list(jax.local_devices() if devices is None else devices)
 
     def local(*xs):
-        return jax.lax.map(lambda a: fn(*a), xs, batch_size=batch_size)
+        n = jax.tree.leaves(xs)[0].shape[0]
+        pad = -n % batch_size if batch_size and n > batch_size else 0
+        out = jax.lax.map(lambda a: fn(*a), _pad_rows(xs, pad), batch_size=batch_size)
+        return jax.tree.map(lambda a: a[:n], out) if pad else out
 
     if len(devices) == 1 or jax.tree.leaves(args)[0].shape[0] == 1:
         return local(*args)

@@ -68,8 +68,10 @@ def device_map(fn, *args, batch_size: int | None = None, devices=None):
 
     Traceable (call it under ``jit``): each device runs ``lax.map`` over its share, so
     the numbers are those of one device's ``lax.map``; the leading axis is padded (by
-    repeating its last element) to a multiple of the device count and the padding is
-    dropped again. ``fn`` maps one element (a pytree slice of ``args``) to a pytree.
+    repeating its last element) to a multiple of the device count, each share to a
+    multiple of ``batch_size`` (one compiled copy of ``fn``, not a second for the
+    remainder), and the padding is dropped again. ``fn`` maps one element (a pytree
+    slice of ``args``) to a pytree.
     """
     devices, _ = _devices_and_batch("device_map", args, devices)
     return map_split(fn, *args, batch_size=batch_size, devices=devices)

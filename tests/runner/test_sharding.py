@@ -61,8 +61,17 @@ def test_device_map_on_one_device_is_lax_map():
     from hrijax.runner.sharding import device_map
 
     xs = jnp.arange(12.0).reshape(6, 2)
-    out = jax.jit(lambda a, b: device_map(lambda x, y: (x * y).sum(), a, b, batch_size=4))(xs, xs)
+    traced = []
+
+    def dot(x, y):
+        traced.append(x.shape)
+        return (x * y).sum()
+
+    out = jax.jit(lambda a, b: device_map(dot, a, b, batch_size=4))(xs, xs)
     np.testing.assert_array_equal(np.asarray(out), np.asarray((xs * xs).sum(1)))
+    # 6 rows in batches of 4: padded to 8, one copy of fn (lax.map alone traces a second
+    # one for the remainder of 2)
+    assert len(traced) == 1, traced
     with pytest.raises(ValueError, match="leading"):
         device_map(lambda x, y: x, xs, xs[:3])
     from hrijax.soft_dtw import pairwise_dtw
