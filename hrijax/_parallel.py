@@ -50,14 +50,22 @@ def map_split(fn, *args, batch_size=None, devices=None):
     devices = list(jax.local_devices() if devices is None else devices)
 
     def local(*xs):
-        n = jax.tree.leaves(xs)[0].shape[0]
-        pad = -n % batch_size if batch_size and n > batch_size else 0
-        out = jax.lax.map(lambda a: fn(*a), _pad_rows(xs, pad), batch_size=batch_size)
-        return jax.tree.map(lambda a: a[:n], out) if pad else out
+        return padded_map(lambda a: fn(*a), xs, batch_size)
 
     if len(devices) == 1 or jax.tree.leaves(args)[0].shape[0] == 1:
         return local(*args)
     return split_over(devices, local, *args)
+
+
+def padded_map(fn, xs, batch_size=None):
+    """``lax.map(fn, xs, batch_size=batch_size)`` with one compiled copy of ``fn``:
+    ``xs``' leading axis, when longer than ``batch_size`` but not a multiple of it, is
+    padded (its last row repeated) to the next multiple and the padding dropped again;
+    ``lax.map`` alone runs the remainder through a second copy batched at its size."""
+    n = jax.tree.leaves(xs)[0].shape[0]
+    pad = -n % batch_size if batch_size and n > batch_size else 0
+    out = jax.lax.map(fn, _pad_rows(xs, pad), batch_size=batch_size)
+    return jax.tree.map(lambda a: a[:n], out) if pad else out
 
 
 def _pad_rows(args, pad: int):

@@ -7,10 +7,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 
 from hrijax._checks import as_batch, as_series
-from hrijax._parallel import check_devices, split_over
+from hrijax._parallel import check_devices, padded_map, split_over
 from hrijax._xla import wide_jit
 from hrijax.soft_dtw import _engine, _windowed
 
@@ -160,7 +159,7 @@ def _full_distances(a, b, band, metric):
     def one(pair):
         return _windowed.dtw_to_data(pair[0][None], pair[1][None], band, metric, _PAIRWISE_BLOCKS)
 
-    return lax.map(one, (a, b), batch_size=_PAIRS_PER_STEP)[:, 0]
+    return padded_map(one, (a, b), _PAIRS_PER_STEP)[:, 0]
 
 
 @wide_jit(static_argnames=("metric", "devices", "full"))
