@@ -1,4 +1,5 @@
-"""XLA compile options for the DTW kernels: 512-bit vectors on AVX-512 CPUs.
+"""XLA compile options: 512-bit vectors for the DTW kernels on AVX-512 CPUs, and the
+small-loop threshold ``hrijax reproduce`` sets for its processes.
 
 XLA vectorizes CPU kernels for 256-bit registers by default, also on CPUs with
 AVX-512. The DP loops of :mod:`hrijax.soft_dtw` are bound by the exponentials and
@@ -17,7 +18,12 @@ import functools
 import os
 from pathlib import Path
 
-__all__ = ["has_avx512", "wide_jit", "wide_vector_options"]
+__all__ = ["has_avx512", "set_small_loop_threshold", "wide_jit", "wide_vector_options"]
+
+# XLA:CPU compiles a while loop whose body moves fewer bytes than this into one kernel
+# (its SmallWhileLoopHoistingPass, the threshold an XLA backend option)
+SMALL_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
+SMALL_LOOP_BYTES = 1_000_000
 
 _OPTION = "xla_cpu_prefer_vector_width"
 
@@ -78,3 +84,26 @@ def wide_jit(fun=None, **jit_kwargs):
 
     call._cache_size = cache_size
     return call
+
+
+def set_small_loop_threshold(nbytes: int = SMALL_LOOP_BYTES, environ=None) -> bool:
+    """Add ``--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=nbytes``
+    to ``XLA_FLAGS`` (in ``environ``, default ``os.environ``, so child processes get
+    it too); returns whether it did. Only before JAX starts its backends (they read
+    the flags once), and not where the user's ``XLA_FLAGS`` sets backend options.
+
+    XLA:CPU emits a while loop whose body moves fewer bytes than the threshold as one
+    kernel instead of one call per op. Its default also took whole ``lax.map`` loops
+    over chapter 2 problems into one kernel when their data had one or two dimensions
+    (LASA), and LLVM then compiled the missing-data soft barycenter program in 7.7-9.4 s
+    instead of 3.8 s; at 1 MB the DP loops inside stay single kernels (the program
+    ran 4.7-5.0 s a grid cell, 4.8-6.3 s by default; the same errors, bitwise)."""
+    environ = os.environ if environ is None else environ
+    flags = environ.get("XLA_FLAGS", "")
+    if "xla_backend_extra_options" in flags:
+        return False
+    if not isinstance(nbytes, int) or nbytes < 0:
+        raise ValueError(f"nbytes must be an int >= 0, got {nbytes!r}")
+    option = f"--xla_backend_extra_options={SMALL_LOOP_OPTION}={nbytes}"
+    environ["XLA_FLAGS"] = f"{flags} {option}".strip()
+    return True

@@ -16,14 +16,17 @@ import numpy as np
 
 def _cpu_devices(args) -> None:
     """One CPU host device per core (``--cpu-devices``, default: every core of this
-    process's share), so ``device_map``/``sharded_map`` sweeps run on all cores; set
-    before JAX starts its backends. An ``XLA_FLAGS`` device count set by the user wins."""
+    process's share), so ``device_map``/``sharded_map`` sweeps run on all cores, and
+    XLA:CPU's small-loop threshold (:func:`hrijax._xla.set_small_loop_threshold`); set
+    before JAX starts its backends. What the user sets in ``XLA_FLAGS`` wins."""
     import os
 
     import jax
 
+    from hrijax._xla import set_small_loop_threshold
     from hrijax.runner.distributed import DistributedArgsError
 
+    set_small_loop_threshold()
     if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
         return
     n = args.cpu_devices

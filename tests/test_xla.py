@@ -1,10 +1,16 @@
-"""512-bit CPU vectors for the DTW kernels: only on AVX-512 CPU backends, per program."""
+"""512-bit CPU vectors for the DTW kernels: only on AVX-512 CPU backends, per program;
+the small-loop threshold of ``hrijax reproduce``'s processes."""
+
+import os
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
-from hrijax._xla import has_avx512, wide_jit, wide_vector_options
+from hrijax._xla import has_avx512, set_small_loop_threshold, wide_jit, wide_vector_options
 
 AVX512 = "processor\t: 0\nflags\t\t: fpu sse avx2 avx512f avx512dq\n"
 AVX2 = "processor\t: 0\nflags\t\t: fpu sse avx2 avx512_fake\n"
@@ -49,3 +55,30 @@ def test_wide_jit_is_jit_with_the_same_numbers():
     grad = jax.jit(jax.grad(lambda y: wide(y, n=2).sum()))(x)
     np.testing.assert_allclose(grad, jax.grad(lambda y: f(y, 2).sum())(x), rtol=1e-6)
     assert wide.__name__ == "f"
+
+
+def test_small_loop_threshold_is_added_once_and_a_user_setting_wins():
+    option = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold"
+    env = {}
+    assert set_small_loop_threshold(environ=env)
+    assert env["XLA_FLAGS"] == f"{option}=1000000"
+    assert not set_small_loop_threshold(environ=env)  # there already
+    env = {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    assert set_small_loop_threshold(5, environ=env)
+    assert env["XLA_FLAGS"] == f"--xla_force_host_platform_device_count=2 {option}=5"
+    mine = {"XLA_FLAGS": f"{option}=0"}
+    assert not set_small_loop_threshold(environ=mine) and mine["XLA_FLAGS"] == f"{option}=0"
+    with pytest.raises(ValueError, match="nbytes"):
+        set_small_loop_threshold(-1, environ={})
+
+
+def test_this_xla_knows_the_small_loop_option():
+    # XLA passes backend options it does not know to LLVM, which aborts on them
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    assert set_small_loop_threshold(environ=env)
+    code = "import jax; print(float(jax.lax.fori_loop(0, 3, lambda i, x: x + i, 0.0)))"
+    res = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.strip() == "3.0"
