@@ -105,3 +105,29 @@ def test_missing_data_grid_compiles_each_method_once_per_data_shape():
     for m in config.methods:  # soft_barycenter: computes its own start
         direct = [md._error(fns[m](h), truth[0]) for h in holey[0]]
         np.testing.assert_allclose(errors[m][0], direct, rtol=1e-5)
+
+
+def test_lasa_peers_in_a_child_process_give_the_inline_numbers(tmp_path):
+    """DMP and ProMP run in a spawned child beside our fits: the same paths as inline."""
+    pytest.importorskip("movement_primitives")
+    pytest.importorskip("pytransform3d")
+    import numpy as np
+
+    from experiments import lasa
+    from hrijax.runner import ResultStore
+    from tests.tasks.test_lasa import CONFIG, _demos
+
+    f = lasa.task.folds(_demos())
+    store = ResultStore(tmp_path, "lasa", {"seed": 0})
+    peers = lasa._Peers(CONFIG, store, f, ["a", "b"])
+    try:
+        assert set(peers.futures) == {"dmp", "promp"}
+        for method in ("dmp", "promp"):
+            inline, _ = lasa._peer_paths(method, *(np.asarray(a) for a in f), CONFIG)
+            child, seconds = peers.result(method, lambda: pytest.fail("not in the child"))
+            np.testing.assert_array_equal(child, inline)
+            assert seconds > 0
+        assert peers.result("dmp", lambda: "inline") == "inline"  # taken once
+    finally:
+        peers.close()
+    assert lasa._Peers(CONFIG, ResultStore(tmp_path, "x", {}, process=(0, 2)), f, []).pool is None
