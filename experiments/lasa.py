@@ -94,17 +94,19 @@ class _Peers:
 
         self.train, self.held = (np.asarray(a) for a in f)
         self.names = names
-        # one BLAS thread in the child (it starts with the first submit): with its
-        # default two beside our fits on both cores, ProMP took 50.8 s instead of 10.8
+        self.pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+        for m in ("dmp", "promp"):
+            if store.load_cell(m, ignore=_IGNORE[m]) is None:
+                self._submit(m, _peer_paths, m, self.train, self.held, config)
+
+    def _submit(self, name, fn, *args):
+        """``fn(*args)`` in the child, which has one BLAS thread (it starts with the
+        first submit and inherits the environment): with OpenBLAS's default two beside
+        our fits on both cores, ProMP took 50.8 s instead of 10.8."""
         saved = {k: os.environ.get(k) for k in _BLAS_THREADS}
         os.environ.update(dict.fromkeys(_BLAS_THREADS, "1"))
         try:
-            self.pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
-            for m in ("dmp", "promp"):
-                if store.load_cell(m, ignore=_IGNORE[m]) is None:
-                    self.futures[m] = self.pool.submit(
-                        _peer_paths, m, self.train, self.held, config
-                    )
+            self.futures[name] = self.pool.submit(fn, *args)
         finally:
             for k, v in saved.items():
                 if v is None:
@@ -115,8 +117,7 @@ class _Peers:
     def start_check(self, store, K):
         """Start the scikit-learn + gmr check at our GMR's K (see :func:`_peer_gmr`)."""
         if self.pool is not None and store.load_cell("gmr_peer", ignore=_IGNORE["gmr"]) is None:
-            folds = task.Folds(self.train, self.held)
-            self.futures["gmr_peer"] = self.pool.submit(_peer_gmr, folds, self.names, K)
+            self._submit("gmr_peer", _peer_gmr, task.Folds(self.train, self.held), self.names, K)
 
     def result(self, name, compute):
         """The child's result for ``name``, or ``compute()`` here if it was not started."""
