@@ -82,11 +82,11 @@ class _Peers:
     """The peers' NumPy work (DMP, ProMP, the scikit-learn + gmr check), one core's
     worth, in a child process while our GMMs run: ``lasa`` runs alone after
     ``missing_data`` (both keep both cores busy), and its compiles and the peers'
-    loops each left one core idle (31 -> about 20 s of the run). Only for a single
+    loops each left one core idle (``lasa`` alone 49.9 -> 40.0 s). Only for a single
     process: several share the cells out in visit order (the peers then run inline)."""
 
     def __init__(self, config, store, f, names):
-        self.config, self.futures, self.pool = config, {}, None
+        self.futures, self.pool = {}, None
         if store.process[1] > 1:
             return
         import multiprocessing

@@ -1,6 +1,7 @@
 """Splitting a batch (private): over devices, the one ``shard_map`` helper behind
-``pairwise_dtw(devices=...)``, the LASA folds and :func:`hrijax.runner.sharding.device_map`; into
-fixed-size chunks, behind :func:`hrijax.runner.sharding.chunked_map`."""
+``pairwise_dtw(devices=...)``, the LASA folds and
+:func:`hrijax.runner.sharding.device_map`; into fixed-size chunks, behind
+:func:`hrijax.runner.sharding.chunked_map`."""
 
 from __future__ import annotations
 
