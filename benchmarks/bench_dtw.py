@@ -8,7 +8,6 @@ Run: ``python -m benchmarks.bench_dtw`` (needs the ``bench`` extra).
 from __future__ import annotations
 
 import os
-import time
 
 import jax
 import jax.numpy as jnp
@@ -49,12 +48,12 @@ def main(n_series: int = 20, T: int = 200, d: int = 4, gamma: float = 0.1):
 
     # --- all-pairs DTW (eq. 2.7, L2 local cost on both sides)
     first, ours = time_call(sd.pairwise_dtw, X32)
-    peer_t = []
-    for _ in range(7):
-        t0 = time.perf_counter()
-        ref = dtw_ndim.distance_matrix_fast(X64, parallel=True, inner_dist="euclidean")
-        peer_t.append(time.perf_counter() - t0)
-    peer = float(np.median(peer_t))
+
+    def dtai():
+        return dtw_ndim.distance_matrix_fast(X64, parallel=True, inner_dist="euclidean")
+
+    _, peer = time_call(dtai)
+    ref = dtai()
     P = np.asarray(sd.pairwise_dtw(X32))
     iu = np.triu_indices(n_series, 1)
     err = np.abs(P[iu] - ref[iu]).max() / np.abs(ref[iu]).max()
@@ -72,24 +71,32 @@ def main(n_series: int = 20, T: int = 200, d: int = 4, gamma: float = 0.1):
         )  # fmt: skip
         print(f"{'':<36} max difference to one device {same:.1e}")
 
-    # --- all-pairs soft-DTW value and gradient
+    # --- all-pairs soft-DTW value and gradient. tslearn's gradient is that of the first
+    # series of each pair (``D.jacobian_product``), so ours is too (the barycenter's
+    # kernel); the row after it adds the gradient of the second series as well
     iu_, ju_ = (jnp.asarray(a) for a in iu)
 
+    from hrijax.soft_dtw._windowed import soft_dtw_to_data
     from hrijax.soft_dtw.soft import batched_soft_dtw
 
     full = jnp.full((len(iu[0]),), T)
+    g32, no_band = jnp.asarray(gamma, jnp.float32), jnp.asarray(2 * T)
 
     def pair_values(a, b):
-        return batched_soft_dtw(a, b, gamma, full, full, jnp.asarray(2 * T))
+        return batched_soft_dtw(a, b, g32, full, full, no_band)
 
     @jax.jit
-    def sdtw_all(xs):
+    def sdtw_first(xs):
+        a, b = xs[iu_], xs[ju_]
+        vals, vjp = jax.vjp(lambda a: soft_dtw_to_data(a, b, g32, no_band), a)
+        return vals, vjp(jnp.ones_like(vals))
+
+    @jax.jit
+    def sdtw_both(xs):
         # pairs are independent: the gradient of the sum is every pair's gradient
         a, b = xs[iu_], xs[ju_]
         vals, vjp = jax.vjp(pair_values, a, b)
         return vals, vjp(jnp.ones_like(vals))
-
-    first, ours = time_call(sdtw_all, X32)
 
     def tslearn_value_and_grad():
         vals = cdist_soft_dtw(X64, gamma=gamma)
@@ -99,18 +106,27 @@ def main(n_series: int = 20, T: int = 200, d: int = 4, gamma: float = 0.1):
             s = SoftDTW(D, gamma=gamma)
             s.compute()
             grads.append(D.jacobian_product(s.grad()))
-        return vals, grads
+        return vals, np.stack(grads)
 
-    t0 = time.perf_counter()
-    tslearn_value_and_grad()
-    peer = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    cdist_soft_dtw(X64, gamma=gamma)
-    peer_value = time.perf_counter() - t0
+    # the peers too are timed after a first call (numba compiles tslearn's kernels
+    # then: about 10 s against 3.5 s on this one), median of repeats
+    peer_first, peer = time_call(tslearn_value_and_grad, repeats=3)
+    print(f"{'':<36} (tslearn's first call {peer_first:.1f} s: numba compiles)")
+    first, ours = time_call(sdtw_first, X32)
     ratios["soft_dtw_value_grad"] = report(
         "all-pairs soft-DTW value+grad", ours, peer, "tslearn", first, target=10.0
     )
-    first_v, ours_v = time_call(jax.jit(lambda xs: pair_values(xs[iu_], xs[ju_])), X32)
+    ref_vals, ref_grads = tslearn_value_and_grad()
+    vals, (grads,) = sdtw_first(X32)
+    v_err = np.abs(np.asarray(vals) - ref_vals[iu]).max() / np.abs(ref_vals[iu]).max()
+    g_err = np.abs(np.asarray(grads) - ref_grads).max() / np.abs(ref_grads).max()
+    print(f"{'':<36} max relative difference: values {v_err:.1e}, gradients {g_err:.1e}")
+    first_b, ours_b = time_call(sdtw_both, X32)
+    report("  ... gradients of both series", ours_b, peer, "tslearn", first_b)
+    _, peer_value = time_call(lambda: cdist_soft_dtw(X64, gamma=gamma), repeats=5)
+    first_v, ours_v = time_call(
+        jax.jit(lambda xs: soft_dtw_to_data(xs[iu_], xs[ju_], g32, no_band)), X32
+    )
     ratios["soft_dtw_value"] = report(
         "all-pairs soft-DTW value only", ours_v, peer_value, "tslearn", first_v
     )
@@ -120,9 +136,12 @@ def main(n_series: int = 20, T: int = 200, d: int = 4, gamma: float = 0.1):
     walks = np.cumsum(rng.normal(scale=0.1, size=X.shape), axis=1)
     for label, data in (("smooth", X64), ("random walk", walks)):
         init = data.mean(0)
-        t0 = time.perf_counter()
-        softdtw_barycenter(data, gamma=gamma, init=init, max_iter=30)
-        peer = time.perf_counter() - t0
+        _, peer = time_call(
+            lambda data=data, init=init: softdtw_barycenter(
+                data, gamma=gamma, init=init, max_iter=30
+            ),
+            repeats=3,
+        )
         key = "soft_dtw_barycenter" + ("" if label == "smooth" else "_random_walk")
         for split in (None, devices) if len(devices) > 1 else (None,):
             first, ours = time_call(
