@@ -74,6 +74,21 @@ def _vmapped_axes_first(x):
     return lax.transpose(lax.transpose(x, rev), rev)
 
 
+def _sum_leading(x):
+    """``x.sum(axis=0)`` over the data dimensions ``x (d, B, w)``: a chain of adds,
+    materialized once (``optimization_barrier``) when ``d > 1``. As a reduce XLA:CPU
+    ran it through a YNNPACK call of its own every anti-diagonal; as bare adds it fused
+    them into each of the several loops that read the costs, recomputing the squares in
+    each (190 pairs of 200 x 4: the forward 3.4x slower). Materialized, the soft-DTW of
+    20 pairs of 200 x 4 took 4.8 instead of 6.7 ns a cell (value and gradient 9.2
+    instead of 11.6), of 190 pairs 5.4 instead of 9.7 (13.5 instead of 17.1). One
+    dimension: ``x[0]``, as before."""
+    total = x[0]
+    for part in x[1:]:
+        total = total + part
+    return lax.optimization_barrier(total) if x.shape[0] > 1 else total
+
+
 class _Diagonal:
     """The local costs of anti-diagonal ``k`` on rows ``lo .. lo + w - 1``: ``(B, w)``,
     ``BIG`` outside the matrix and the band, with what the gradient needs
@@ -90,7 +105,7 @@ class _Diagonal:
         self.rows = rows
         self.ok = (j >= 0) & _engine._allowed(rows, j, n, m, band)  # the matrix and band
         self.diff = zt - yw
-        self.sq = jnp.sum(self.diff * self.diff, axis=0)
+        self.sq = _sum_leading(self.diff * self.diff)
         self.metric = metric
         if metric == "sqeuclidean":
             local = self.sq
