@@ -40,14 +40,11 @@ def split_over(devices, fn, *args):
 def map_split(fn, *args, batch_size=None, devices=None):
     """``lax.map(fn, args, batch_size=batch_size)`` with the leading axis split evenly
     across ``devices`` (default: every local device), each device mapping over its
-    share: the numbers of one device's ``lax.map``. Traceable; ``fn`` maps one element
-    (a pytree slice of ``args``) to a pytree. Unvalidated: see ``device_map``.
-
-    A share longer than ``batch_size`` but not a multiple of it is padded (its last
-    row repeated) to the next multiple, where ``lax.map`` would run the remainder
-    through a second copy of ``fn`` batched at the remainder's size: twice the tracing
-    and compiling (the chapter 2 sensitivity's 10 problems a device in batches of 4:
-    5.2-5.8 s of compiling a program, 3.5 s for the 40 of the main grid)."""
+    share by :func:`padded_map` (one compiled copy of ``fn``; the chapter 2
+    sensitivity's 10 problems a device in batches of 4 compiled in 5.2-5.8 s with
+    ``lax.map``'s second copy for the remainder, 2.5-2.9 s padded): the numbers of one
+    device's ``lax.map``. Traceable; ``fn`` maps one element (a pytree slice of
+    ``args``) to a pytree. Unvalidated: see ``device_map``."""
     devices = list(jax.local_devices() if devices is None else devices)
 
     def local(*xs):

@@ -98,12 +98,12 @@ def set_small_loop_threshold(nbytes: int = SMALL_LOOP_BYTES, environ=None) -> bo
     (LASA), and LLVM then compiled the missing-data soft barycenter program in 7.7-9.4 s
     instead of 3.8 s; at 1 MB the DP loops inside stay single kernels (the program
     ran 4.7-5.0 s a grid cell, 4.8-6.3 s by default; the same errors, bitwise)."""
+    if not isinstance(nbytes, int) or nbytes < 0:
+        raise ValueError(f"nbytes must be an int >= 0, got {nbytes!r}")
     environ = os.environ if environ is None else environ
     flags = environ.get("XLA_FLAGS", "")
     if "xla_backend_extra_options" in flags:
         return False
-    if not isinstance(nbytes, int) or nbytes < 0:
-        raise ValueError(f"nbytes must be an int >= 0, got {nbytes!r}")
     option = f"--xla_backend_extra_options={SMALL_LOOP_OPTION}={nbytes}"
     environ["XLA_FLAGS"] = f"{flags} {option}".strip()
     return True
