@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -208,7 +209,8 @@ def grid_cells(config, names):
 
 class Evaluator:
     """Jitted once per data shape: damaged demos ``(S, draws, N, T, d)`` and truths
-    ``(S, T, d)`` -> errors ``(S, draws)`` per method (``config.methods``).
+    ``(S, T, d)`` -> errors ``(S, draws)`` per method (``config.methods``) and the
+    generalizations ``(S, draws, T, d)``.
 
     The ``S x draws`` problems run as a sequential ``lax.map`` in batches of
     ``config.batch_size`` (``sdtw_batch_size`` for the soft barycenter): the same
@@ -221,23 +223,23 @@ class Evaluator:
     :func:`~hrijax.soft_dtw.generalize_missing`: one template and one set of DTW
     paths for both; the errors of all in one batch of DTWs), which also returns
     interpolation's generalizations; the soft barycenter, started from them, in the
-    other.
+    other. The soft barycenter treats each dimension on its own, so its program runs
+    each dimension as a problem of its own (:func:`_per_dimension`).
     """
 
     def __init__(self, config):
         fns = method_fns(config)
 
-        def mapped(f, batch, keep=None):
+        def mapped(f, batch):
             """``run(holey (S, D, N, T, d), truth (S, T, d), *extra (S, D, ...))`` ->
-            ``{method: errors (S, D)}`` of ``f(demos, *extra) -> {method: (T, d)}``
-            (and, with ``keep``, that method's generalizations (S, D, T, d))."""
+            ``({method: errors (S, D)}, {method: generalizations (S, D, T, d)})`` of
+            ``f(demos, *extra) -> {method: (T, d)}``."""
 
             def one(a, t, *extra):
                 gens = f(a, *extra)
                 # the methods' errors in one batch of DTWs: one loop each, not one per method
                 errs = jax.vmap(_error, (0, None))(jnp.stack(list(gens.values())), t)
-                errors = dict(zip(gens, errs, strict=True))
-                return (errors, gens[keep]) if keep else errors
+                return dict(zip(gens, errs, strict=True)), gens
 
             def run(holey, truth, *extra):
                 S, D = holey.shape[:2]
@@ -254,7 +256,6 @@ class Evaluator:
         self.hard = mapped(
             lambda h: fns["thesis"](h) | {m: fns[m](h) for m in hard},
             config.batch_size,
-            keep="interpolation",
         )
         self.soft = None
         if "soft_barycenter" in config.methods:
@@ -264,10 +265,40 @@ class Evaluator:
             )
 
     def __call__(self, holey, truth):
-        errors, init = self.hard(holey, truth)
+        """``({method: errors (S, D) numpy}, {method: generalizations (S, D, T, d)})``."""
+        errors, gens = self.hard(holey, truth)
         if self.soft is not None:
-            errors |= self.soft(holey, truth, init)
-        return {m: np.asarray(errors[m]) for m in self.methods}
+            soft = _per_dimension(self.soft, holey, truth, gens["interpolation"])
+            errors, gens = errors | soft[0], gens | soft[1]
+        return {m: np.asarray(errors[m]) for m in self.methods}, gens
+
+
+@jax.jit
+def _split_dimensions(holey, truth, init):
+    """``(S, D, N, T, d)``, ``(S, T, d)``, ``(S, D, T, d)`` -> each dimension a data set
+    of its own: ``(S d, D, N, T, 1)``, ``(S d, T, 1)``, ``(S d, D, T, 1)``."""
+    S, D, N, T, d = holey.shape
+    h = jnp.moveaxis(holey, 4, 1).reshape(S * d, D, N, T, 1)
+    return (
+        h,
+        truth.transpose(0, 2, 1).reshape(S * d, T, 1),
+        jnp.moveaxis(init, 3, 1).reshape(S * d, D, T, 1),
+    )
+
+
+def _per_dimension(program, holey, truth, init):
+    """A per-dimension method's ``program`` (every step of the soft barycenter, its
+    error included, treats each dimension on its own) run with each dimension as a
+    problem of its own: ``({method: errors (S, D)}, {method: (S, D, T, d)})``, the
+    errors summed over the dimensions. Each DP then sweeps N rows instead of N d and
+    its stored softmin shares stay in cache: a chapter 2 grid cell's soft barycenters
+    (one device) 6.7 -> 5.1 s, LASA's (N = 7, d = 2) 9.6 -> 9.1 s; the same errors up
+    to float rounding (relative 2e-5)."""
+    S, d = truth.shape[0], truth.shape[2]
+    errors, gens = program(*_split_dimensions(holey, truth, init))
+    errors = {m: e.reshape(S, d, -1).sum(1) for m, e in errors.items()}
+    gens = {m: jnp.moveaxis(g[..., 0].reshape(S, d, *g.shape[1:3]), 1, 3) for m, g in gens.items()}
+    return errors, gens
 
 
 _MASK_CHUNK = 512  # masks per call: every cell and data set of a length bucket shares one program
@@ -313,37 +344,61 @@ def _truths(config, series, names):
     )
 
 
+def _cell_damage(config, label, demos, gap, fraction, draws):
+    """The damaged demos ``(S, draws, N, T, d)`` of one grid cell: its key folds in the
+    gap and the fraction (and the demo length, for the sensitivity's cells)."""
+    key = jax.random.fold_in(jax.random.PRNGKey(config.seed), gap * 1000 + round(100 * fraction))
+    if label.startswith("sensitivity"):
+        key = jax.random.fold_in(key, demos.shape[2])
+    return _damage(key, demos, gap, fraction, draws)
+
+
+class Grid(NamedTuple):
+    """What :func:`run_grid` returns: ``results`` ``{(name, gap, fraction): {method:
+    errors (draws,)}}`` in table order, ``times`` (s) of the cells computed, and
+    ``example``: the generalizations ``{method: (T, d)}`` of the first data set's
+    first draw in the cell asked for (None when not asked, or when that cell was
+    stored by a version that kept none)."""
+
+    results: dict
+    times: list
+    example: dict | None
+
+
 def run_grid(
-    config, store, label, series: dict, draws: int, evaluator, *, methods=None, ignore=None
-):
-    """All cells of one data set that exist at its length (``round(fraction T) >= gap``);
-    returns ``{cell: {method: errors(draws,)}}`` and the per-combination times (s)."""
+    config, store, label, series: dict, draws: int, evaluator, *, methods=None, ignore=None,
+    example=None,
+) -> Grid:  # fmt: skip
+    """All cells of one data set that exist at its length (``round(fraction T) >= gap``).
+    ``example``: a ``(gap, fraction)`` whose first generalizations are kept (with the
+    cell's stored result: a rerun draws the same figure without computing them)."""
     methods = methods or config.methods
     names = list(series)
     demos = jnp.stack([series[n] for n in names])  # (S, N, T, d)
     T = demos.shape[2]
     truth = _truths(config, series, names)
-    results, times = {}, []
+    results, times, kept = {}, [], None
     combos = sorted({(gap, f) for _, gap, f in grid_cells(config, names) if round(f * T) >= gap})
     for i, (gap, f) in enumerate(combos):
         cell = f"{label}_gap{gap}_pct{round(100 * f)}"
 
         def compute(gap=gap, f=f):
             t0 = time.perf_counter()
-            key = jax.random.fold_in(jax.random.PRNGKey(config.seed), gap * 1000 + round(100 * f))
-            if label.startswith("sensitivity"):
-                key = jax.random.fold_in(key, T)
-            holey = _damage(key, demos, gap, f, draws)
-            errs = evaluator(holey, truth)
+            errs, gens = evaluator(_cell_damage(config, label, demos, gap, f, draws), truth)
             times.append(time.perf_counter() - t0)
-            return {m: e.tolist() for m, e in errs.items()}  # (S, draws) per method
+            out = {m: e.tolist() for m, e in errs.items()}  # (S, draws) per method
+            if (gap, f) == example:
+                out["example"] = {m: np.asarray(gens[m])[0, 0].tolist() for m in errs}
+            return out
 
         out = store.cell(cell, compute, ignore=ignore or GRID_KEYS + OTHER_DATA[label])
         for s, name in enumerate(names):
             results[(name, gap, f)] = {m: np.asarray(out[m][s]) for m in methods}
+        if (gap, f) == example and "example" in out:
+            kept = {m: np.asarray(g) for m, g in out["example"].items()}
         progress(i + 1, len(combos), label)
     cells = [c for c in grid_cells(config, names) if c in results]
-    return {c: results[c] for c in cells}, times
+    return Grid({c: results[c] for c in cells}, times, kept)
 
 
 def sensitivity(config, store):
@@ -355,10 +410,10 @@ def sensitivity(config, store):
         # the demos at length T (a DemoSettings: the full grid need not exist at T)
         base = {f.name: getattr(at, f.name) for f in dataclasses.fields(DemoSettings)}
         series = {g: captured_demos(DemoSettings(**base), g)[1] for g in config.gestures}
-        results, _ = run_grid(
+        results = run_grid(
             at, store, f"sensitivity_T{T}", series, config.sensitivity_draws, Evaluator(at),
             methods=THESIS_METHODS, ignore=SENSITIVITY_IGNORE,
-        )  # fmt: skip
+        ).results  # fmt: skip
         wins = sum(int(e["interpolation"].mean() < e["mdtw"].mean()) for e in results.values())
         paired = sum(paired_win(e["interpolation"], e["mdtw"]) for e in results.values())
         out.append((T, wins, paired, len(results)))
@@ -491,24 +546,39 @@ def _summarize(results, methods, thesis=None, unit="rad^2"):
     return rows, lines, stats
 
 
-def _figure(config, store, series, gap=20, fraction=0.4):
+def _example_cell(config, gap=20, fraction=0.4):
+    """The ``(gap, fraction)`` of Fig. 2.13: that cell of the first gesture where it is
+    in the grid, else the middle one of its cells."""
+    cells = [(g, f) for _, g, f in grid_cells(config, config.gestures[:1])]
+    return (gap, fraction) if (gap, fraction) in cells else cells[len(cells) // 2]
+
+
+def _figure(config, store, series, example=None):
+    """Fig. 2.13: the first gesture's first draw in :func:`_example_cell`, its damaged
+    demos and each method's generalization (``example``, kept by the grid; computed
+    here when the grid's stored cell has none)."""
     plt = pyplot()
     if plt is None:
         return None
     name = next(iter(series))
-    demos = series[name]
-    gap = min(gap, config.n_steps // 5)
-    key = jax.random.fold_in(jax.random.PRNGKey(config.seed), 7)
-    holey = _damage(key, demos[None], gap, fraction, 1)[0, 0]
-    fns = method_fns(config)
-    truth = sd.generalize(demos, smooth_window=config.smooth_window, eps=config.eps).trajectory
+    gap, fraction = _example_cell(config)
+    demos = jnp.stack(list(series.values()))
+    holey = _cell_damage(config, "gestures", demos, gap, fraction, config.draws)[0, 0]
+    shown = [m for m in ("interpolation", "mdtw", "soft_barycenter") if m in config.methods]
+    if example is None:
+        fns = method_fns(config)
+        example = {m: fns[m](holey) for m in shown}
+    truth = sd.generalize(demos[0], smooth_window=config.smooth_window, eps=config.eps)
     fig, ax = plt.subplots(figsize=(8, 4))
     for d in np.asarray(holey):
         ax.plot(d[:, 0], color="0.7", lw=1)
-    ax.plot(np.asarray(truth)[:, 0], "k", lw=2.5, label="ground truth")
-    for m in [m for m in ("interpolation", "mdtw", "soft_barycenter") if m in config.methods]:
-        ax.plot(np.asarray(fns[m](holey))[:, 0], lw=1.5, label=m)
-    ax.set_title(f"{name}: shoulder yaw, gap {gap}, {round(100 * fraction)} % missing (Fig. 2.13)")
+    ax.plot(np.asarray(truth.trajectory)[:, 0], "k", lw=2.5, label="ground truth")
+    for m in shown:
+        ax.plot(np.asarray(example[m])[:, 0], lw=1.5, label=m)
+    ax.set_title(
+        f"{name}: shoulder yaw, gap {gap}, {round(100 * fraction)} % missing, the grid's "
+        "first draw (Fig. 2.13)"
+    )
     ax.set_xlabel("time step")
     ax.set_ylabel("rad")
     ax.legend()
@@ -581,7 +651,10 @@ def run(config: Config, store) -> str:
     t_start = time.perf_counter()
     series = {g: captured_demos(config, g)[1] for g in config.gestures}
     evaluator = Evaluator(config)
-    results, times = run_grid(config, store, "gestures", series, config.draws, evaluator)
+    grid = run_grid(
+        config, store, "gestures", series, config.draws, evaluator, example=_example_cell(config)
+    )
+    results, times = grid.results, grid.times
     grid_time = time.perf_counter() - t_start
     header = ["gesture", "largest gap", "missing %", "thesis interp.", "thesis M-DTW"] + [
         f"{m} (ours)" for m in config.methods
@@ -620,9 +693,9 @@ def run(config: Config, store) -> str:
         )
     else:
         t0 = time.perf_counter()
-        lasa_results, _ = run_grid(
+        lasa_results = run_grid(
             config, store, "lasa", lasa, config.lasa_draws, Evaluator(config)
-        )
+        ).results
         rows, lines, lasa_stats = _summarize(lasa_results, config.methods, unit="mm^2")
         lines.append(f"LASA grid time {time.perf_counter() - t0:.1f} s")
         header = ["shape", "largest gap", "missing %"] + [f"{m} (ours)" for m in config.methods]
@@ -635,7 +708,7 @@ def run(config: Config, store) -> str:
         )
         out += [f"   LASA -> {path}", "   " + "\n   ".join(lines)]
     _claims(config, store, stats, lasa_stats, sens)
-    fig = _figure(config, store, series)
+    fig = _figure(config, store, series, grid.example)
     if fig:
         out.append(f"   figure: {fig}")
     return "\n".join(out)

@@ -98,13 +98,17 @@ def test_missing_data_grid_compiles_each_method_once_per_data_shape():
     evaluator = md.Evaluator(config)
     for i, (gap, fraction) in enumerate([(5, 0.2), (8, 0.4)]):
         holey = md._damage(jax.random.PRNGKey(i), demos, gap, fraction, config.draws)
-        errors = evaluator(holey, truth)
+        errors, gens = evaluator(holey, truth)
     assert list(errors) == list(config.methods)
     assert evaluator.hard._cache_size() == evaluator.soft._cache_size() == 1
     fns = md.method_fns(config)
-    for m in config.methods:  # soft_barycenter: computes its own start
-        direct = [md._error(fns[m](h), truth[0]) for h in holey[0]]
-        np.testing.assert_allclose(errors[m][0], direct, rtol=1e-5)
+    for m in config.methods:  # soft_barycenter: computes its own start, all dimensions at once
+        direct = [fns[m](h) for h in holey[0]]
+        assert gens[m].shape == (1, config.draws, 40, 2)
+        np.testing.assert_allclose(gens[m][0], np.stack(direct), rtol=1e-4, atol=1e-6)
+        np.testing.assert_allclose(
+            errors[m][0], [md._error(g, truth[0]) for g in direct], rtol=1e-5
+        )
 
 
 def test_lasa_peers_in_a_child_process_give_the_inline_numbers(tmp_path):

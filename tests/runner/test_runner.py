@@ -6,7 +6,14 @@ import json
 import pytest
 
 from hrijax import cli
-from hrijax.runner import ResultStore, apply_overrides, load_config, parse_set, write_atomic
+from hrijax.runner import (
+    ResultStore,
+    apply_overrides,
+    load_config,
+    load_experiment,
+    parse_set,
+    write_atomic,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -183,6 +190,13 @@ def test_missing_data_tiny_run(tmp_path):
     claims = (tmp_path / "claims.csv").read_text()
     assert "interpolation generalizes missing data better than M-DTW" in claims
     assert "[claims.md](claims.md)" in (tmp_path / "index.md").read_text()
+    # Fig. 2.13 shows the grid's first draw of its cell (gap 20 at 40 % is not in this
+    # grid: the middle cell, gap 5 at 40 %), kept with the cell for reruns
+    cells = tmp_path / "missing_data" / "cells"
+    example = json.loads((cells / "gestures_gap5_pct40.json").read_text())["result"]["example"]
+    assert sorted(example) == sorted(load_experiment("missing_data")[0].Config().methods)
+    assert all(len(g) == 40 and all(len(row) == 4 for row in g) for g in example.values())
+    assert "example" not in json.loads((cells / "gestures_gap5_pct20.json").read_text())["result"]
 
 
 def test_missing_data_config_refuses_a_grid_the_length_cannot_hold():
