@@ -14,6 +14,7 @@ Angles in rad, the four thesis angles in the order of :data:`JOINTS`.
 from __future__ import annotations
 
 import dataclasses
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -25,12 +26,8 @@ from hrijax import soft_dtw as sd
 from hrijax.series import moving_average
 from hrijax.sim import THESIS_TO_NAO, rollout
 from hrijax.sim.mocap import MocapNoise, capture_plate
-from hrijax.sim.subjects import (
-    GESTURES,
-    default_gesture_subjects,
-    perform_gesture,
-    random_gesture_subjects,
-)
+from hrijax.sim.subjects import GESTURES, default_gesture_subjects, random_gesture_subjects
+from hrijax.sim.subjects.gestures import padded_keyframes, perform_keyframes
 from hrijax.tasks._common import check_recordings, pick_subjects, resample_with_gaps
 
 __all__ = [
@@ -130,19 +127,30 @@ def sample(
         subjects,
         (default_gesture_subjects, random_gesture_subjects),
     )
+    keys, n_keys = padded_keyframes(gesture)
+    return _sample_core(
+        key, subjects, keys, n_keys, n_trials, config.n_steps, config.noise, config.prefilter_window
+    )
+
+
+@partial(jax.jit, static_argnames=("n_trials", "n_steps", "noise", "window"))
+def _sample_core(key, subjects, keys, n_keys, n_trials, n_steps, noise, window) -> Trials:
+    """:func:`sample` after validation, one program for every gesture at a demo length
+    (the keyframes padded, their count traced): op by op, each new length compiled
+    about 150 small programs (6-7 s on this project's 2-core CPU)."""
     k_demo, k_cap = jax.random.split(key)
     demo_keys = jax.random.split(k_demo, n_trials)
     cap_keys = jax.random.split(k_cap, n_trials)
-    noise = config.noise
 
     def one_subject(subject):
-        trials = jax.vmap(lambda k: perform_gesture(k, subject, gesture, config.n_steps))(demo_keys)
+        perform = jax.vmap(lambda k: perform_keyframes(k, subject, keys, n_keys, n_steps))
+        trials = perform(demo_keys)
         return jax.vmap(lambda k, r, p: _captured_angles(k, r, p, noise))(
             cap_keys, trials.rotations, trials.positions
         )
 
     raw = jax.vmap(one_subject)(subjects)
-    filtered = jax.vmap(jax.vmap(lambda a: moving_average(a, config.prefilter_window)))(raw)
+    filtered = jax.vmap(jax.vmap(lambda a: moving_average(a, window)))(raw)
     return Trials(raw, filtered)
 
 

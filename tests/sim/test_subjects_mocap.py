@@ -107,3 +107,14 @@ def test_bad_inputs():
             jnp.zeros((5, 3)),
             MocapNoise(position_std=-1.0),
         )
+
+
+def test_keyframe_path_reads_only_the_first_n_keys():
+    from hrijax.sim.subjects._motion import keyframe_path
+
+    keys = jnp.asarray(np.random.default_rng(0).normal(size=(4, 3)), jnp.float32)
+    padded = jnp.concatenate([keys, jnp.repeat(keys[-1:], 3, axis=0)])
+    s = jnp.linspace(0.0, 1.0, 50)
+    np.testing.assert_array_equal(keyframe_path(padded, s, 4), keyframe_path(keys, s))
+    traced = jax.jit(keyframe_path)(padded, s, jnp.int32(4))
+    np.testing.assert_allclose(traced, keyframe_path(keys, s), atol=1e-6)

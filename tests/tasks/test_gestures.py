@@ -30,6 +30,30 @@ def test_sample_and_evaluate_match_the_pipeline(trials):
     assert np.isnan(np.asarray(out.mse)).all()  # no robot: no execution error
 
 
+def test_sample_is_one_program_per_length_with_the_op_by_op_numbers():
+    """Every gesture at a demo length runs through one compiled sampler (its keyframes
+    padded, their count traced); the demos are those of the gesture's own keyframes
+    op by op, up to float rounding."""
+    from hrijax.sim.subjects import GESTURES, default_gesture_subjects, perform_gesture
+    from hrijax.sim.subjects.gestures import padded_keyframes
+
+    config = T.Config(n_steps=24)
+    subjects = jax.tree.map(lambda a: a[1:2], default_gesture_subjects())
+    size = T._sample_core._cache_size()
+    for gesture in ("knock", "letter_N"):  # 7 and 4 keyframes
+        key = T.gesture_key(0, gesture)
+        tr = T.sample(key, config, 1, 2, gesture=gesture, subjects=subjects)
+        keys, k = padded_keyframes(gesture)
+        assert keys.shape == (7, 5) and k == len(GESTURES[gesture])
+        k_demo, k_cap = (jax.random.split(k, 2) for k in jax.random.split(key))
+        subject = jax.tree.map(lambda a: a[0], subjects)
+        for n, (kd, kc) in enumerate(zip(k_demo, k_cap, strict=True)):
+            trial = perform_gesture(kd, subject, gesture, 24)
+            raw = T._captured_angles(kc, trial.rotations, trial.positions, config.noise)
+            np.testing.assert_allclose(tr.raw[0, n], raw, atol=2e-5)
+    assert T._sample_core._cache_size() == size + 1
+
+
 def test_play_on_the_nao_tracks_the_generalization(trials):
     from hrijax.sim import load_nao
 

@@ -12,17 +12,20 @@ def minimum_jerk(s):
     return s**3 * (10 - 15 * s + 6 * s**2)
 
 
-def keyframe_path(keys, s):
+def keyframe_path(keys, s, n_keys=None):
     """Piecewise minimum-jerk interpolation through keyframes at equal phase spacing.
 
     Args:
       keys: ``(K, d)`` keyframes (K >= 2). s: ``(T,)`` phase in [0, 1].
+      n_keys: optional int (traced or not): only the first ``n_keys`` rows of ``keys``
+        are keyframes (default all ``K``), so keyframes of several lengths padded to
+        one shape run through one compiled program.
 
     Returns:
       ``(T, d)``: rests at every keyframe, moves between them with minimum jerk.
     """
-    K = keys.shape[0]
-    x = jnp.clip(s, 0.0, 1.0) * (K - 1)
+    K = keys.shape[0] if n_keys is None else n_keys
+    x = jnp.clip(s, 0.0, 1.0) * jnp.asarray(K - 1, s.dtype)
     seg = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, K - 2)
     frac = minimum_jerk(x - seg.astype(x.dtype))[:, None]
     return keys[seg] * (1 - frac) + keys[seg + 1] * frac

@@ -27,7 +27,10 @@ __all__ = [
     "GestureSubject",
     "GestureTrial",
     "default_gesture_subjects",
+    "MAX_KEYFRAMES",
+    "padded_keyframes",
     "perform_gesture",
+    "perform_keyframes",
     "random_gesture_subjects",
 ]
 
@@ -75,6 +78,8 @@ GESTURES = {
         ]
     ),
 }
+#: the most keyframes of any gesture (:func:`padded_keyframes`)
+MAX_KEYFRAMES = max(k.shape[0] for k in GESTURES.values())
 
 
 class GestureSubject(NamedTuple):
@@ -189,6 +194,23 @@ def perform_gesture(key, subject: GestureSubject, gesture: str, n_steps: int = 1
     if gesture not in GESTURES:
         raise ValueError(f"gesture must be one of {sorted(GESTURES)}, got {gesture!r}")
     keys = jnp.asarray(GESTURES[gesture])
+    return perform_keyframes(key, subject, keys, keys.shape[0], n_steps)
+
+
+def padded_keyframes(gesture: str):
+    """``(keys (MAX_KEYFRAMES, 5), K)``: ``gesture``'s K keyframes, the last repeated up
+    to :data:`MAX_KEYFRAMES` rows, for :func:`perform_keyframes`: every gesture then has
+    the same shapes (one compiled program for all)."""
+    if gesture not in GESTURES:
+        raise ValueError(f"gesture must be one of {sorted(GESTURES)}, got {gesture!r}")
+    keys = GESTURES[gesture]
+    pad = np.repeat(keys[-1:], MAX_KEYFRAMES - keys.shape[0], axis=0)
+    return jnp.asarray(np.concatenate([keys, pad])), keys.shape[0]
+
+
+def perform_keyframes(key, subject: GestureSubject, keys, n_keys, n_steps: int):
+    """:func:`perform_gesture` of the gesture whose keyframes are the first ``n_keys``
+    rows of ``keys (K_max, 5)`` (rad; ``n_keys`` may be traced, ``n_steps`` static)."""
     k_warp, k_tremor, k_jitter = jax.random.split(key, 3)
     t = jnp.linspace(0.0, 1.0, n_steps)
     jitter = 0.02 * jax.random.normal(k_jitter, (2,))  # repetition-to-repetition timing
@@ -197,7 +219,7 @@ def perform_gesture(key, subject: GestureSubject, gesture: str, n_steps: int = 1
     s = jnp.clip((t - start) / (stop - start), 0.0, 1.0)
     w = monotone_warp(k_warp, n_steps, subject.warp)
     s = jnp.interp(s, t, w)
-    path = keyframe_path(keys, s)
+    path = keyframe_path(keys, s, n_keys)
     path = keys[:1] + subject.amplitude * (path - keys[:1])
     angles = path + smooth_noise(k_tremor, n_steps, 5, subject.tremor)
     rotations, positions = _plates(subject, angles)
