@@ -221,10 +221,10 @@ class Evaluator:
 
     Two programs: every method but the soft barycenter in one (the thesis' two by
     :func:`~hrijax.soft_dtw.generalize_missing`: one template and one set of DTW
-    paths for both; the errors of all in one batch of DTWs), which also returns
-    interpolation's generalizations; the soft barycenter, started from them, in the
-    other. The soft barycenter treats each dimension on its own, so its program runs
-    each dimension as a problem of its own (:func:`_per_dimension`).
+    paths for both; the errors of all in one batch of DTWs); the soft barycenter,
+    started from interpolation's generalizations, in the other. The soft barycenter
+    treats each dimension on its own, so its program runs each dimension as a problem
+    of its own (:func:`_per_dimension`).
     """
 
     def __init__(self, config):

@@ -43,9 +43,9 @@ def test_sample_is_one_program_per_length_with_the_op_by_op_numbers():
     for gesture in ("knock", "letter_N"):  # 7 and 4 keyframes
         key = T.gesture_key(0, gesture)
         tr = T.sample(key, config, 1, 2, gesture=gesture, subjects=subjects)
-        keys, k = padded_keyframes(gesture)
-        assert keys.shape == (7, 5) and k == len(GESTURES[gesture])
-        k_demo, k_cap = (jax.random.split(k, 2) for k in jax.random.split(key))
+        keys, n_keys = padded_keyframes(gesture)
+        assert keys.shape == (7, 5) and n_keys == len(GESTURES[gesture])
+        k_demo, k_cap = (jax.random.split(half, 2) for half in jax.random.split(key))
         subject = jax.tree.map(lambda a: a[0], subjects)
         for n, (kd, kc) in enumerate(zip(k_demo, k_cap, strict=True)):
             trial = perform_gesture(kd, subject, gesture, 24)

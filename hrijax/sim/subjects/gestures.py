@@ -26,8 +26,8 @@ __all__ = [
     "GESTURES",
     "GestureSubject",
     "GestureTrial",
-    "default_gesture_subjects",
     "MAX_KEYFRAMES",
+    "default_gesture_subjects",
     "padded_keyframes",
     "perform_gesture",
     "perform_keyframes",
@@ -191,19 +191,21 @@ def perform_gesture(key, subject: GestureSubject, gesture: str, n_steps: int = 1
     Returns:
       :class:`GestureTrial`.
     """
+    keys = jnp.asarray(_keyframes(gesture))
+    return perform_keyframes(key, subject, keys, keys.shape[0], n_steps)
+
+
+def _keyframes(gesture: str) -> np.ndarray:
     if gesture not in GESTURES:
         raise ValueError(f"gesture must be one of {sorted(GESTURES)}, got {gesture!r}")
-    keys = jnp.asarray(GESTURES[gesture])
-    return perform_keyframes(key, subject, keys, keys.shape[0], n_steps)
+    return GESTURES[gesture]
 
 
 def padded_keyframes(gesture: str):
     """``(keys (MAX_KEYFRAMES, 5), K)``: ``gesture``'s K keyframes, the last repeated up
     to :data:`MAX_KEYFRAMES` rows, for :func:`perform_keyframes`: every gesture then has
     the same shapes (one compiled program for all)."""
-    if gesture not in GESTURES:
-        raise ValueError(f"gesture must be one of {sorted(GESTURES)}, got {gesture!r}")
-    keys = GESTURES[gesture]
+    keys = _keyframes(gesture)
     pad = np.repeat(keys[-1:], MAX_KEYFRAMES - keys.shape[0], axis=0)
     return jnp.asarray(np.concatenate([keys, pad])), keys.shape[0]
 
