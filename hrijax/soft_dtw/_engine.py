@@ -16,6 +16,7 @@ three predecessors are plain slices (no concatenate inside the loop, which measu
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 
 BIG = 1e30  # stands for +inf: finite, so sums and where() stay NaN-free
@@ -347,18 +348,45 @@ def batched_costs(
     return jnp.where(_allowed(i, j, ne, me, band), cost, BIG)
 
 
-def blocks(n, m, n_blocks):
+def blocks(n, m, n_blocks, band=None):
     """Split the ``K = n + m - 1`` anti-diagonals into runs ``[k0, k1)``, each with the
     static row range ``[lo, hi)`` that holds its cells plus one row on either side
     (rows ``i`` with ``0 <= k - i < m``; the extra rows are outside the matrix within
-    the run, so a stale pad entry next to them never reaches a real cell)."""
+    the run, so a stale pad entry next to them never reaches a real cell).
+
+    ``band``: the Sakoe-Chiba half-width as a static int (``None``: no band), which
+    narrows each run to the rows its diagonals have inside the band (``(k - right) / 2
+    <= i <= (k + up) / 2``, :func:`_allowed`'s widened band), plus one row on either
+    side that lies outside the band within the run: the same cells, the same values,
+    and the cost of a banded DTW shrinks with the band (about ``K (band + run / 2)``
+    cells instead of ``K n``).
+    """
     K = n + m - 1
     edges = [round(b * K / n_blocks) for b in range(n_blocks + 1)]
     out = []
     for k0, k1 in zip(edges[:-1], edges[1:], strict=True):
-        if k1 > k0:
-            out.append((k0, k1, max(0, k0 - m), min(n, k1 + 1)))
+        if k1 <= k0:
+            continue
+        lo, hi = max(0, k0 - m), min(n, k1 + 1)
+        if band is not None:
+            up, right = max(0, n - m) + band, max(0, m - n) + band
+            lo = max(lo, -((right - k0) // 2) - 1)  # ceil((k0 - right) / 2) - 1
+            hi = min(hi, (k1 - 1 + up) // 2 + 2)
+        out.append((k0, k1, lo, hi))
     return out
+
+
+def static_band(band, n, m):
+    """A band as the user gave it (``None``, an int, or an integer array) as a Python
+    int for :func:`blocks`' row ranges when its value is known without tracing (a
+    Python or NumPy int, or a concrete array) and narrower than the matrix, else
+    ``None`` (then every row is swept: the same values)."""
+    from hrijax._checks import is_concrete
+
+    if band is None or not is_concrete(band) or np.ndim(band) != 0:
+        return None
+    value = int(band)
+    return value if 0 <= value < n + m - 1 else None
 
 
 def batched_hard_values(D, n_eff, m_eff, n_blocks: int = 8):

@@ -132,15 +132,17 @@ def _setup(zs, ys, y_weight):
     return n, m, yr, wr, jnp.transpose(zs, (2, 0, 1))  # zt: (d, B, n)
 
 
-def _sweep(zs, ys, y_weight, band, metric, update, n_blocks):
+def _sweep(zs, ys, y_weight, band, metric, update, n_blocks, band_rows=None):
     """Run the anti-diagonals in blocks: ``update(cost, q1, q2) -> (new, out)`` gives
     each diagonal's values from its local costs ``(B, w)`` and the two previous
     diagonals (padded first: index ``r + 1`` is row ``r``). Returns the values at the
-    last cell ``(B,)`` and ``[(lo, hi, outs (k1 - k0, B, w))]`` per block."""
+    last cell ``(B,)`` and ``[(lo, hi, outs (k1 - k0, B, w))]`` per block.
+    ``band_rows``: ``band``'s value as a static int (or None), so each block sweeps only
+    the rows inside the band (:func:`~hrijax.soft_dtw._engine.blocks`)."""
     n, m, yr, wr, zt = _setup(zs, ys, y_weight)
     p1, p2 = _engine._initial(n, zs.dtype, (zs.shape[0],))
     outs = []
-    for k0, k1, lo, hi in _engine.blocks(n, m, n_blocks):
+    for k0, k1, lo, hi in _engine.blocks(n, m, n_blocks, band_rows):
         zb = zt[:, :, lo:hi]
 
         def body(carry, k, lo=lo, zb=zb):
@@ -278,10 +280,11 @@ def soft_dtw_to_data(zs, ys, gamma, band, metric: str = "sqeuclidean", y_weight=
     return _values(zs, ys, y_weight, gamma, jnp.asarray(band), metric)
 
 
-def _hard_forward(zs, ys, band, metric, keep_moves, n_blocks=_HARD_BLOCKS):
+def _hard_forward(zs, ys, band, metric, keep_moves, n_blocks=_HARD_BLOCKS, band_rows=None):
     """Hard DTW (eq. 2.7) from ``zs (B, n, d)`` to ``ys (B, m, d)``: values ``(B,)`` and,
     with ``keep_moves``, each cell's cheapest predecessor ``(K, B, n)`` int8 (0 the
-    diagonal, 1 up, 2 left; ties in that order, as :func:`_engine.backtrack`)."""
+    diagonal, 1 up, 2 left; ties in that order, as :func:`_engine.backtrack`).
+    ``band_rows``: as :func:`_sweep`."""
 
     def update(s, q1, q2):
         up, left, diag = q1[:, :-1], q1[:, 1:], q2[:, :-1]
@@ -292,7 +295,7 @@ def _hard_forward(zs, ys, band, metric, keep_moves, n_blocks=_HARD_BLOCKS):
         move = jnp.where(diag <= up_left, 0, jnp.where(up <= left, 1, 2))
         return new, move.astype(jnp.int8)
 
-    values, outs = _sweep(zs, ys, None, band, metric, update, n_blocks)
+    values, outs = _sweep(zs, ys, None, band, metric, update, n_blocks, band_rows)
     if not keep_moves:
         return values, None
     n = zs.shape[1]  # back to the full row range (rows outside a run are never read)
@@ -300,24 +303,28 @@ def _hard_forward(zs, ys, band, metric, keep_moves, n_blocks=_HARD_BLOCKS):
     return values, jnp.concatenate(moves)
 
 
-def dtw_to_data(zs, ys, band, metric: str = "euclidean", n_blocks: int = _HARD_BLOCKS):
+def dtw_to_data(
+    zs, ys, band, metric: str = "euclidean", n_blocks: int = _HARD_BLOCKS, band_rows=None
+):
     """Hard DTW values ``(B,)`` of the pairs ``zs (B, n, d)``, ``ys (B, m, d)``.
 
     Full lengths, ``band`` an int scalar (``n + m``: no band); the values of
     :func:`~hrijax.soft_dtw.dtw.dtw` up to float rounding. ``n_blocks``: runs of
-    anti-diagonals (more: fewer cells, longer compile). Unvalidated: a building block.
+    anti-diagonals (more: fewer cells, longer compile). ``band_rows``: ``band``'s value
+    as a static int (:func:`~hrijax.soft_dtw._engine.static_band`), so only the rows
+    inside the band are swept; None sweeps every row. Unvalidated: a building block.
     """
-    return _hard_forward(zs, ys, jnp.asarray(band), metric, False, n_blocks)[0]
+    return _hard_forward(zs, ys, jnp.asarray(band), metric, False, n_blocks, band_rows)[0]
 
 
-def dtw_paths_to_data(zs, ys, band, metric: str = "euclidean"):
+def dtw_paths_to_data(zs, ys, band, metric: str = "euclidean", band_rows=None):
     """As :func:`dtw_to_data`, with the optimal paths: ``(values (B,), paths (B, K, 2),
     lengths (B,))`` in :func:`~hrijax.soft_dtw.dtw.dtw`'s format (rows from ``(0, 0)``,
     ``-1`` after ``lengths``), ``K = n + m - 1``. The DP keeps one int8 move per cell
     instead of the accumulated costs, so the backtrack reads a quarter of the memory.
     """
     n, m = zs.shape[1], ys.shape[1]
-    values, moves = _hard_forward(zs, ys, jnp.asarray(band), metric, True)
+    values, moves = _hard_forward(zs, ys, jnp.asarray(band), metric, True, band_rows=band_rows)
     walk = jax.vmap(_engine.backtrack_moves, (1, None, None))
     paths, lengths = walk(moves, jnp.asarray(n), jnp.asarray(m))
     return values, paths, lengths

@@ -99,9 +99,9 @@ def dtw(x, y, *, band=None, lengths=None, metric: str = "euclidean") -> DTWResul
     return _dtw_core(x, y, b, ne, me, metric)
 
 
-@wide_jit(static_argnames="metric")
-def _full_distance_core(x, y, band, metric):
-    return _windowed.dtw_to_data(x[None], y[None], band, metric)[0]
+@wide_jit(static_argnames=("metric", "band_rows"))
+def _full_distance_core(x, y, band, metric, band_rows=None):
+    return _windowed.dtw_to_data(x[None], y[None], band, metric, band_rows=band_rows)[0]
 
 
 def dtw_distance(x, y, *, band=None, lengths=None, metric: str = "euclidean"):
@@ -109,10 +109,13 @@ def dtw_distance(x, y, *, band=None, lengths=None, metric: str = "euclidean"):
 
     Without ``lengths`` the local costs are computed inside the DP (no cost matrix;
     about 3x faster under ``vmap``), with them the padded cost-matrix kernel runs.
+    A ``band`` known when tracing (a Python int) restricts that DP to the rows inside
+    the band, so its cost shrinks with the band (one compile per band value).
     """
     x, y, b, ne, me = prepare_pair(x, y, band, lengths, metric)
     if lengths is None:
-        return _full_distance_core(x, y, b, metric)
+        rows = _engine.static_band(band, x.shape[0], y.shape[0])
+        return _full_distance_core(x, y, b, metric, rows)
     return _distance_core(x, y, b, ne, me, metric)
 
 
@@ -155,18 +158,20 @@ _PAIRS_PER_STEP = 2
 _PAIRWISE_BLOCKS = 8
 
 
-def _full_distances(a, b, band, metric):
+def _full_distances(a, b, band, metric, band_rows=None):
     def one(pair):
-        return _windowed.dtw_to_data(pair[0][None], pair[1][None], band, metric, _PAIRWISE_BLOCKS)
+        return _windowed.dtw_to_data(
+            pair[0][None], pair[1][None], band, metric, _PAIRWISE_BLOCKS, band_rows
+        )
 
     return padded_map(one, (a, b), _PAIRS_PER_STEP)[:, 0]
 
 
-@wide_jit(static_argnames=("metric", "devices", "full"))
-def _pairwise_core(xs, iu, ju, band, lengths, metric, devices=None, full=False):
+@wide_jit(static_argnames=("metric", "devices", "full", "band_rows"))
+def _pairwise_core(xs, iu, ju, band, lengths, metric, devices=None, full=False, band_rows=None):
     def distances(a, b, la, lb):
         if full:  # every series at its full length: the faster kernel
-            return _full_distances(a, b, band, metric)
+            return _full_distances(a, b, band, metric, band_rows)
         return batched_distances(a, b, la, lb, band, metric)
 
     pairs = (xs[iu], xs[ju], lengths[iu], lengths[ju])
@@ -213,4 +218,5 @@ def pairwise_dtw(xs, *, band=None, lengths=None, metric: str = "euclidean", devi
         return jnp.zeros((N, N), xs.dtype)
     devices = check_devices(devices)
     iu, ju = (jnp.asarray(a) for a in np.triu_indices(N, k=1))
-    return _pairwise_core(xs, iu, ju, b, lengths, metric, devices, full)
+    rows = _engine.static_band(band, T, T) if full else None
+    return _pairwise_core(xs, iu, ju, b, lengths, metric, devices, full, rows)

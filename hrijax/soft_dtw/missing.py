@@ -38,13 +38,15 @@ def _check_demos(demos):
 
 
 def _prepare(demos, band, eps, smooth_window):
-    """The public functions' arguments, validated: ``(demos, band, eps, smooth_window)``
-    as their jitted cores take them."""
+    """The public functions' arguments, validated: ``(demos, band, eps, smooth_window,
+    band_rows)`` as their jitted cores take them (``band_rows``: the band as a static
+    int where it is concrete, :func:`~hrijax.soft_dtw._engine.static_band`)."""
     demos = _check_demos(demos)
     check_positive(eps, "eps")
     smooth_window = check_window(smooth_window, "smooth_window")
-    b = _engine.band_value(band, demos.shape[1], demos.shape[1])
-    return demos, b, jnp.asarray(eps, demos.dtype), smooth_window
+    T = demos.shape[1]
+    b = _engine.band_value(band, T, T)
+    return demos, b, jnp.asarray(eps, demos.dtype), smooth_window, _engine.static_band(band, T, T)
 
 
 def generalize_interpolated(
@@ -54,9 +56,9 @@ def generalize_interpolated(
 
     Args as :func:`hrijax.soft_dtw.generalize`; ``demos`` ``(N, T, d)`` may hold NaN.
     """
-    demos, b, eps, smooth_window = _prepare(demos, band, eps, smooth_window)
+    demos, b, eps, smooth_window, rows = _prepare(demos, band, eps, smooth_window)
     filled = jax.vmap(_pchip_fill)(demos)
-    return _generalize_core(filled, b, eps, per_dim, smooth_window)
+    return _generalize_core(filled, b, eps, per_dim, smooth_window, rows)
 
 
 def _mdtw_warp(raw, filled, template, paths):
@@ -85,18 +87,18 @@ def _mdtw_warp(raw, filled, template, paths):
     return jax.vmap(warp_one)(paths, missing, raw)
 
 
-def _mdtw_block(raw, band):
+def _mdtw_block(raw, band, band_rows=None):
     """M-DTW for one block of dims ``(N, T, k)`` (NaN = missing) -> aligned ``(N, T, k)``."""
     filled = jax.vmap(_pchip_fill)(raw)
-    template, paths = template_paths(filled, band)
+    template, paths = template_paths(filled, band, band_rows)
     return _mdtw_warp(raw, filled, template, paths), template
 
 
-def _both_block(raw, band):
+def _both_block(raw, band, band_rows=None):
     """Both approaches for one block of dims from one template and one set of paths:
     ``((interpolation's aligned, M-DTW's aligned), template)``."""
     filled = jax.vmap(_pchip_fill)(raw)
-    template, paths = template_paths(filled, band)
+    template, paths = template_paths(filled, band, band_rows)
     interpolated = jax.vmap(warp_to, (None, 0, 0))(filled[template], filled, paths)
     return (interpolated, _mdtw_warp(raw, filled, template, paths)), template
 
@@ -108,15 +110,15 @@ def _mdtw_result(aligned, template, eps, smooth_window):
     return GeneralizeResult(_moving_average(mean, smooth_window), mean, aligned, template)
 
 
-@wide_jit(static_argnames=("per_dim", "smooth_window"))
-def _mdtw_core(raw, band, eps, per_dim, smooth_window):
-    aligned, template = align_blocks(_mdtw_block, raw, band, per_dim)
+@wide_jit(static_argnames=("per_dim", "smooth_window", "band_rows"))
+def _mdtw_core(raw, band, eps, per_dim, smooth_window, band_rows=None):
+    aligned, template = align_blocks(_mdtw_block, raw, band, per_dim, band_rows)
     return _mdtw_result(aligned, template, eps, smooth_window)
 
 
-@wide_jit(static_argnames=("per_dim", "smooth_window"))
-def _both_core(raw, band, eps, per_dim, smooth_window):
-    (interpolated, mdtw), template = align_blocks(_both_block, raw, band, per_dim)
+@wide_jit(static_argnames=("per_dim", "smooth_window", "band_rows"))
+def _both_core(raw, band, eps, per_dim, smooth_window, band_rows=None):
+    (interpolated, mdtw), template = align_blocks(_both_block, raw, band, per_dim, band_rows)
     return MissingResults(
         _average_result(interpolated, template, eps, smooth_window),
         _mdtw_result(mdtw, template, eps, smooth_window),
@@ -140,8 +142,8 @@ def generalize_mdtw(
     Args as :func:`generalize_interpolated`. ``aligned`` in the result holds NaN
     where a warped demo had no data.
     """
-    demos, b, eps, smooth_window = _prepare(demos, band, eps, smooth_window)
-    return _mdtw_core(demos, b, eps, per_dim, smooth_window)
+    demos, b, eps, smooth_window, rows = _prepare(demos, band, eps, smooth_window)
+    return _mdtw_core(demos, b, eps, per_dim, smooth_window, rows)
 
 
 class MissingResults(NamedTuple):
@@ -161,5 +163,5 @@ def generalize_missing(
     part (most of the work) runs once here; the results are theirs up to float
     rounding. Args as :func:`generalize_interpolated`.
     """
-    demos, b, eps, smooth_window = _prepare(demos, band, eps, smooth_window)
-    return _both_core(demos, b, eps, per_dim, smooth_window)
+    demos, b, eps, smooth_window, rows = _prepare(demos, band, eps, smooth_window)
+    return _both_core(demos, b, eps, per_dim, smooth_window, rows)

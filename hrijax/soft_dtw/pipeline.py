@@ -8,6 +8,7 @@ option.
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -124,37 +125,43 @@ class GeneralizeResult(NamedTuple):
     template_index: jax.Array
 
 
-def template_paths(xs, band):
+def template_paths(xs, band, band_rows=None):
     """Template (least summed DTW distance) and the DTW paths of it to every series.
 
     ``xs (N, T, k)`` finite; returns the template index and the ``(N, 2T - 1, 2)``
     paths (:class:`~hrijax.soft_dtw.dtw.DTWResult`'s format). The pairs and the
     paths run through the kernel that computes the costs inside the DP
     (``_windowed``: rows in the vector dimension, so batches under ``vmap`` stay
-    wide; the paths from one int8 move per cell).
+    wide; the paths from one int8 move per cell). ``band_rows``: ``band`` as a static
+    int where it is known when tracing (:func:`~hrijax.soft_dtw._engine.static_band`):
+    the DPs then sweep only the rows inside the band (the same values).
     """
     N = xs.shape[0]
     iu, ju = (jnp.asarray(a) for a in np.triu_indices(N, k=1))
-    d = _windowed.dtw_to_data(xs[iu], xs[ju], band)
+    d = _windowed.dtw_to_data(xs[iu], xs[ju], band, band_rows=band_rows)
     dist = jnp.zeros((N, N), d.dtype).at[iu, ju].set(d)
     template = jnp.argmin((dist + dist.T).sum(axis=1))
-    _, paths, _ = _windowed.dtw_paths_to_data(jnp.broadcast_to(xs[template], xs.shape), xs, band)
+    _, paths, _ = _windowed.dtw_paths_to_data(
+        jnp.broadcast_to(xs[template], xs.shape), xs, band, band_rows=band_rows
+    )
     return template, paths
 
 
-def _align_block(xs, band):
+def _align_block(xs, band, band_rows=None):
     """Template selection and warp for one block of dims: ``(N, T, k)`` -> aligned."""
-    template, paths = template_paths(xs, band)
+    template, paths = template_paths(xs, band, band_rows)
     aligned = jax.vmap(warp_to, (None, 0, 0))(xs[template], xs, paths)
     return aligned, template
 
 
-def align_blocks(block_fn, xs, band, per_dim: bool):
-    """Run ``block_fn((N, T, k), band) -> (aligned, template)`` per dimension or jointly.
+def align_blocks(block_fn, xs, band, per_dim: bool, band_rows=None):
+    """Run ``block_fn((N, T, k), band, band_rows) -> (aligned, template)`` per dimension
+    or jointly (``band_rows`` as :func:`template_paths`).
 
     Returns ``aligned (N, T, d)`` (or a pytree of them, as ``block_fn`` returns) and
     ``template`` ``(d,)`` (per dimension) or ``(1,)``.
     """
+    block_fn = functools.partial(block_fn, band_rows=band_rows)
     if per_dim:
         blocks = jnp.moveaxis(xs, 2, 0)[..., None]  # (d, N, T, 1)
         aligned, template = jax.vmap(block_fn, (0, None))(blocks, band)
@@ -164,9 +171,9 @@ def align_blocks(block_fn, xs, band, per_dim: bool):
     return aligned, template[None]
 
 
-@wide_jit(static_argnames=("per_dim", "smooth_window"))
-def _generalize_core(xs, band, eps, per_dim, smooth_window):
-    aligned, template = align_blocks(_align_block, xs, band, per_dim)
+@wide_jit(static_argnames=("per_dim", "smooth_window", "band_rows"))
+def _generalize_core(xs, band, eps, per_dim, smooth_window, band_rows=None):
+    aligned, template = align_blocks(_align_block, xs, band, per_dim, band_rows)
     return _average_result(aligned, template, eps, smooth_window)
 
 
@@ -208,4 +215,5 @@ def generalize(
         raise ValueError(f"smooth_window must be odd, got {smooth_window}")
     T = demos.shape[1]
     b = _engine.band_value(band, T, T)
-    return _generalize_core(demos, b, jnp.asarray(eps, demos.dtype), per_dim, smooth_window)
+    eps = jnp.asarray(eps, demos.dtype)
+    return _generalize_core(demos, b, eps, per_dim, smooth_window, _engine.static_band(band, T, T))

@@ -185,3 +185,19 @@ def test_missing_mask_compiles_once_per_bucket_of_lengths():
         mask = missing_mask(jax.random.PRNGKey(gap), T, gap, frac)
         assert mask.shape == (T,) and int(mask.sum()) == round(frac * T)
     assert _mask_core._cache_size() - before <= 1  # lengths up to 127: one program
+
+
+def test_banded_generalization_is_the_same_traced_or_static(rng):
+    """A Python int band lets the kernel skip the rows outside the band; a traced band
+    (under vmap over bands) sweeps them all: the same generalization bit for bit."""
+    from hrijax import soft_dtw as sd
+
+    demos = np.cumsum(rng.normal(size=(4, 80, 2)), 1).astype(np.float32)
+    demos[1, 20:35] = np.nan
+    static = sd.generalize_interpolated(demos, band=6).trajectory
+    traced = jax.vmap(lambda b: sd.generalize_interpolated(demos, band=b).trajectory)(
+        jnp.asarray([6])
+    )[0]
+    np.testing.assert_array_equal(static, traced)
+    both = sd.generalize_missing(demos, band=6)
+    np.testing.assert_allclose(both.interpolation.trajectory, static, rtol=1e-5, atol=1e-6)

@@ -125,3 +125,32 @@ def test_dtw_distance_without_lengths_is_the_padded_kernel(x64, rng):
             fast = dtw_distance(x, y, band=band, metric=metric)
             padded = dtw_distance(x, y, band=band, metric=metric, lengths=(17, 12))
             np.testing.assert_allclose(fast, padded, rtol=1e-12)
+
+
+@pytest.mark.parametrize(("n", "m"), [(60, 60), (45, 70), (70, 45), (6, 9)])
+def test_banded_rows_give_the_full_sweep_bit_for_bit(rng, n, m):
+    """A band known when tracing (``band_rows``) sweeps only the rows inside it, with one
+    row to spare on either side of each run: the same values, the same paths and the
+    same moves as the sweep over every row, at every band and run count; the runs are
+    narrower (at 250 x 250, band 10, 4 runs: at most 74 rows instead of 250)."""
+    zs = jnp.asarray(np.cumsum(rng.normal(size=(5, n, 2)), 1), jnp.float32)
+    ys = jnp.asarray(np.cumsum(rng.normal(size=(5, m, 2)), 1), jnp.float32)
+    for band in (0, 1, 2, 7, 20):
+        b = jnp.asarray(band)
+        for n_blocks in (1, 4, 9):
+            full = _windowed.dtw_to_data(zs, ys, b, "euclidean", n_blocks)
+            narrow = _windowed.dtw_to_data(zs, ys, b, "euclidean", n_blocks, band_rows=band)
+            np.testing.assert_array_equal(narrow, full)
+        for a, c in zip(
+            _windowed.dtw_paths_to_data(zs, ys, b),
+            _windowed.dtw_paths_to_data(zs, ys, b, band_rows=band),
+            strict=True,
+        ):
+            np.testing.assert_array_equal(c, a)
+        runs = _engine.blocks(n, m, 4, band)
+        assert [k for k0, k1, _, _ in runs for k in range(k0, k1)] == list(range(n + m - 1))
+    widths = [hi - lo for _, _, lo, hi in _engine.blocks(250, 250, 4, 10)]
+    assert max(widths) <= 74
+    assert _engine.static_band(10, 250, 250) == 10
+    assert _engine.static_band(None, 250, 250) is None
+    assert _engine.static_band(499, 250, 250) is None  # as wide as the matrix: no band
