@@ -483,9 +483,11 @@ def new_situations(
     draw = jax.jit(lambda k: _candidates(k, config, nao, calm, n))
     kept, found = [], 0
     for r in range(max_rounds):
-        cand = draw(jax.random.fold_in(key, r))  # (tables, q_start, start, reference)
-        gap = np.linalg.norm(np.asarray(cand[2] - cand[3][:, 0]), axis=-1)
-        ok = jnp.asarray(np.flatnonzero(gap < start_tol))
+        # (tables, q_start, start, reference), kept in NumPy: a JAX gather per round
+        # would compile for every count of reachable starts (52 small programs)
+        cand = jax.tree.map(np.asarray, draw(jax.random.fold_in(key, r)))
+        gap = np.linalg.norm(cand[2] - cand[3][:, 0], axis=-1)
+        ok = np.flatnonzero(gap < start_tol)
         kept.append(jax.tree.map(lambda a, ok=ok: a[ok], cand))
         found += int(ok.size)
         if found >= n:
@@ -495,7 +497,7 @@ def new_situations(
             f"only {found} of {max_rounds * n} drawn starts are reachable by the Nao within "
             f"start_tol={start_tol} m; raise max_rounds (now {max_rounds}) to get n={n}"
         )
-    joined = jax.tree.map(lambda *a: jnp.concatenate(a)[:n], *kept)
+    joined = jax.tree.map(lambda *a: jnp.asarray(np.concatenate(a)[:n]), *kept)
     return Situations(*joined, (r + 1) * n, found)
 
 
