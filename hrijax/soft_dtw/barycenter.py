@@ -72,14 +72,14 @@ def _converged(losses, tol):
     return jnp.abs(prev - last) <= tol * jnp.maximum(jnp.abs(last), 1e-12)
 
 
-@wide_jit(static_argnames="n_iter")
-def _dba_core(xs, weights, init, band, n_iter, tol):
+@wide_jit(static_argnames=("n_iter", "band_rows"))
+def _dba_core(xs, weights, init, band, n_iter, tol, band_rows=None):
     L = init.shape[0]
     T = xs.shape[1]
 
     def step(z, _):
         zs = jnp.broadcast_to(z, (xs.shape[0], *z.shape))
-        distance, path, _ = dtw_paths_to_data(zs, xs, band, "sqeuclidean")
+        distance, path, _ = dtw_paths_to_data(zs, xs, band, "sqeuclidean", band_rows)
         ok = path[..., 0] >= 0  # (N, K)
         seg = jnp.where(ok, path[..., 0], L)
         vals = xs[jnp.arange(xs.shape[0])[:, None], jnp.clip(path[..., 1], 0, T - 1)]
@@ -114,8 +114,10 @@ def dba(xs, *, weights=None, init=None, n_iter: int = 10, band=None, tol: float 
       :class:`BarycenterResult` (``losses`` in squared units of the data).
     """
     xs, weights, init, n_iter = _prepare(xs, weights, init, n_iter)
-    b = _engine.band_value(band, init.shape[0], xs.shape[1])
-    return _dba_core(xs, weights, init, b, n_iter, jnp.asarray(tol, xs.dtype))
+    n, m = init.shape[0], xs.shape[1]
+    b = _engine.band_value(band, n, m)
+    rows = _engine.static_band(band, n, m)  # a known band: only its rows are swept
+    return _dba_core(xs, weights, init, b, n_iter, jnp.asarray(tol, xs.dtype), rows)
 
 
 @wide_jit(static_argnames=("n_iter", "metric", "optimizer", "devices"))
