@@ -1,5 +1,5 @@
-"""XLA compile options for the DTW kernels (LLVM level 2, and 512-bit vectors on
-AVX-512 CPUs), and the small-loop threshold ``hrijax reproduce`` sets for its processes.
+"""XLA compile options: 512-bit vectors for the DTW kernels on AVX-512 CPUs, and the
+small-loop threshold ``hrijax reproduce`` sets for its processes.
 
 XLA vectorizes CPU kernels for 256-bit registers by default, also on CPUs with
 AVX-512. The DP loops of :mod:`hrijax.soft_dtw` are bound by the exponentials and
@@ -9,16 +9,7 @@ project's 2-core AVX-512 machine the soft-DTW forward of 20 pairs of 250 samples
 problems) 5.5 -> 4.9 s, with bit-identical errors. Other programs gain nothing and
 compile about 10 % slower (the cooking experiment: 18.6 -> 20.5 s of compiling), so
 the option is set per program (:func:`wide_jit`, or ``compiler_options=`` with
-:func:`kernel_options`), not for the whole process.
-
-XLA:CPU compiles with LLVM at optimization level 3. The DTW programs compile a little
-faster at level 2 and run as fast (on the 2-core AVX-512 machine, alone: the chapter 2
-grid's program of every method but the soft barycenter 5.2-5.3 -> 4.3 s, the soft-DTW
-barycenter benchmark's 5.8-6.8 -> 5.5 s; in the full reproduction the grid's 8 programs
-45.1 -> 42.4 s), so :func:`kernel_options` asks for it on every CPU. Not for the whole
-process: MJX's programs ran about 2x slower at level 2 (the table lift's phi sweep
-61.5 -> 132.3 s). The numbers move at float rounding (the LASA soft barycenter's
-errors in the 6th digit).
+:func:`wide_vector_options`), not for the whole process.
 """
 
 from __future__ import annotations
@@ -27,13 +18,7 @@ import functools
 import os
 from pathlib import Path
 
-__all__ = [
-    "has_avx512",
-    "kernel_options",
-    "set_small_loop_threshold",
-    "wide_jit",
-    "wide_vector_options",
-]
+__all__ = ["has_avx512", "set_small_loop_threshold", "wide_jit", "wide_vector_options"]
 
 # XLA:CPU compiles a while loop whose body moves fewer bytes than this into one kernel
 # (its SmallWhileLoopHoistingPass, the threshold an XLA backend option)
@@ -41,9 +26,6 @@ SMALL_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
 SMALL_LOOP_BYTES = 1_000_000
 
 _OPTION = "xla_cpu_prefer_vector_width"
-# LLVM's optimization level for the DTW kernels' programs (XLA's default 3)
-OPT_LEVEL_OPTION = "xla_backend_optimization_level"
-KERNEL_OPT_LEVEL = 2
 
 
 def has_avx512(cpuinfo: str | os.PathLike = "/proc/cpuinfo") -> bool:
@@ -73,28 +55,8 @@ def wide_vector_options(
     return {_OPTION: 512} if backend == "cpu" else {}
 
 
-def kernel_options(
-    backend: str | None = None, environ=None, cpuinfo: str | os.PathLike = "/proc/cpuinfo"
-) -> dict:
-    """``compiler_options`` for ``jax.jit`` of a DTW kernel's program on a CPU backend:
-    LLVM optimization level 2 (``{"xla_backend_optimization_level": 2}``) and
-    :func:`wide_vector_options`; ``{}`` on other backends. What the user put in
-    ``XLA_FLAGS`` wins, option by option. ``backend``: as :func:`wide_vector_options`."""
-    environ = os.environ if environ is None else environ
-    if backend is None:
-        import jax
-
-        backend = jax.default_backend()
-    if backend != "cpu":
-        return {}
-    options = wide_vector_options(backend, environ, cpuinfo)
-    if OPT_LEVEL_OPTION not in environ.get("XLA_FLAGS", ""):
-        options[OPT_LEVEL_OPTION] = KERNEL_OPT_LEVEL
-    return options
-
-
 def wide_jit(fun=None, **jit_kwargs):
-    """``jax.jit(fun, **jit_kwargs)`` with :func:`kernel_options` where it is
+    """``jax.jit(fun, **jit_kwargs)`` with :func:`wide_vector_options` where it is
     called at the top level. JAX takes ``compiler_options`` only there: called
     under another transformation (a tracer among the arguments) it is a plain
     ``jax.jit`` and the outer program's options apply. The options are decided at the
@@ -112,7 +74,7 @@ def wide_jit(fun=None, **jit_kwargs):
         if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((args, kwargs))):
             return plain(*args, **kwargs)
         if not wide:
-            options = kernel_options()
+            options = wide_vector_options()
             wide.append(jax.jit(fun, compiler_options=options, **jit_kwargs) if options else plain)
         return wide[0](*args, **kwargs)
 

@@ -10,13 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hrijax._xla import (
-    has_avx512,
-    kernel_options,
-    set_small_loop_threshold,
-    wide_jit,
-    wide_vector_options,
-)
+from hrijax._xla import has_avx512, set_small_loop_threshold, wide_jit, wide_vector_options
 
 AVX512 = "processor\t: 0\nflags\t\t: fpu sse avx2 avx512f avx512dq\n"
 AVX2 = "processor\t: 0\nflags\t\t: fpu sse avx2 avx512_fake\n"
@@ -48,18 +42,6 @@ def test_wide_vectors_only_on_an_avx512_cpu_backend_and_a_user_width_wins(tmp_pa
     assert wide_vector_options("cpu", mine, wide) == {}
 
 
-def test_kernel_options_level_2_and_wide_vectors_on_cpu_and_a_user_setting_wins(tmp_path):
-    wide, narrow = _cpuinfo(tmp_path, "a", AVX512), _cpuinfo(tmp_path, "b", AVX2)
-    level = {"xla_backend_optimization_level": 2}
-    assert kernel_options("cpu", {}, wide) == WIDE | level
-    assert kernel_options("cpu", {}, narrow) == level
-    assert kernel_options("gpu", {}, wide) == {}
-    mine = {"XLA_FLAGS": "--xla_backend_optimization_level=3"}
-    assert kernel_options("cpu", mine, wide) == WIDE
-    mine = {"XLA_FLAGS": "--xla_cpu_prefer_vector_width=256"}
-    assert kernel_options("cpu", mine, wide) == level
-
-
 def test_wide_jit_is_jit_with_the_same_numbers():
     def f(x, n):
         return jnp.cumsum(jnp.exp(-x) * n)
@@ -67,8 +49,7 @@ def test_wide_jit_is_jit_with_the_same_numbers():
     x = jnp.linspace(0.0, 3.0, 37)
     wide = wide_jit(f, static_argnames="n")
     assert wide._cache_size() == 0
-    # LLVM level 2 (kernel_options) may round differently from XLA's default 3
-    np.testing.assert_allclose(wide(x, n=2), jax.jit(lambda y: f(y, 2))(x), rtol=1e-6)
+    np.testing.assert_array_equal(wide(x, n=2), jax.jit(lambda y: f(y, 2))(x))
     assert wide._cache_size() == 1
     # nested in jit and grad (JAX takes compiler options at the top level only)
     grad = jax.jit(jax.grad(lambda y: wide(y, n=2).sum()))(x)

@@ -2,12 +2,11 @@
 
 Core functions take ONE pair / one set of demos; batch with ``jax.vmap``.
 ``pairwise_dtw`` is the one batched helper (all pairs). The jitted functions compile
-with :func:`kernel_compiler_options` (on a CPU: LLVM optimization level 2, and 512-bit
-vectors on an AVX-512 CPU); pass them to
+with :func:`kernel_compiler_options` (512-bit vectors on an AVX-512 CPU); pass them to
 your own ``jax.jit`` around these functions to get the same kernels.
 """
 
-from hrijax._xla import kernel_options as kernel_compiler_options
+from hrijax._xla import wide_vector_options as kernel_compiler_options
 from hrijax.series import (  # re-exported: the series tools' home is hrijax.series
     missing_mask,
     moving_average,
