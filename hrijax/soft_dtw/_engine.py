@@ -316,6 +316,12 @@ def band_value(band, n, m):
     return b
 
 
+def band_args(band, n, m):
+    """``(band_value(band, n, m), static_band(band, n, m))``: the band as the jitted
+    cores take it, traced value and static row bound together."""
+    return band_value(band, n, m), static_band(band, n, m)
+
+
 def batched_costs(
     xs, ys, n_eff, m_eff, band, metric: str = "euclidean", layout: str = "nmb", y_weight=None
 ):

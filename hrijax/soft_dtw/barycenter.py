@@ -114,9 +114,8 @@ def dba(xs, *, weights=None, init=None, n_iter: int = 10, band=None, tol: float 
       :class:`BarycenterResult` (``losses`` in squared units of the data).
     """
     xs, weights, init, n_iter = _prepare(xs, weights, init, n_iter)
-    n, m = init.shape[0], xs.shape[1]
-    b = _engine.band_value(band, n, m)
-    rows = _engine.static_band(band, n, m)  # a known band: only its rows are swept
+    # a band known when tracing: only its rows are swept
+    b, rows = _engine.band_args(band, init.shape[0], xs.shape[1])
     return _dba_core(xs, weights, init, b, n_iter, jnp.asarray(tol, xs.dtype), rows)
 
 

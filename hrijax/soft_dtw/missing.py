@@ -45,8 +45,8 @@ def _prepare(demos, band, eps, smooth_window):
     check_positive(eps, "eps")
     smooth_window = check_window(smooth_window, "smooth_window")
     T = demos.shape[1]
-    b = _engine.band_value(band, T, T)
-    return demos, b, jnp.asarray(eps, demos.dtype), smooth_window, _engine.static_band(band, T, T)
+    b, rows = _engine.band_args(band, T, T)
+    return demos, b, jnp.asarray(eps, demos.dtype), smooth_window, rows
 
 
 def generalize_interpolated(

@@ -214,6 +214,6 @@ def generalize(
     if smooth_window % 2 == 0:
         raise ValueError(f"smooth_window must be odd, got {smooth_window}")
     T = demos.shape[1]
-    b = _engine.band_value(band, T, T)
+    b, rows = _engine.band_args(band, T, T)
     eps = jnp.asarray(eps, demos.dtype)
-    return _generalize_core(demos, b, eps, per_dim, smooth_window, _engine.static_band(band, T, T))
+    return _generalize_core(demos, b, eps, per_dim, smooth_window, rows)
