@@ -355,9 +355,9 @@ def _cell_damage(config, label, demos, gap, fraction, draws):
 
 class Grid(NamedTuple):
     """What :func:`run_grid` returns: ``results`` ``{(name, gap, fraction): {method:
-    errors (draws,)}}`` in table order, ``times`` (s) of the cells computed, and
-    ``example``: the generalizations ``{method: (T, d)}`` of the first data set's
-    first draw in the cell asked for (None when not asked, or when that cell was
+    errors (draws,)}}`` in table order, ``times`` (s) of the evaluator calls made, and
+    ``example``: the generalizations ``{method: (T, d)}`` of the first draw of the
+    first data set in the cell asked for (None when not asked, or when that cell was
     stored by a version that kept none)."""
 
     results: dict
@@ -365,38 +365,80 @@ class Grid(NamedTuple):
     example: dict | None
 
 
+def grid_calls(config, names, T):
+    """The evaluator calls of one data set's grid at demo length ``T``: ``[[(gap,
+    fraction, rows)]]``, each call a list of the (gap, fraction) pairs it computes and
+    the data set rows (indices into ``names``) whose cell exists there. A pair every
+    data set has is a call of its own; the pairs only some have (knock's gap-50
+    fractions, cells too short at ``T``) share calls, first fit in table order, up to
+    ``len(names)`` rows a call: every call then has the shape of a full one (one
+    compiled program) and no row computes a cell that is not in the grid. Chapter 2's
+    grid at 250 samples: 9 calls instead of 10 (40 data set cells of which 36 exist)."""
+    S = len(names)
+    rows = {}
+    for name, gap, f in grid_cells(config, names):
+        if round(f * T) >= gap:
+            rows.setdefault((gap, f), []).append(names.index(name))
+    calls, partial = [], []
+    for gap, f in sorted(rows):
+        (calls if len(rows[gap, f]) == S else partial).append([(gap, f, rows[gap, f])])
+    shared = []
+    for (part,) in partial:
+        fit = next((c for c in shared if sum(len(r) for *_, r in c) + len(part[2]) <= S), None)
+        if fit is None:
+            shared.append([part])
+        else:
+            fit.append(part)
+    return calls + shared
+
+
+def _call_name(label, call):
+    """The stored cell of one call: ``label_gap{g}_pct{p}``, joined by ``+`` for a
+    shared call (a full call keeps the name of the one cell it computes)."""
+    return f"{label}_" + "+".join(f"gap{g}_pct{round(100 * f)}" for g, f, _ in call)
+
+
 def run_grid(
     config, store, label, series: dict, draws: int, evaluator, *, methods=None, ignore=None,
     example=None,
 ) -> Grid:  # fmt: skip
-    """All cells of one data set that exist at its length (``round(fraction T) >= gap``).
-    ``example``: a ``(gap, fraction)`` whose first generalizations are kept (with the
-    cell's stored result: a rerun draws the same figure without computing them)."""
+    """All cells of one data set that exist at its length (``round(fraction T) >= gap``),
+    in the calls of :func:`grid_calls`. ``example``: a ``(gap, fraction)`` whose first
+    generalizations are kept (with the call's stored result: a rerun draws the same
+    figure without computing them)."""
     methods = methods or config.methods
     names = list(series)
     demos = jnp.stack([series[n] for n in names])  # (S, N, T, d)
-    T = demos.shape[2]
+    S, T = demos.shape[0], demos.shape[2]
     truth = _truths(config, series, names)
     results, times, kept = {}, [], None
-    combos = sorted({(gap, f) for _, gap, f in grid_cells(config, names) if round(f * T) >= gap})
-    for i, (gap, f) in enumerate(combos):
-        cell = f"{label}_gap{gap}_pct{round(100 * f)}"
+    calls = grid_calls(config, names, T)
+    for i, call in enumerate(calls):
+        # the rows of this call: (gap, fraction, data set) in order, padded to S rows by
+        # repeating the first (a call of fewer rows would compile a program of its own)
+        picks = [(g, f, s) for g, f, rows in call for s in rows]
+        padded = picks + [picks[0]] * (S - len(picks))
+        shown = next((j for j, (g, f, _) in enumerate(picks) if (g, f) == example), None)
 
-        def compute(gap=gap, f=f):
+        def compute(call=call, picks=picks, padded=padded, shown=shown):
             t0 = time.perf_counter()
-            errs, gens = evaluator(_cell_damage(config, label, demos, gap, f, draws), truth)
+            damaged = {(g, f): _cell_damage(config, label, demos, g, f, draws) for g, f, _ in call}
+            holey = jnp.stack([damaged[g, f][s] for g, f, s in padded])
+            errs, gens = evaluator(holey, truth[jnp.array([s for *_, s in padded])])
             times.append(time.perf_counter() - t0)
-            out = {m: e.tolist() for m, e in errs.items()}  # (S, draws) per method
-            if (gap, f) == example:
-                out["example"] = {m: np.asarray(gens[m])[0, 0].tolist() for m in errs}
+            out = {m: e[: len(picks)].tolist() for m, e in errs.items()}  # (rows, draws)
+            if shown is not None:
+                out["example"] = {m: np.asarray(gens[m])[shown, 0].tolist() for m in errs}
             return out
 
-        out = store.cell(cell, compute, ignore=ignore or GRID_KEYS + OTHER_DATA[label])
-        for s, name in enumerate(names):
-            results[(name, gap, f)] = {m: np.asarray(out[m][s]) for m in methods}
-        if (gap, f) == example and "example" in out:
+        out = store.cell(
+            _call_name(label, call), compute, ignore=ignore or GRID_KEYS + OTHER_DATA[label]
+        )
+        for j, (g, f, s) in enumerate(picks):
+            results[(names[s], g, f)] = {m: np.asarray(out[m][j]) for m in methods}
+        if shown is not None and "example" in out:
             kept = {m: np.asarray(g) for m, g in out["example"].items()}
-        progress(i + 1, len(combos), label)
+        progress(i + 1, len(calls), label)
     cells = [c for c in grid_cells(config, names) if c in results]
     return Grid({c: results[c] for c in cells}, times, kept)
 
@@ -664,8 +706,8 @@ def run(config: Config, store) -> str:
         steady = float(np.median(times[1:])) if len(times) > 1 else times[0]
         lines.append(
             f"grid: {len(results)} cells x {config.draws} draws x {len(config.methods)} methods "
-            f"in {grid_time:.1f} s (first cell {times[0]:.1f} s incl. compilation, later "
-            f"cells {steady:.1f} s median)"
+            f"in {grid_time:.1f} s, {len(times)} calls of {len(config.gestures)} data set cells "
+            f"(the first {times[0]:.1f} s incl. compilation, later calls {steady:.1f} s median)"
         )
     note = "\n".join(f"- {x}" for x in lines) + (
         "\n\nError: DTW distance with local cost (x_i - y_j)^2 to the ground truth, summed "

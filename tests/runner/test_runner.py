@@ -9,6 +9,7 @@ from hrijax import cli
 from hrijax.runner import (
     ResultStore,
     apply_overrides,
+    config_to_dict,
     load_config,
     load_experiment,
     parse_set,
@@ -253,3 +254,63 @@ def test_claims_are_gathered_across_experiments(tmp_path):
     (tmp_path / "lasa" / "claims.json").write_text("{not json")
     with pytest.raises(ValueError, match="not a claims file"):
         write_claims(tmp_path)
+
+
+def test_missing_data_grid_calls_compute_each_existing_cell_once():
+    from hrijax.runner import load_experiment
+
+    module, _ = load_experiment("missing_data")
+    config = module.Config()
+    names = list(config.gestures)
+    for T, n_calls in ((250, 9), (100, 7), (200, 8)):
+        calls = module.grid_calls(config, names, T)
+        rows = [(names[s], g, f) for call in calls for g, f, r in call for s in r]
+        exist = [(n, g, f) for n, g, f in module.grid_cells(config, names) if round(f * T) >= g]
+        assert len(calls) == n_calls and sorted(rows) == sorted(exist)  # each exactly once
+        assert all(sum(len(r) for *_, r in call) <= len(names) for call in calls)
+    # knock's own gap-50 fraction (30 %) shares a call with the others' 60 %
+    shared = [c for c in module.grid_calls(config, names, 250) if len(c) > 1]
+    assert [[(g, f, r) for g, f, r in c] for c in shared] == [
+        [(50, 0.3, [1]), (50, 0.6, [0, 2, 3])]
+    ]
+
+
+def test_missing_data_shared_calls_give_each_cell_its_own_numbers(tmp_path):
+    """The rows of a shared call carry the damage of their own cell and data set: a
+    stand-in evaluator (mean and count of the samples left) against each cell
+    computed alone from ``_cell_damage``."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    module, _ = load_experiment("missing_data")
+    config = dataclasses.replace(
+        module.Config(), gestures=("sweep", "knock"), gap_lengths=(10, 50), fractions=(0.2, 0.4),
+        knock_gap50_fractions=(0.2, 0.3), draws=2, lasa_shapes=(),
+    )  # fmt: skip
+    rng = np.random.default_rng(0)
+    series = {g: jnp.asarray(rng.normal(size=(3, 250, 2)), jnp.float32) for g in config.gestures}
+
+    def evaluator(holey, truth):
+        left = jnp.nansum(holey, axis=(2, 3, 4)) + truth.sum((1, 2))[:, None]
+        count = jnp.sum(jnp.isnan(holey), axis=(2, 3, 4)).astype(jnp.float32)
+        gens = jnp.nan_to_num(holey[:, :, 0])
+        return {"interpolation": left, "mdtw": count}, {"interpolation": gens, "mdtw": gens}
+
+    store = ResultStore(tmp_path, "missing_data", config_to_dict(config))
+    grid = module.run_grid(
+        config, store, "gestures", series, 2, evaluator, methods=module.THESIS_METHODS,
+        example=(50, 0.3),
+    )  # fmt: skip
+    assert len(grid.times) == 4  # (10, 20 %), (10, 40 %), (50, 20 %), (50, 30 % + 40 %)
+    demos = jnp.stack(list(series.values()))
+    truths = module._truths(config, series, list(series))
+    for (name, gap, f), errs in grid.results.items():
+        s = list(series).index(name)
+        holey = module._cell_damage(config, "gestures", demos, gap, f, 2)[s]
+        left = jnp.nansum(holey, axis=(1, 2, 3)) + truths[s].sum()
+        np.testing.assert_allclose(errs["interpolation"], left, rtol=1e-6)
+        np.testing.assert_array_equal(errs["mdtw"], jnp.sum(jnp.isnan(holey), axis=(1, 2, 3)))
+    assert sorted(grid.results) == sorted(module.grid_cells(config, list(series)))
+    # the example is knock's (its only data set at 30 %), first draw
+    knock = module._cell_damage(config, "gestures", demos, 50, 0.3, 2)[1, 0, 0]
+    np.testing.assert_array_equal(grid.example["mdtw"], jnp.nan_to_num(knock))
