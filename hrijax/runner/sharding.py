@@ -36,19 +36,21 @@ def _devices_and_batch(name: str, args, devices):
     return devices, n
 
 
-def sharded_map(fn, *args, devices=None):
-    """``jit(fn)(*args)`` with every arg's leading axis sharded across ``devices``
-    (default: this process's local devices; across processes the results store
-    deals out the cells, :mod:`hrijax.runner.distributed`).
+def sharded_map(fn, *args, devices=None, broadcast=()):
+    """``jit(fn)(*args, *broadcast)`` with every arg's leading axis sharded across
+    ``devices`` (default: this process's local devices; across processes the results
+    store deals out the cells, :mod:`hrijax.runner.distributed`).
 
-    ``fn`` must treat the leading axis as a batch (e.g. a ``jax.vmap``-ed function) and
-    return arrays with that leading axis. The batch is padded (by repeating its last
-    element) to a multiple of the device count and the padding is dropped again.
+    ``fn`` must treat the leading axis of ``args`` as a batch (e.g. a ``jax.vmap``-ed
+    function) and return arrays with that leading axis. The batch is padded (by
+    repeating its last element) to a multiple of the device count and the padding is
+    dropped again. ``broadcast``: pytrees every device gets whole (not batched), e.g.
+    a model passed as an argument so that one compiled ``fn`` serves several models.
     """
     devices, n = _devices_and_batch("sharded_map", args, devices)
     k = len(devices)
     if k == 1:
-        return jax.jit(fn)(*args)
+        return jax.jit(fn)(*args, *broadcast)
     pad = -n % k
 
     def padded(a):
@@ -58,7 +60,8 @@ def sharded_map(fn, *args, devices=None):
     mesh = jax.sharding.Mesh(np.array(devices), ("sweep",))
     spec = NamedSharding(mesh, P("sweep"))
     args = jax.tree.map(lambda a: jax.device_put(padded(a), spec), args)
-    out = jax.jit(fn)(*args)
+    whole = jax.tree.map(lambda a: jax.device_put(a, NamedSharding(mesh, P())), broadcast)
+    out = jax.jit(fn)(*args, *whole)
     return jax.tree.map(lambda a: a[:n], out)
 
 

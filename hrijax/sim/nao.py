@@ -140,6 +140,20 @@ def _drop_chains(spec: mujoco.MjSpec, keep) -> None:
         spec.delete(body)
 
 
+def _put_model(model: mujoco.MjModel) -> mjx.Model:
+    """``mjx.put_model``, with MJX's static copy of the geoms' bounding radii (read
+    only by height-field collisions) zeroed when the model has no height field: the
+    Nao versions differ in their geoms' sizes, and a static field that differs makes
+    every program taking the model as an argument compile once per version."""
+    m = mjx.put_model(model)
+    impl = getattr(m, "_impl", None)
+    hfield = int(mujoco.mjtGeom.mjGEOM_HFIELD)
+    if hasattr(impl, "geom_rbound_hfield") and not np.any(model.geom_type == hfield):
+        zeros = np.zeros_like(impl.geom_rbound_hfield)
+        m = m.replace(_impl=impl.replace(geom_rbound_hfield=zeros))
+    return m
+
+
 def load_nao(version: str = "v5", *, chains=("head", "left", "right")) -> Nao:
     """Load the simulated Nao (upper body, torso fixed at standing height).
 
@@ -164,7 +178,10 @@ def load_nao(version: str = "v5", *, chains=("head", "left", "right")) -> Nao:
     if version == "v3.2":
         _v32_edits(spec)
     _drop_chains(spec, chains)
-    spec.modelname = "nao_" + version.replace(".", "")
+    # one name for every version: the model's name table is then the same, and with it
+    # the MJX model's static fields (a program taking the model as an argument compiles
+    # once for V5 and V3.2, e.g. :func:`hrijax.tasks.gestures.play`)
+    spec.modelname = "nao"
     model = spec.compile()
     names = tuple(model.joint(i).name for i in range(model.njnt))
     vel = np.array([VELOCITY_LIMITS[n[1:] if n[0] in "LR" else n] for n in names])
@@ -178,7 +195,7 @@ def load_nao(version: str = "v5", *, chains=("head", "left", "right")) -> Nao:
     return Nao(
         version=version,
         mj=model,
-        mjx=mjx.put_model(model),
+        mjx=_put_model(model),
         joint_names=names,
         lower=model.jnt_range[:, 0].copy(),
         upper=model.jnt_range[:, 1].copy(),

@@ -172,22 +172,62 @@ class Played(NamedTuple):
     clipped: np.ndarray
 
 
+def _robot_arrays(nao):
+    """What :func:`_playback`'s program takes as arguments: the MJX model and the joint
+    ranges (the arrays in which the Nao versions differ)."""
+    return nao.mjx, jnp.asarray(nao.lower), jnp.asarray(nao.upper)
+
+
+_PLAYBACKS: dict = {}
+
+
+def _playback(nao, control_dt: float):
+    """``roll(commands (B, T, nu), q0 (B, nq), model, lower, upper)``: the batched
+    rollout of :func:`play` with the robot as arguments, one function (so one compiled
+    program) for every Nao of the same structure: V5 and V3.2 differ only in link
+    lengths, geom sizes and joint ranges, and Table 2.1's second version then costs no
+    second trace and compile of the MJX step (7-10 s on 2 cores). The function is kept
+    per structure (the MJX model's static fields), physics step, speed limits and
+    control period."""
+    key = (
+        jax.tree.structure(nao.mjx),
+        float(nao.mj.opt.timestep),
+        nao.velocity_limit.tobytes(),
+        tuple(nao.site_id(s) for s in _SITES),
+        float(control_dt),
+    )
+    if key not in _PLAYBACKS:
+        template = nao
+
+        def roll(c, q, model, lower, upper):
+            robot = dataclasses.replace(template, mjx=model, lower=lower, upper=upper)
+            return rollout(robot, c, q0=q, control_dt=control_dt, sites=_SITES)
+
+        _PLAYBACKS[key] = roll
+    return _PLAYBACKS[key]
+
+
 def play(key, config: Config, nao, generalized, *, batch_map=None) -> Played:
     """Play ``generalized (B, T, 4)`` trajectories on the Nao's right arm in MJX and
     capture them as the demonstrations were (row ``i`` with ``fold_in(key, i)``).
 
-    ``batch_map(fn, *args)`` runs the batched rollout (default ``jax.jit(fn)(*args)``;
-    :func:`hrijax.runner.sharding.sharded_map` spreads it over devices).
+    ``batch_map(fn, *args, broadcast=(...))`` runs the batched rollout
+    ``fn(*args, *broadcast)``, ``args`` batched along their leading axis and
+    ``broadcast`` (the robot's model and joint ranges) whole (default
+    ``jax.jit(fn)(*args, *broadcast)``; :func:`hrijax.runner.sharding.sharded_map`
+    spreads the batch over devices). The program is shared by every Nao version of
+    the same structure (:func:`_playback`).
     """
     gens = np.asarray(generalized)
     commands = np.stack([robot_commands(nao, g) for g in gens])
     q0 = jnp.asarray(commands[:, 0])
-
-    def roll(c, q):  # (B, T, nu), (B, nq): one batched simulation
-        return rollout(nao, c, q0=q, control_dt=config.control_dt, sites=_SITES)
-
-    batch_map = batch_map or (lambda fn, *a: jax.jit(fn)(*a))
-    res = batch_map(roll, jnp.asarray(commands, jnp.float32), q0)
+    batch_map = batch_map or (lambda fn, *a, broadcast=(): jax.jit(fn)(*a, *broadcast))
+    res = batch_map(
+        _playback(nao, config.control_dt),
+        jnp.asarray(commands, jnp.float32),
+        q0,
+        broadcast=_robot_arrays(nao),
+    )
     executed = jnp.stack(
         [
             _captured_angles(

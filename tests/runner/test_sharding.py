@@ -17,6 +17,11 @@ def test_sharded_map_on_two_host_devices():
         f = jax.vmap(lambda x: dtw_distance(x, xs[0]))
         out = sharded_map(f, xs)
         assert out.shape == (7,)
+        g = jax.vmap(lambda x, y: dtw_distance(x, y), (0, None))
+        np.testing.assert_allclose(  # a broadcast argument: every device gets it whole
+            np.asarray(sharded_map(g, xs, broadcast=(xs[1],))), np.asarray(g(xs, xs[1])),
+            rtol=1e-6,
+        )
         np.testing.assert_allclose(np.asarray(out), np.asarray(jax.jit(f)(xs)), rtol=1e-6)
         inner = jax.jit(f)(jax.device_put(
             jnp.concatenate([xs, xs[-1:]]),

@@ -65,6 +65,35 @@ def test_play_on_the_nao_tracks_the_generalization(trials):
     assert np.all(mse > 0)
 
 
+def test_play_runs_v5_and_v32_through_one_program(trials):
+    """V3.2 differs from V5 only in numbers (link lengths, geom sizes, joint ranges):
+    its playback reuses V5's compiled rollout with its own model, and gets the
+    numbers of a rollout with the V3.2 model built in, to float rounding."""
+    import jax.numpy as jnp
+
+    from hrijax.runner.timing import compile_profile
+    from hrijax.sim import load_nao, rollout
+
+    config, tr = trials
+    gens = np.asarray(tr.filtered[:, 0])  # (2, 30, 4)
+    v5, v32 = load_nao("v5"), load_nao("v3.2")
+    key = jax.random.PRNGKey(1)
+    compile_profile()  # counting from here
+    a = T.play(key, config, v5, gens)
+    compiled = compile_profile().get("jit(roll)", (0.0, 0))[1]
+    b = T.play(key, config, v32, gens)
+    assert compile_profile().get("jit(roll)", (0.0, 0))[1] == compiled  # no second compile
+    commands = jnp.asarray(np.stack([T.robot_commands(v32, g) for g in gens]), jnp.float32)
+    ref = jax.jit(
+        lambda c: rollout(v32, c, q0=c[:, 0], control_dt=config.control_dt, sites=T._SITES)
+    )(commands)
+    np.testing.assert_allclose(b.executed[0], T._captured_angles(
+        jax.random.fold_in(key, 0), jnp.moveaxis(ref.site_rot[0], 1, 0),
+        jnp.moveaxis(ref.site_pos[0], 1, 0), config.noise,
+    ), atol=1e-5)  # fmt: skip
+    assert np.abs(np.asarray(a.executed) - np.asarray(b.executed)).max() > 1e-3  # its own arm
+
+
 def test_errors():
     with pytest.raises(ValueError, match="gesture"):
         T.sample(jax.random.PRNGKey(0), T.Config(), 1, 2, gesture="wave")
