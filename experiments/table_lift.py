@@ -63,6 +63,9 @@ class Config(task.Config):
             raise ValueError("config key 'human_human_mm' must be > 0")
 
 
+_PER_TRIAL = ("keys", "intended", "obs_noise")  # the fields of Trials with a trial axis
+
+
 def run_all(config):
     key = jax.random.PRNGKey(config.seed)
     k_q, k_trial, k_irr, k_tune, _ = jax.random.split(key, 5)
@@ -89,22 +92,30 @@ def run_all(config):
 
     @jax.jit
     def evaluate_traced(tr, p, predict, delay, oracle, predictive):
-        return task.evaluate(
+        """RMSEs ``(5, n_trials)`` and the first trial's whole trace."""
+        run = task.traces(
             tr, q_table, p, arm=arm, predict=predict, actuation_delay=delay, oracle=oracle,
             max_delay=longest, confidence_kind=predictive,
-        ).rmse  # fmt: skip
+        )  # fmt: skip
+        return task.outcome(run).rmse, jax.tree.map(lambda a: a[0, 0], run)
 
-    def evaluate(tr, p, predict, delay, oracle, predictive=False):
+    def evaluate_with_trace(tr, p, predict, delay, oracle, predictive=False):
         p = jax.tree.map(lambda a: jnp.asarray(a, jnp.float32), p)  # tuned or hand-set: one dtype
         switches = (jnp.asarray(x) for x in (predict, delay, oracle, predictive))
         return evaluate_traced(tr, p, *switches)
 
-    human_human = jax.jit(task.human_human)  # the same shapes for both speeds: one compile
-    # one trial's whole trace (Figs. 4.4, 4.5, 4.7): one compile for both calls
-    trace_one = jax.jit(lambda tr, p: task.trace(tr, q_table, p, arm=arm))
+    def evaluate(*args, **kw):
+        return evaluate_with_trace(*args, **kw)[0]
 
-    def first_trial(tr):
-        return tr._replace(**{f: getattr(tr, f)[:, :1] for f in ("keys", "intended", "obs_noise")})
+    def trace_one(tr, p):
+        """The first subject's first trial's whole trace (Figs. 4.4, 4.5, 4.7) through
+        the Table 4.1 program, ``tr``'s trials repeated to its shape (a program of its
+        own for one trial cost 3.7 s of compiling; the same loop, to float rounding)."""
+        reps = trials.intended.shape[1] // tr.intended.shape[1]
+        tr = tr._replace(**{f: jnp.repeat(getattr(tr, f), reps, 1) for f in _PER_TRIAL})
+        return evaluate_with_trace(tr, p, True, 0, False)[1]
+
+    human_human = jax.jit(task.human_human)  # the same shapes for both speeds: one compile
 
     def run(p, predict, delay=config.actuation_delay):
         return evaluate(trials, p, predict, delay, False)
@@ -133,7 +144,7 @@ def run_all(config):
         evaluate(trials, hand, True, config.actuation_delay, False, predictive=True)
     ).tolist()
     # one trial traced for Figs. 4.4/4.5
-    trace = trace_one(first_trial(trials), hand)
+    trace = trace_one(trials, hand)
     kf = K.kf_filter(K.constant_acceleration_model(1.0, config.q, config.r), trace.z1_obs)
     out["trace"] = {k: np.asarray(v).tolist() for k, v in trace._asdict().items()}
     out["kf_means"] = np.asarray(kf.means).tolist()
@@ -159,7 +170,7 @@ def run_all(config):
     irr_trials = task.sample(
         k_irr, dataclasses.replace(config, irregular=True), 5, 1, subjects="default"
     )
-    irr = trace_one(first_trial(irr_trials), hand)
+    irr = trace_one(irr_trials, hand)
     out["irregular"] = {k: np.asarray(v).tolist() for k, v in irr._asdict().items()}
     # tuning phi, q, r by gradient descent on random subjects; evaluated on the defaults
     tune_subjects = random_lift_subjects(jax.random.fold_in(k_tune, 1), config.tune_subjects)

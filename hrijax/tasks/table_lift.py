@@ -59,9 +59,11 @@ __all__ = [
     "learn_policy",
     "lift_arm",
     "lift_trial",
+    "outcome",
     "sample",
     "summarize",
     "trace",
+    "traces",
     "tune",
 ]
 
@@ -201,29 +203,35 @@ def evaluate(
     the reactive controller alone (Table 4.1's "without prediction").
     ``actuation_delay``, ``oracle``, ``max_delay``, ``confidence_kind``: as
     :func:`lift_trial` (``predict``, ``oracle``, ``actuation_delay`` and
-    ``confidence_kind`` may be traced: one compile for every variant).
+    ``confidence_kind`` may be traced: one compile for every variant). The whole
+    traces of the same loops: :func:`traces`.
     """
-
-    def trial(k, z, s, noise):
-        tr = lift_trial(
-            k,
-            z,
-            s,
-            q_table,
-            params,
-            arm=arm,
-            predict=predict,
-            obs_noise=noise,
-            relax=relax,
-            confidence_kind=confidence_kind,
-            actuation_delay=actuation_delay,
-            oracle=oracle,
+    return outcome(
+        traces(
+            trials, q_table, params, arm=arm, predict=predict, relax=relax,
+            confidence_kind=confidence_kind, actuation_delay=actuation_delay, oracle=oracle,
             max_delay=max_delay,
         )
-        return _outcome(tr.z1, tr.z2)
+    )  # fmt: skip
+
+
+def traces(trials: Trials, q_table, params: LiftParams, **kw) -> LiftTrace:
+    """The whole :class:`LiftTrace` of every trial, each field ``(S, N, T)``: the
+    closed loops of :func:`evaluate` (keyword arguments as :func:`lift_trial`), whose
+    :class:`Outcome` is :func:`outcome` of these. One compiled program gives a sweep's
+    measures and any trial's trace (:func:`trace` compiles the loop of one trial)."""
+
+    def trial(k, z, s, noise):
+        return lift_trial(k, z, s, q_table, params, obs_noise=noise, **kw)
 
     per_subject = jax.vmap(trial, in_axes=(0, 0, None, 0))
     return jax.vmap(per_subject)(trials.keys, trials.intended, trials.subjects, trials.obs_noise)
+
+
+def outcome(trace: LiftTrace) -> Outcome:
+    """Table 4.1's measures of :class:`LiftTrace` ``(..., T)``: ``rmse`` and
+    ``max_error`` of ``|Z1 - Z2|`` over the last axis (mm)."""
+    return _outcome(trace.z1, trace.z2)
 
 
 def trace(trials: Trials, q_table, params: LiftParams, subject: int = 0, trial: int = 0, **kw):

@@ -87,6 +87,12 @@ def test_sample_evaluate_summarize_match_the_loop(lift_setup):
     tr = T.lift_trial(trials.keys[1, 2], trials.intended[1, 2], s1, q, config.params)
     ref = jnp.sqrt(jnp.mean((tr.z1 - tr.z2) ** 2))
     chex.assert_trees_all_close(out.rmse[1, 2], ref, rtol=1e-6)
+    # the whole traces of the same loops: any trial's is trace()'s, its outcome evaluate()'s
+    runs = T.traces(trials, q, config.params)
+    chex.assert_shape(runs.confidence, (2, 3, 40))
+    one = T.trace(trials, q, config.params, subject=1, trial=2)
+    chex.assert_trees_all_close(jax.tree.map(lambda a: a[1, 2], runs), one, rtol=1e-5, atol=1e-4)
+    chex.assert_trees_all_close(T.outcome(runs), out, rtol=1e-6)
     summary = T.summarize(out)
     chex.assert_trees_all_close(summary.rmse, out.rmse.mean(1))
     chex.assert_trees_all_close(summary.mean, out.rmse.mean())
