@@ -379,12 +379,13 @@ def grid_calls(config, names, T):
     for name, gap, f in grid_cells(config, names):
         if round(f * T) >= gap:
             rows.setdefault((gap, f), []).append(names.index(name))
-    calls, partial = [], []
+    calls, shared = [], []
     for gap, f in sorted(rows):
-        (calls if len(rows[gap, f]) == S else partial).append([(gap, f, rows[gap, f])])
-    shared = []
-    for (part,) in partial:
-        fit = next((c for c in shared if sum(len(r) for *_, r in c) + len(part[2]) <= S), None)
+        part, n = (gap, f, rows[gap, f]), len(rows[gap, f])
+        if n == S:
+            calls.append([part])
+            continue
+        fit = next((c for c in shared if sum(len(r) for *_, r in c) + n <= S), None)
         if fit is None:
             shared.append([part])
         else:

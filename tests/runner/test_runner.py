@@ -257,8 +257,6 @@ def test_claims_are_gathered_across_experiments(tmp_path):
 
 
 def test_missing_data_grid_calls_compute_each_existing_cell_once():
-    from hrijax.runner import load_experiment
-
     module, _ = load_experiment("missing_data")
     config = module.Config()
     names = list(config.gestures)
