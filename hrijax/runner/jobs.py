@@ -26,10 +26,13 @@ __all__ = ["Hint", "RunRecord", "child_python", "hint_of", "longest_first", "run
 class Hint(NamedTuple):
     """How an experiment is scheduled: ``seconds`` it takes alone (the order the jobs
     start in, longest first, so the longest never starts last) and ``both_cores``,
-    whether it keeps both cores of a 2-core machine busy most of its run (two such
-    never run together: side by side each took 1.7-2.8x its time alone). An
-    experiment module declares its own as ``SCHEDULE``; without one it starts last and
-    may run beside anything."""
+    whether it keeps both cores of a 2-core machine busy most of its run: such an
+    experiment runs alone, with nothing beside it (two such side by side each took
+    1.7-2.8x their time alone; ``missing_data`` beside the one-core experiments took
+    644 s against 266 s alone, the whole run 709 s against 524 s with it alone, on the
+    2-core Zen 4 machine of README's Speed section). An experiment module declares its
+    own as ``SCHEDULE``; without one it starts last and may run beside any other that
+    does not use both cores."""
 
     seconds: float = 0.0
     both_cores: bool = False
@@ -87,7 +90,7 @@ def run_jobs(
 ) -> tuple[list[RunRecord], list[str]]:
     """Run ``command(name, report_path) -> argv`` for every name, ``jobs`` at a time,
     longest first by ``hints`` (``{name: Hint}``; default none: in order, any two
-    together), at most one that uses both cores at a time. As each ends,
+    together); one that uses both cores runs alone. As each ends,
     ``on_done`` gets its printed output (stdout; with the tail of stderr where it
     failed). Returns the records of those that succeeded (in ``names``' order) and the
     names that failed. Ctrl-C stops every child (their finished cells are kept) and
@@ -140,13 +143,16 @@ def run_jobs(
 
 
 def _startable(queue, running, hints) -> str | None:
-    """The first of ``queue`` that may start beside ``running`` (None: none may)."""
+    """The first of ``queue`` that may start beside ``running`` (None: none may): an
+    experiment that uses both cores starts only when nothing runs, and nothing starts
+    beside it."""
 
     def both(name):
         return hints.get(name, Hint()).both_cores
 
-    busy = any(both(j.name) for j in running)
-    return next((n for n in queue if not (busy and both(n))), None)
+    if any(both(j.name) for j in running):
+        return None
+    return next((n for n in queue if not (running and both(n))), None)
 
 
 def child_python() -> list[str]:

@@ -45,7 +45,7 @@ HINTS = {
 }
 
 
-def test_longest_first_and_never_two_that_use_both_cores(tmp_path):
+def test_longest_first_and_one_that_uses_both_cores_runs_alone(tmp_path):
     names = ["gestures", "missing_data", "cooking", "lasa"]
     # gestures has no hint: it starts last
     assert jobs.longest_first(names, HINTS) == ["missing_data", "lasa", "cooking", "gestures"]
@@ -56,10 +56,14 @@ def test_longest_first_and_never_two_that_use_both_cores(tmp_path):
         "gestures", 7, 1.5, 0.5, [("table", Path("/x/t.md"), "a table")]
     )
     assert sorted(printed) == sorted(f"== {n} ran" for n in names)
-    md, lasa = _times(tmp_path, "missing_data"), _times(tmp_path, "lasa")
-    assert lasa[0] >= md[1] or md[0] >= lasa[1]  # one after the other
-    cooking = _times(tmp_path, "cooking")
-    assert cooking[0] < md[1]  # beside missing_data: two at a time
+    times = {n: _times(tmp_path, n) for n in names}
+
+    def apart(a, b):
+        return times[a][0] >= times[b][1] or times[b][0] >= times[a][1]
+
+    for both in ("missing_data", "lasa"):  # nothing beside them
+        assert all(apart(both, other) for other in names if other != both)
+    assert not apart("cooking", "gestures")  # two at a time otherwise
 
 
 def test_every_experiment_declares_its_schedule():
