@@ -29,8 +29,8 @@ class Hint(NamedTuple):
     whether it keeps both cores of a 2-core machine busy most of its run: such an
     experiment runs alone, with nothing beside it (two such side by side each took
     1.7-2.8x their time alone; ``missing_data`` beside the one-core experiments took
-    644 s against 266 s alone, the whole run 709 s against 524 s with it alone, on the
-    2-core Zen 4 machine of README's Speed section). An experiment module declares its
+    1.6-2.4x its time alone, and the whole run took 39-103 s more CPU, on the 2-core
+    Zen 4 machine of README's Speed section). An experiment module declares its
     own as ``SCHEDULE``; without one it starts last and may run beside any other that
     does not use both cores."""
 
