@@ -15,15 +15,18 @@ from ._results import result_files
 
 
 def _fake(tmp_path, fail=()):
-    """A command that logs its start and end times to ``tmp_path/<name>.times`` and
-    writes a RunRecord (or exits 3 for the names in ``fail``)."""
+    """A command that logs its start and end times and its nice value to
+    ``tmp_path/<name>.times`` and writes a RunRecord (or exits 3 for the names in
+    ``fail``)."""
 
     def command(name, report):
         code = (
-            "import sys, time; from pathlib import Path; from hrijax.runner.jobs import RunRecord\n"
+            "import os, sys, time; from pathlib import Path\n"
+            "from hrijax.runner.jobs import RunRecord\n"
             f"name, report = {name!r}, {str(report)!r}\n"
             "t0 = time.time(); time.sleep(0.4)\n"
-            f"Path({str(tmp_path)!r}, name + '.times').write_text(f'{{t0}} {{time.time()}}')\n"
+            f"Path({str(tmp_path)!r}, name + '.times')"
+            ".write_text(f'{t0} {time.time()} {os.nice(0)}')\n"
             "print('== ' + name + ' ran')\n"
             f"if name in {list(fail)!r}:\n"
             "    print('broken', file=sys.stderr); sys.exit(3)\n"
@@ -45,10 +48,51 @@ HINTS = {
 }
 
 
-def test_longest_first_and_one_that_uses_both_cores_runs_alone(tmp_path):
-    names = ["gestures", "missing_data", "cooking", "lasa"]
+def _overlap(times, a, b):
+    return not (times[a][0] >= times[b][1] or times[b][0] >= times[a][1])
+
+
+def _schedule(names, hints, jobs_, background=True):
+    """The order :func:`jobs.run_jobs` starts ``names`` in when every job runs until the
+    next can start no more (then the oldest ends): ``[(name, in_background)]``, and the
+    largest set of jobs that ran at once."""
+    queue, running, started, widest = jobs.longest_first(names, hints), [], [], []
+    while queue or running:
+        while nxt := jobs._startable(queue, running, hints, jobs_, background):
+            queue.remove(nxt[0])
+            running.append(argparse.Namespace(name=nxt[0], background=nxt[1]))
+            started.append(nxt)
+        widest = max(widest, [(j.name, j.background) for j in running], key=len)
+        running.pop(0)
+    return started, widest
+
+
+def test_beside_one_that_uses_both_cores_only_one_in_the_background():
+    names = ["gestures", "missing_data", "cooking", "lasa", "task_gmr"]
+    hints = HINTS | {"task_gmr": jobs.Hint(55.0)}
     # gestures has no hint: it starts last
-    assert jobs.longest_first(names, HINTS) == ["missing_data", "lasa", "cooking", "gestures"]
+    assert jobs.longest_first(names, hints) == [
+        "missing_data", "lasa", "task_gmr", "cooking", "gestures"
+    ]  # fmt: skip
+    started, _ = _schedule(names, hints, 2)
+    assert started == [
+        ("missing_data", False),
+        ("task_gmr", True),  # in missing_data's background
+        ("lasa", False),  # first once only the background one runs
+        ("cooking", True),  # in lasa's background
+        ("gestures", False),
+    ]
+    # without background jobs (or one job at a time) a both-core one runs alone
+    for kwargs in ({"jobs_": 2, "background": False}, {"jobs_": 1}):
+        started, widest = _schedule(names, hints, **kwargs)
+        assert not any(bg for _, bg in started)
+        assert [n for n, _ in started][:2] == ["missing_data", "lasa"]
+    assert len(_schedule(names, hints, 2, background=False)[1]) == 2  # one-core: two at once
+    assert len(_schedule(names, hints, 1)[1]) == 1
+
+
+def test_run_jobs_starts_the_background_one_at_the_lowest_priority(tmp_path):
+    names = ["gestures", "missing_data", "cooking"]
     printed = []
     records, failed = jobs.run_jobs(names, _fake(tmp_path), 2, hints=HINTS, on_done=printed.append)
     assert failed == [] and [r.name for r in records] == names  # in the order asked
@@ -56,14 +100,14 @@ def test_longest_first_and_one_that_uses_both_cores_runs_alone(tmp_path):
         "gestures", 7, 1.5, 0.5, [("table", Path("/x/t.md"), "a table")]
     )
     assert sorted(printed) == sorted(f"== {n} ran" for n in names)
+    nice = {n: _times(tmp_path, n)[2] for n in names}
+    # cooking starts beside missing_data, in the same pass: in the background
+    assert nice == {"missing_data": 0, "cooking": jobs.BACKGROUND_NICE, "gestures": 0}
+    jobs.run_jobs(names, _fake(tmp_path), 2, hints=HINTS, on_done=printed.append, background=False)
     times = {n: _times(tmp_path, n) for n in names}
-
-    def apart(a, b):
-        return times[a][0] >= times[b][1] or times[b][0] >= times[a][1]
-
-    for both in ("missing_data", "lasa"):  # nothing beside them
-        assert all(apart(both, other) for other in names if other != both)
-    assert not apart("cooking", "gestures")  # two at a time otherwise
+    assert all(not _overlap(times, "missing_data", n) for n in ("cooking", "gestures"))
+    assert all(t[2] == 0 for t in times.values())
+    assert _overlap(times, "cooking", "gestures")  # two at a time otherwise
 
 
 def test_every_experiment_declares_its_schedule():
