@@ -8,7 +8,7 @@ same configs, seeds and devices as in one process: the same numbers (a test comp
 the files). An experiment that keeps both cores busy (:class:`Hint`) runs with no
 other at normal priority beside it, but with one *in the background*: a child at the
 lowest CPU priority (nice 19), which the OS runs only on the cycles the first leaves
-idle (its tracing and compiling phases use about 1.7 of 2 cores). The parent holds
+idle (alone, ``missing_data`` keeps 1.66 of 2 cores busy on average). The parent holds
 the results folder's lock and writes the claims and the index when all are done;
 each child reports what it wrote as a :class:`RunRecord`.
 """
