@@ -2,6 +2,7 @@
 failures, records, and the same files as one process."""
 
 import argparse
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -101,12 +102,13 @@ def test_run_jobs_starts_the_background_one_at_the_lowest_priority(tmp_path):
     )
     assert sorted(printed) == sorted(f"== {n} ran" for n in names)
     nice = {n: _times(tmp_path, n)[2] for n in names}
+    base = os.nice(0)  # the children inherit this process's nice value
     # cooking starts beside missing_data, in the same pass: in the background
-    assert nice == {"missing_data": 0, "cooking": jobs.BACKGROUND_NICE, "gestures": 0}
+    assert nice == {"missing_data": base, "cooking": jobs.BACKGROUND_NICE, "gestures": base}
     jobs.run_jobs(names, _fake(tmp_path), 2, hints=HINTS, on_done=printed.append, background=False)
     times = {n: _times(tmp_path, n) for n in names}
     assert all(not _overlap(times, "missing_data", n) for n in ("cooking", "gestures"))
-    assert all(t[2] == 0 for t in times.values())
+    assert all(t[2] == base for t in times.values())
     assert _overlap(times, "cooking", "gestures")  # two at a time otherwise
 
 
