@@ -131,10 +131,19 @@ def _per_dim(fn, demos):
     return out[..., 0]
 
 
-def method_fns(config):
+# runs of anti-diagonals for the hard DTWs of programs called once or a few times (the
+# ground truths, the sensitivity's short grids): the same values as the kernels'
+# default 4, compiled faster (the sensitivity's grid program at T = 300: 2-3 s less of
+# tracing and compiling, its run the same within the noise); the main grids' programs,
+# called 9 times on 20 draws, keep 4 (at 1 each call ran 0.3-0.4 s longer)
+FEW_CALLS_DP_RUNS = 1
+
+
+def method_fns(config, dp_runs=None):
     """name -> function ``(N, T, d) demos with NaN -> (T, d)`` generalization (and
-    ``"thesis"``: both of the thesis' methods, ``{name: (T, d)}``)."""
-    kw = {"smooth_window": config.smooth_window, "eps": config.eps}
+    ``"thesis"``: both of the thesis' methods, ``{name: (T, d)}``). ``dp_runs``: the
+    hard DTWs' runs (:func:`hrijax.soft_dtw.generalize`; None: the default)."""
+    kw = {"smooth_window": config.smooth_window, "eps": config.eps, "dp_runs": dp_runs}
 
     def interpolation(h):
         return sd.generalize_interpolated(h, **kw).trajectory
@@ -187,9 +196,11 @@ def method_fns(config):
     }
 
 
-def _error(gen, truth):
+def _error(gen, truth, dp_runs=None):
     """Sum over dimensions of the DTW distance with squared local cost (units^2)."""
-    per = jax.vmap(lambda a, b: sd.dtw_distance(a, b, metric="sqeuclidean"), (1, 1))(gen, truth)
+    per = jax.vmap(
+        lambda a, b: sd.dtw_distance(a, b, metric="sqeuclidean", dp_runs=dp_runs), (1, 1)
+    )(gen, truth)
     return per.sum()
 
 
@@ -224,11 +235,12 @@ class Evaluator:
     paths for both; the errors of all in one batch of DTWs); the soft barycenter,
     started from interpolation's generalizations, in the other. The soft barycenter
     treats each dimension on its own, so its program runs each dimension as a problem
-    of its own (:func:`_per_dimension`).
+    of its own (:func:`_per_dimension`). ``dp_runs``: the hard DTWs' runs (None: the
+    kernels' default; :data:`FEW_CALLS_DP_RUNS` for a program called a few times).
     """
 
-    def __init__(self, config):
-        fns = method_fns(config)
+    def __init__(self, config, dp_runs=None):
+        fns = method_fns(config, dp_runs)
 
         def mapped(f, batch):
             """``run(holey (S, D, N, T, d), truth (S, T, d), *extra (S, D, ...))`` ->
@@ -238,7 +250,7 @@ class Evaluator:
             def one(a, t, *extra):
                 gens = f(a, *extra)
                 # the methods' errors in one batch of DTWs: one loop each, not one per method
-                errs = jax.vmap(_error, (0, None))(jnp.stack(list(gens.values())), t)
+                errs = jax.vmap(_error, (0, None, None))(jnp.stack(list(gens.values())), t, dp_runs)
                 return dict(zip(gens, errs, strict=True)), gens
 
             def run(holey, truth, *extra):
@@ -335,13 +347,14 @@ SENSITIVITY_IGNORE = GRID_KEYS + (
 )  # fmt: skip
 
 
+def _truth(config, demos):
+    """The ground truth of complete demos ``(N, T, d)``: their generalization ``(T, d)``."""
+    kw = {"smooth_window": config.smooth_window, "eps": config.eps}
+    return sd.generalize(demos, dp_runs=FEW_CALLS_DP_RUNS, **kw).trajectory
+
+
 def _truths(config, series, names):
-    return jnp.stack(
-        [
-            sd.generalize(series[n], smooth_window=config.smooth_window, eps=config.eps).trajectory
-            for n in names
-        ]
-    )
+    return jnp.stack([_truth(config, series[n]) for n in names])
 
 
 def _cell_damage(config, label, demos, gap, fraction, draws):
@@ -454,7 +467,8 @@ def sensitivity(config, store):
         base = {f.name: getattr(at, f.name) for f in dataclasses.fields(DemoSettings)}
         series = {g: captured_demos(DemoSettings(**base), g)[1] for g in config.gestures}
         results = run_grid(
-            at, store, f"sensitivity_T{T}", series, config.sensitivity_draws, Evaluator(at),
+            at, store, f"sensitivity_T{T}", series, config.sensitivity_draws,
+            Evaluator(at, FEW_CALLS_DP_RUNS),
             methods=THESIS_METHODS, ignore=SENSITIVITY_IGNORE,
         ).results  # fmt: skip
         wins = sum(int(e["interpolation"].mean() < e["mdtw"].mean()) for e in results.values())
@@ -611,11 +625,11 @@ def _figure(config, store, series, example=None):
     if example is None:
         fns = method_fns(config)
         example = {m: fns[m](holey) for m in shown}
-    truth = sd.generalize(demos[0], smooth_window=config.smooth_window, eps=config.eps)
+    truth = _truth(config, demos[0])
     fig, ax = plt.subplots(figsize=(8, 4))
     for d in np.asarray(holey):
         ax.plot(d[:, 0], color="0.7", lw=1)
-    ax.plot(np.asarray(truth.trajectory)[:, 0], "k", lw=2.5, label="ground truth")
+    ax.plot(np.asarray(truth)[:, 0], "k", lw=2.5, label="ground truth")
     for m in shown:
         ax.plot(np.asarray(example[m])[:, 0], lw=1.5, label=m)
     ax.set_title(

@@ -52,6 +52,18 @@ _N_BLOCKS = 10
 _HARD_BLOCKS = 4
 
 
+def check_dp_runs(dp_runs) -> int:
+    """The public ``dp_runs`` argument (None: the default, 4) as the static int the
+    cores take: the runs of anti-diagonals the hard DTW sweeps, each on only the rows
+    its cells occupy. The values are the same for any count; more runs sweep fewer
+    cells (faster to run) and compile longer (each run is a loop of its own)."""
+    if dp_runs is None:
+        return _HARD_BLOCKS
+    if isinstance(dp_runs, bool) or not isinstance(dp_runs, int) or dp_runs < 1:
+        raise ValueError(f"dp_runs must be None or an int >= 1, got {dp_runs!r}")
+    return dp_runs
+
+
 def _reversed_windows(ys, y_weight, n):
     """``ys (B, m, d)``, ``y_weight (B, m)`` or None -> reversed, zero-padded by
     ``n - 1`` on both sides: ``(d, B, m + 2n - 2)`` and ``(B, m + 2n - 2)`` or None."""
@@ -317,14 +329,16 @@ def dtw_to_data(
     return _hard_forward(zs, ys, jnp.asarray(band), metric, False, n_blocks, band_rows)[0]
 
 
-def dtw_paths_to_data(zs, ys, band, metric: str = "euclidean", band_rows=None):
+def dtw_paths_to_data(
+    zs, ys, band, metric: str = "euclidean", band_rows=None, n_blocks: int = _HARD_BLOCKS
+):
     """As :func:`dtw_to_data`, with the optimal paths: ``(values (B,), paths (B, K, 2),
     lengths (B,))`` in :func:`~hrijax.soft_dtw.dtw.dtw`'s format (rows from ``(0, 0)``,
     ``-1`` after ``lengths``), ``K = n + m - 1``. The DP keeps one int8 move per cell
     instead of the accumulated costs, so the backtrack reads a quarter of the memory.
     """
     n, m = zs.shape[1], ys.shape[1]
-    values, moves = _hard_forward(zs, ys, jnp.asarray(band), metric, True, band_rows=band_rows)
+    values, moves = _hard_forward(zs, ys, jnp.asarray(band), metric, True, n_blocks, band_rows)
     walk = jax.vmap(_engine.backtrack_moves, (1, None, None))
     paths, lengths = walk(moves, jnp.asarray(n), jnp.asarray(m))
     return values, paths, lengths

@@ -99,23 +99,27 @@ def dtw(x, y, *, band=None, lengths=None, metric: str = "euclidean") -> DTWResul
     return _dtw_core(x, y, b, ne, me, metric)
 
 
-@wide_jit(static_argnames=("metric", "band_rows"))
-def _full_distance_core(x, y, band, metric, band_rows=None):
-    return _windowed.dtw_to_data(x[None], y[None], band, metric, band_rows=band_rows)[0]
+@wide_jit(static_argnames=("metric", "band_rows", "dp_runs"))
+def _full_distance_core(x, y, band, metric, band_rows=None, dp_runs=_windowed._HARD_BLOCKS):
+    return _windowed.dtw_to_data(x[None], y[None], band, metric, dp_runs, band_rows)[0]
 
 
-def dtw_distance(x, y, *, band=None, lengths=None, metric: str = "euclidean"):
+def dtw_distance(
+    x, y, *, band=None, lengths=None, metric: str = "euclidean", dp_runs: int | None = None
+):
     """DTW distance only (:func:`dtw` without the path; faster, less memory).
 
     Without ``lengths`` the local costs are computed inside the DP (no cost matrix;
     about 3x faster under ``vmap``), with them the padded cost-matrix kernel runs.
     A ``band`` known when tracing (a Python int) restricts that DP to the rows inside
     the band, so its cost shrinks with the band (one compile per band value).
+    ``dp_runs``: as :func:`~hrijax.soft_dtw.generalize` (without ``lengths`` only).
     """
     x, y, b, ne, me = prepare_pair(x, y, band, lengths, metric)
+    runs = _windowed.check_dp_runs(dp_runs)
     if lengths is None:
         rows = _engine.static_band(band, x.shape[0], y.shape[0])
-        return _full_distance_core(x, y, b, metric, rows)
+        return _full_distance_core(x, y, b, metric, rows, runs)
     return _distance_core(x, y, b, ne, me, metric)
 
 

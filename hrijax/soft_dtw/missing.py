@@ -15,7 +15,7 @@ import jax.numpy as jnp
 from hrijax._checks import as_batch, check_positive, is_concrete
 from hrijax._xla import wide_jit
 from hrijax.series import _moving_average, _pchip_column, _pchip_fill, check_window
-from hrijax.soft_dtw import _engine
+from hrijax.soft_dtw import _engine, _windowed
 from hrijax.soft_dtw.pipeline import (
     DEFAULT_EPS,
     GeneralizeResult,
@@ -37,28 +37,36 @@ def _check_demos(demos):
     return demos
 
 
-def _prepare(demos, band, eps, smooth_window):
+def _prepare(demos, band, eps, smooth_window, dp_runs):
     """The public functions' arguments, validated: ``(demos, band, eps, smooth_window,
-    band_rows)`` as their jitted cores take them (``band_rows``: the band as a static
-    int where it is concrete, :func:`~hrijax.soft_dtw._engine.static_band`)."""
+    band_rows, dp_runs)`` as their jitted cores take them (``band_rows``: the band as a
+    static int where it is concrete, :func:`~hrijax.soft_dtw._engine.static_band`;
+    ``dp_runs`` an int, :func:`~hrijax.soft_dtw._windowed.check_dp_runs`)."""
     demos = _check_demos(demos)
     check_positive(eps, "eps")
     smooth_window = check_window(smooth_window, "smooth_window")
     T = demos.shape[1]
     b, rows = _engine.band_args(band, T, T)
-    return demos, b, jnp.asarray(eps, demos.dtype), smooth_window, rows
+    runs = _windowed.check_dp_runs(dp_runs)
+    return demos, b, jnp.asarray(eps, demos.dtype), smooth_window, rows, runs
 
 
 def generalize_interpolated(
-    demos, *, per_dim: bool = True, band=None, eps: float = DEFAULT_EPS, smooth_window: int = 5
+    demos,
+    *,
+    per_dim: bool = True,
+    band=None,
+    eps: float = DEFAULT_EPS,
+    smooth_window: int = 5,
+    dp_runs: int | None = None,
 ) -> GeneralizeResult:
     """Interpolation approach (2.5.1, Fig. 2.9): PCHIP-fill each demo, then generalize.
 
     Args as :func:`hrijax.soft_dtw.generalize`; ``demos`` ``(N, T, d)`` may hold NaN.
     """
-    demos, b, eps, smooth_window, rows = _prepare(demos, band, eps, smooth_window)
+    demos, b, eps, smooth_window, rows, runs = _prepare(demos, band, eps, smooth_window, dp_runs)
     filled = jax.vmap(_pchip_fill)(demos)
-    return _generalize_core(filled, b, eps, per_dim, smooth_window, rows)
+    return _generalize_core(filled, b, eps, per_dim, smooth_window, rows, runs)
 
 
 def _mdtw_warp(raw, filled, template, paths):
@@ -87,18 +95,18 @@ def _mdtw_warp(raw, filled, template, paths):
     return jax.vmap(warp_one)(paths, missing, raw)
 
 
-def _mdtw_block(raw, band, band_rows=None):
+def _mdtw_block(raw, band, band_rows=None, dp_runs=_windowed._HARD_BLOCKS):
     """M-DTW for one block of dims ``(N, T, k)`` (NaN = missing) -> aligned ``(N, T, k)``."""
     filled = jax.vmap(_pchip_fill)(raw)
-    template, paths = template_paths(filled, band, band_rows)
+    template, paths = template_paths(filled, band, band_rows, dp_runs)
     return _mdtw_warp(raw, filled, template, paths), template
 
 
-def _both_block(raw, band, band_rows=None):
+def _both_block(raw, band, band_rows=None, dp_runs=_windowed._HARD_BLOCKS):
     """Both approaches for one block of dims from one template and one set of paths:
     ``((interpolation's aligned, M-DTW's aligned), template)``."""
     filled = jax.vmap(_pchip_fill)(raw)
-    template, paths = template_paths(filled, band, band_rows)
+    template, paths = template_paths(filled, band, band_rows, dp_runs)
     interpolated = jax.vmap(warp_to, (None, 0, 0))(filled[template], filled, paths)
     return (interpolated, _mdtw_warp(raw, filled, template, paths)), template
 
@@ -110,15 +118,24 @@ def _mdtw_result(aligned, template, eps, smooth_window):
     return GeneralizeResult(_moving_average(mean, smooth_window), mean, aligned, template)
 
 
-@wide_jit(static_argnames=("per_dim", "smooth_window", "band_rows"))
-def _mdtw_core(raw, band, eps, per_dim, smooth_window, band_rows=None):
-    aligned, template = align_blocks(_mdtw_block, raw, band, per_dim, band_rows)
+_STATIC = ("per_dim", "smooth_window", "band_rows", "dp_runs")
+
+
+@wide_jit(static_argnames=_STATIC)
+def _mdtw_core(
+    raw, band, eps, per_dim, smooth_window, band_rows=None, dp_runs=_windowed._HARD_BLOCKS
+):
+    aligned, template = align_blocks(_mdtw_block, raw, band, per_dim, band_rows, dp_runs)
     return _mdtw_result(aligned, template, eps, smooth_window)
 
 
-@wide_jit(static_argnames=("per_dim", "smooth_window", "band_rows"))
-def _both_core(raw, band, eps, per_dim, smooth_window, band_rows=None):
-    (interpolated, mdtw), template = align_blocks(_both_block, raw, band, per_dim, band_rows)
+@wide_jit(static_argnames=_STATIC)
+def _both_core(
+    raw, band, eps, per_dim, smooth_window, band_rows=None, dp_runs=_windowed._HARD_BLOCKS
+):
+    (interpolated, mdtw), template = align_blocks(
+        _both_block, raw, band, per_dim, band_rows, dp_runs
+    )
     return MissingResults(
         _average_result(interpolated, template, eps, smooth_window),
         _mdtw_result(mdtw, template, eps, smooth_window),
@@ -126,7 +143,13 @@ def _both_core(raw, band, eps, per_dim, smooth_window, band_rows=None):
 
 
 def generalize_mdtw(
-    demos, *, per_dim: bool = True, band=None, eps: float = DEFAULT_EPS, smooth_window: int = 5
+    demos,
+    *,
+    per_dim: bool = True,
+    band=None,
+    eps: float = DEFAULT_EPS,
+    smooth_window: int = 5,
+    dp_runs: int | None = None,
 ) -> GeneralizeResult:
     """Modified DTW approach (2.5.2, Figs. 2.10-2.12).
 
@@ -142,8 +165,8 @@ def generalize_mdtw(
     Args as :func:`generalize_interpolated`. ``aligned`` in the result holds NaN
     where a warped demo had no data.
     """
-    demos, b, eps, smooth_window, rows = _prepare(demos, band, eps, smooth_window)
-    return _mdtw_core(demos, b, eps, per_dim, smooth_window, rows)
+    demos, b, eps, smooth_window, rows, runs = _prepare(demos, band, eps, smooth_window, dp_runs)
+    return _mdtw_core(demos, b, eps, per_dim, smooth_window, rows, runs)
 
 
 class MissingResults(NamedTuple):
@@ -154,7 +177,13 @@ class MissingResults(NamedTuple):
 
 
 def generalize_missing(
-    demos, *, per_dim: bool = True, band=None, eps: float = DEFAULT_EPS, smooth_window: int = 5
+    demos,
+    *,
+    per_dim: bool = True,
+    band=None,
+    eps: float = DEFAULT_EPS,
+    smooth_window: int = 5,
+    dp_runs: int | None = None,
 ) -> MissingResults:
     """The thesis' two approaches to missing data at once: :func:`generalize_interpolated`
     (2.5.1) and :func:`generalize_mdtw` (2.5.2) of the same demos.
@@ -163,5 +192,5 @@ def generalize_missing(
     part (most of the work) runs once here; the results are theirs up to float
     rounding. Args as :func:`generalize_interpolated`.
     """
-    demos, b, eps, smooth_window, rows = _prepare(demos, band, eps, smooth_window)
-    return _both_core(demos, b, eps, per_dim, smooth_window, rows)
+    demos, b, eps, smooth_window, rows, runs = _prepare(demos, band, eps, smooth_window, dp_runs)
+    return _both_core(demos, b, eps, per_dim, smooth_window, rows, runs)

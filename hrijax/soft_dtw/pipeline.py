@@ -125,7 +125,7 @@ class GeneralizeResult(NamedTuple):
     template_index: jax.Array
 
 
-def template_paths(xs, band, band_rows=None):
+def template_paths(xs, band, band_rows=None, dp_runs: int = _windowed._HARD_BLOCKS):
     """Template (least summed DTW distance) and the DTW paths of it to every series.
 
     ``xs (N, T, k)`` finite; returns the template index and the ``(N, 2T - 1, 2)``
@@ -134,34 +134,35 @@ def template_paths(xs, band, band_rows=None):
     (``_windowed``: rows in the vector dimension, so batches under ``vmap`` stay
     wide; the paths from one int8 move per cell). ``band_rows``: ``band`` as a static
     int where it is known when tracing (:func:`~hrijax.soft_dtw._engine.static_band`):
-    the DPs then sweep only the rows inside the band (the same values).
+    the DPs then sweep only the rows inside the band (the same values). ``dp_runs``:
+    the DPs' runs of anti-diagonals (:func:`~hrijax.soft_dtw._windowed.check_dp_runs`).
     """
     N = xs.shape[0]
     iu, ju = (jnp.asarray(a) for a in np.triu_indices(N, k=1))
-    d = _windowed.dtw_to_data(xs[iu], xs[ju], band, band_rows=band_rows)
+    d = _windowed.dtw_to_data(xs[iu], xs[ju], band, n_blocks=dp_runs, band_rows=band_rows)
     dist = jnp.zeros((N, N), d.dtype).at[iu, ju].set(d)
     template = jnp.argmin((dist + dist.T).sum(axis=1))
     _, paths, _ = _windowed.dtw_paths_to_data(
-        jnp.broadcast_to(xs[template], xs.shape), xs, band, band_rows=band_rows
+        jnp.broadcast_to(xs[template], xs.shape), xs, band, band_rows=band_rows, n_blocks=dp_runs
     )
     return template, paths
 
 
-def _align_block(xs, band, band_rows=None):
+def _align_block(xs, band, band_rows=None, dp_runs=_windowed._HARD_BLOCKS):
     """Template selection and warp for one block of dims: ``(N, T, k)`` -> aligned."""
-    template, paths = template_paths(xs, band, band_rows)
+    template, paths = template_paths(xs, band, band_rows, dp_runs)
     aligned = jax.vmap(warp_to, (None, 0, 0))(xs[template], xs, paths)
     return aligned, template
 
 
-def align_blocks(block_fn, xs, band, per_dim: bool, band_rows=None):
-    """Run ``block_fn((N, T, k), band, band_rows) -> (aligned, template)`` per dimension
-    or jointly (``band_rows`` as :func:`template_paths`).
+def align_blocks(block_fn, xs, band, per_dim: bool, band_rows=None, dp_runs=_windowed._HARD_BLOCKS):
+    """Run ``block_fn((N, T, k), band, band_rows, dp_runs) -> (aligned, template)`` per
+    dimension or jointly (``band_rows``, ``dp_runs`` as :func:`template_paths`).
 
     Returns ``aligned (N, T, d)`` (or a pytree of them, as ``block_fn`` returns) and
     ``template`` ``(d,)`` (per dimension) or ``(1,)``.
     """
-    block_fn = functools.partial(block_fn, band_rows=band_rows)
+    block_fn = functools.partial(block_fn, band_rows=band_rows, dp_runs=dp_runs)
     if per_dim:
         blocks = jnp.moveaxis(xs, 2, 0)[..., None]  # (d, N, T, 1)
         aligned, template = jax.vmap(block_fn, (0, None))(blocks, band)
@@ -171,9 +172,11 @@ def align_blocks(block_fn, xs, band, per_dim: bool, band_rows=None):
     return aligned, template[None]
 
 
-@wide_jit(static_argnames=("per_dim", "smooth_window", "band_rows"))
-def _generalize_core(xs, band, eps, per_dim, smooth_window, band_rows=None):
-    aligned, template = align_blocks(_align_block, xs, band, per_dim, band_rows)
+@wide_jit(static_argnames=("per_dim", "smooth_window", "band_rows", "dp_runs"))
+def _generalize_core(
+    xs, band, eps, per_dim, smooth_window, band_rows=None, dp_runs=_windowed._HARD_BLOCKS
+):
+    aligned, template = align_blocks(_align_block, xs, band, per_dim, band_rows, dp_runs)
     return _average_result(aligned, template, eps, smooth_window)
 
 
@@ -190,6 +193,7 @@ def generalize(
     band=None,
     eps: float = DEFAULT_EPS,
     smooth_window: int = 5,
+    dp_runs: int | None = None,
 ) -> GeneralizeResult:
     """Generalize demonstrations: template -> DTW warp -> eq. 2.8 -> low-pass filter.
 
@@ -204,6 +208,9 @@ def generalize(
       band: optional Sakoe-Chiba half-width (slope constraint) for the DTW.
       eps: eq. 2.8 variance floor (units of the data squared).
       smooth_window: odd moving-average window of the final filter (1 = none).
+      dp_runs: runs of anti-diagonals each DTW sweeps (None: 4). Any count gives the
+        same values; fewer compile faster and run slower (1 suits a program called
+        once or twice, e.g. on a new demo length: 2-3 s less compiling here).
 
     Returns:
       :class:`GeneralizeResult`.
@@ -216,4 +223,5 @@ def generalize(
     T = demos.shape[1]
     b, rows = _engine.band_args(band, T, T)
     eps = jnp.asarray(eps, demos.dtype)
-    return _generalize_core(demos, b, eps, per_dim, smooth_window, rows)
+    runs = _windowed.check_dp_runs(dp_runs)
+    return _generalize_core(demos, b, eps, per_dim, smooth_window, rows, runs)

@@ -201,3 +201,38 @@ def test_banded_generalization_is_the_same_traced_or_static(rng):
     np.testing.assert_array_equal(static, traced)
     both = sd.generalize_missing(demos, band=6)
     np.testing.assert_allclose(both.interpolation.trajectory, static, rtol=1e-5, atol=1e-6)
+
+
+def test_dp_runs_change_no_value(rng):
+    """``dp_runs`` (the hard DTWs' runs of anti-diagonals) is a compile/run trade-off
+    only: each run is a loop of its own in the program, and every count gives bitwise
+    the same generalizations and distances (float32, the library's default); a bad
+    count is an error naming the argument."""
+    demos = jnp.asarray(warped_demos(rng, n=4, T=30)[1], jnp.float32)
+    keys = jax.random.split(jax.random.PRNGKey(3), 4)
+    holey = jnp.stack([remove_segments(k, d, 5, 0.3) for k, d in zip(keys, demos, strict=True)])
+    x, y = demos[0], demos[1]
+
+    def results(runs):
+        return {
+            "generalize": generalize(demos, dp_runs=runs).trajectory,
+            "mdtw": generalize_mdtw(holey, dp_runs=runs).trajectory,
+            "missing": generalize_missing(holey, dp_runs=runs).interpolation.trajectory,
+            "distance": dtw_distance(x, y, metric="sqeuclidean", dp_runs=runs),
+        }
+
+    def loops(runs):
+        program = jax.jit(lambda h: generalize_missing(h, dp_runs=runs).mdtw.trajectory)
+        return program.lower(holey).as_text().count("stablehlo.while")
+
+    assert loops(1) < loops(None) < loops(7)
+    ref = results(None)
+    for runs in (1, 7):
+        got = results(runs)
+        for name in ref:
+            np.testing.assert_array_equal(got[name], ref[name], err_msg=f"{name}, {runs} runs")
+    for bad in (0, -2, 1.5, True, "4"):
+        with pytest.raises(ValueError, match="dp_runs must be None or an int >= 1"):
+            generalize(demos, dp_runs=bad)
+        with pytest.raises(ValueError, match="dp_runs"):
+            generalize_missing(holey, dp_runs=bad)

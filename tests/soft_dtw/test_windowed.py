@@ -88,14 +88,12 @@ def test_unknown_metric():
         (8, 5, 1, None, "sqeuclidean"),
     ],
 )
-def test_hard_paths_match_the_cost_matrix_kernel(
-    x64, rng, monkeypatch, n_blocks, n, m, band, metric
-):
-    """Hard DTW from in-loop costs and int8 moves: the values and the paths of
-    ``dtw`` (accumulated costs + backtrack), ties included (integer-valued series)."""
+def test_hard_paths_match_the_cost_matrix_kernel(x64, rng, n_blocks, n, m, band, metric):
+    """Hard DTW from in-loop costs and int8 moves, in ``n_blocks`` runs: the values and
+    the paths of ``dtw`` (accumulated costs + backtrack), ties included (integer-valued
+    series)."""
     from hrijax.soft_dtw.dtw import _dtw_core
 
-    monkeypatch.setattr(_windowed, "_HARD_BLOCKS", n_blocks)
     B = 6
     b = n + m if band is None else band
     for zs, ys in (
@@ -106,9 +104,9 @@ def test_hard_paths_match_the_cost_matrix_kernel(
         ref = jax.vmap(_dtw_core, (0, 0, None, None, None, None))(
             zs, ys, jnp.asarray(b), jnp.asarray(n), jnp.asarray(m), metric
         )
-        values, paths, lengths = _windowed.dtw_paths_to_data(zs, ys, b, metric)
+        values, paths, lengths = _windowed.dtw_paths_to_data(zs, ys, b, metric, n_blocks=n_blocks)
         np.testing.assert_allclose(values, ref.distance, rtol=1e-12)
-        values_only = _windowed.dtw_to_data(zs, ys, b, metric)
+        values_only = _windowed.dtw_to_data(zs, ys, b, metric, n_blocks)
         np.testing.assert_allclose(values_only, ref.distance, rtol=1e-12)
         np.testing.assert_array_equal(paths, ref.path)
         np.testing.assert_array_equal(lengths, ref.path_length)
