@@ -67,18 +67,49 @@ def padded_map(fn, xs, batch_size=None):
 
 
 def _pad_rows(args, pad: int):
-    """Every leaf of ``args`` with its last row repeated ``pad`` more times."""
+    """Every leaf of ``args`` with its last row repeated ``pad`` more times (NumPy
+    leaves by NumPy, the rest by JAX)."""
     if not pad:
         return args
-    return jax.tree.map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), args)
+
+    def pad_leaf(a):
+        xp = np if isinstance(a, np.ndarray) else jnp
+        return xp.concatenate([a, xp.repeat(a[-1:], pad, axis=0)])
+
+    return jax.tree.map(pad_leaf, args)
+
+
+def _on_host(a):
+    """A leaf as a NumPy array, so that slicing, padding and joining it compile nothing
+    (each eager JAX slice, pad or concatenation compiles a program of its own per
+    shape and index: a chunked sampler's glue compiled 20 of them, ~25 ms each); key
+    arrays of ``jax.random.key`` stay JAX arrays. Back on the device by
+    ``jax.device_put``, which compiles nothing (``jnp.asarray`` of a NumPy array compiles
+    a small program per shape)."""
+    a = a if hasattr(a, "dtype") else np.asarray(a)
+    return a if jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key) else np.asarray(a)
+
+
+def _join(parts, n: int):
+    """Chunks' outputs (one leaf each) joined along the leading axis and trimmed to
+    ``n`` rows, on the host where the leaves allow it; a JAX array either way."""
+    host = [_on_host(p) for p in parts]
+    if all(isinstance(h, np.ndarray) for h in host):
+        return jax.device_put(np.concatenate(host)[:n])
+    return jnp.concatenate(parts)[:n]
 
 
 def in_chunks(fn, size: int, *args):
     """``fn(*args)`` for a batch function (leading axis in, leading axis out), called
     on consecutive chunks of ``size`` rows (the last padded by repeating its last row,
     the padding dropped again) and concatenated: every batch size runs through the
-    programs compiled for one chunk shape. Not traceable (a Python loop of calls)."""
+    programs compiled for one chunk shape. Not traceable (a Python loop of calls).
+    The slicing, padding and joining run on the host (NumPy: exact copies, no compiles);
+    ``fn`` gets JAX arrays."""
     n = jax.tree.leaves(args)[0].shape[0]
-    args = _pad_rows(jax.tree.map(jnp.asarray, args), -n % size)
-    parts = [fn(*jax.tree.map(lambda a, i=i: a[i : i + size], args)) for i in range(0, n, size)]
-    return jax.tree.map(lambda *p: jnp.concatenate(p)[:n], *parts)
+    args = _pad_rows(jax.tree.map(_on_host, args), -n % size)
+    parts = [
+        fn(*jax.tree.map(lambda a, i=i: jax.device_put(a[i : i + size]), args))
+        for i in range(0, n, size)
+    ]
+    return jax.tree.map(lambda *p: _join(p, n), *parts)

@@ -113,3 +113,32 @@ def test_chunked_map_is_one_call_on_the_whole_batch_and_one_compile():
         chunked_map(f, x, y, chunk=0)
     with pytest.raises(ValueError, match="same leading"):
         chunked_map(f, x, y[:2], chunk=4)
+
+
+def test_chunked_map_glue_compiles_nothing_and_takes_key_arrays():
+    # the chunks are sliced, padded and joined on the host: once the chunk program is
+    # compiled, a batch of a new size compiles nothing (each eager JAX slice, pad and
+    # concatenation compiled a program of its own before)
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from hrijax.runner.sharding import chunked_map
+    from hrijax.runner.timing import compile_profile
+
+    f = jax.jit(lambda x, y: (x * 2.0 + y[:, None], -y))
+    x, y = jnp.arange(9 * 3.0).reshape(9, 3), jnp.arange(9.0)
+    chunked_map(f, x, y, chunk=4)  # compiles the chunk program
+    x, y = jnp.arange(23 * 3.0).reshape(23, 3), jnp.arange(23.0)
+    before = sum(c for _, c in compile_profile().values())
+    out = chunked_map(f, x, y, chunk=4)
+    assert sum(c for _, c in compile_profile().values()) == before
+    assert all(isinstance(a, jax.Array) for a in out)
+    for a, b in zip(out, f(x, y), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # typed key arrays (jax.random.key) cannot go to NumPy: they take JAX's ops
+    keys = jax.random.split(jax.random.key(0), 7)
+    draws = chunked_map(jax.jit(jax.vmap(lambda k: jax.random.normal(k, (2,)))), keys, chunk=3)
+    np.testing.assert_array_equal(
+        np.asarray(draws), np.asarray(jax.vmap(lambda k: jax.random.normal(k, (2,)))(keys))
+    )
