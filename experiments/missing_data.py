@@ -301,15 +301,18 @@ def _split_dimensions(holey, truth, init):
 def _per_dimension(program, holey, truth, init):
     """A per-dimension method's ``program`` (every step of the soft barycenter, its
     error included, treats each dimension on its own) run with each dimension as a
-    problem of its own: ``({method: errors (S, D)}, {method: (S, D, T, d)})``, the
-    errors summed over the dimensions. Each DP then sweeps N rows instead of N d and
+    problem of its own: ``({method: errors (S, D)}, {method: (S, D, T, d) NumPy})``,
+    the errors summed over the dimensions. Each DP then sweeps N rows instead of N d and
     its stored softmin shares stay in cache: a chapter 2 grid cell's soft barycenters
     (one device) 6.7 -> 5.1 s, LASA's (N = 7, d = 2) 9.6 -> 9.1 s; the same errors up
     to float rounding (relative 2e-5)."""
     S, d = truth.shape[0], truth.shape[2]
     errors, gens = program(*_split_dimensions(holey, truth, init))
     errors = {m: e.reshape(S, d, -1).sum(1) for m, e in errors.items()}
-    gens = {m: jnp.moveaxis(g[..., 0].reshape(S, d, *g.shape[1:3]), 1, 3) for m, g in gens.items()}
+    gens = {
+        m: np.moveaxis(np.asarray(g)[..., 0].reshape(S, d, *g.shape[1:3]), 1, 3)
+        for m, g in gens.items()
+    }
     return errors, gens
 
 
@@ -317,14 +320,15 @@ _MASK_CHUNK = 512  # masks per call: every cell and data set of a length bucket 
 
 
 def _damage(key, demos, gap, fraction, draws):
-    """``(S, N, T, d)`` -> ``(S, draws, N, T, d)`` with random patches removed: demo
-    ``(s, draw, n)`` as ``remove_segments`` with key row ``(s * draws + draw) * N + n``
-    of ``split(key, S * draws * N)``. The masks are drawn in chunks of a fixed size."""
+    """``(S, N, T, d)`` -> ``(S, draws, N, T, d)`` NumPy with random patches removed:
+    demo ``(s, draw, n)`` as ``remove_segments`` with key row ``(s * draws + draw) * N +
+    n`` of ``split(key, S * draws * N)``. The masks are drawn in chunks of a fixed size;
+    they are applied on the host, like the grid's other glue (:func:`run_grid`)."""
     S, N, T = demos.shape[:3]
     keys = jax.random.split(key, S * draws * N)
     mask_of = jax.vmap(lambda k: sd.missing_mask(k, T, gap, fraction))
     mask = chunked_map(mask_of, keys, chunk=_MASK_CHUNK).reshape(S, draws, N, T)
-    return jnp.where(mask[..., None], jnp.nan, demos[:, None])
+    return np.where(np.asarray(mask)[..., None], np.nan, np.asarray(demos)[:, None])
 
 
 # a cell is one (gap, fraction) of one data set: the grid's extent, the other data
@@ -354,7 +358,7 @@ def _truth(config, demos):
 
 
 def _truths(config, series, names):
-    return jnp.stack([_truth(config, series[n]) for n in names])
+    return np.stack([np.asarray(_truth(config, series[n])) for n in names])
 
 
 def _cell_damage(config, label, demos, gap, fraction, draws):
@@ -420,9 +424,11 @@ def run_grid(
     in the calls of :func:`grid_calls`. ``example``: a ``(gap, fraction)`` whose first
     generalizations are kept (with the call's stored result: a rerun draws the same
     figure without computing them)."""
+    # the glue between the compiled programs (stacking, picking rows) runs in NumPy:
+    # exact copies, where each eager JAX op compiled a small program per shape
     methods = methods or config.methods
     names = list(series)
-    demos = jnp.stack([series[n] for n in names])  # (S, N, T, d)
+    demos = np.stack([np.asarray(series[n]) for n in names])  # (S, N, T, d)
     S, T = demos.shape[0], demos.shape[2]
     truth = _truths(config, series, names)
     results, times, kept = {}, [], None
@@ -437,8 +443,8 @@ def run_grid(
         def compute(call=call, picks=picks, padded=padded, shown=shown):
             t0 = time.perf_counter()
             damaged = {(g, f): _cell_damage(config, label, demos, g, f, draws) for g, f, _ in call}
-            holey = jnp.stack([damaged[g, f][s] for g, f, s in padded])
-            errs, gens = evaluator(holey, truth[jnp.array([s for *_, s in padded])])
+            holey = np.stack([damaged[g, f][s] for g, f, s in padded])
+            errs, gens = evaluator(holey, truth[[s for *_, s in padded]])
             times.append(time.perf_counter() - t0)
             out = {m: e[: len(picks)].tolist() for m, e in errs.items()}  # (rows, draws)
             if shown is not None:
