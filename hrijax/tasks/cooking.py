@@ -271,6 +271,7 @@ class Summary(NamedTuple):
     std: Measures
 
 
+@jax.jit  # one program per shape, not one per eager op (each compiles on its own)
 def summarize(outcome: Outcome) -> Summary:
     """Pool an :class:`Outcome` with leading ``(S, N)`` axes over trials, then subjects.
 
