@@ -625,7 +625,7 @@ def _figure(config, store, series, example=None):
         return None
     name = next(iter(series))
     gap, fraction = _example_cell(config)
-    demos = jnp.stack(list(series.values()))
+    demos = np.stack([np.asarray(v) for v in series.values()])  # as run_grid's
     holey = _cell_damage(config, "gestures", demos, gap, fraction, config.draws)[0, 0]
     shown = [m for m in ("interpolation", "mdtw", "soft_barycenter") if m in config.methods]
     if example is None:

@@ -86,8 +86,9 @@ def _on_host(a):
     arrays of ``jax.random.key`` stay JAX arrays. Back on the device by
     ``jax.device_put``, which compiles nothing (``jnp.asarray`` of a NumPy array compiles
     a small program per shape)."""
-    a = a if hasattr(a, "dtype") else np.asarray(a)
-    return a if jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key) else np.asarray(a)
+    if isinstance(a, jax.Array) and jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key):
+        return a
+    return np.asarray(a)
 
 
 def _join(parts, n: int):
