@@ -1,5 +1,6 @@
-"""XLA compile options: 512-bit vectors for the DTW kernels on AVX-512 CPUs, and the
-small-loop threshold ``hrijax reproduce`` sets for its processes.
+"""XLA compile options: 512-bit vectors for the DTW kernels on AVX-512 CPUs, XLA:CPU's
+fast-compile preset for the MJX programs, and the small-loop threshold ``hrijax
+reproduce`` sets for its processes.
 
 XLA vectorizes CPU kernels for 256-bit registers by default, also on CPUs with
 AVX-512. The DP loops of :mod:`hrijax.soft_dtw` are bound by the exponentials and
@@ -10,6 +11,20 @@ problems) 5.5 -> 4.9 s, with bit-identical errors. Other programs gain nothing a
 compile about 10 % slower (the cooking experiment: 18.6 -> 20.5 s of compiling), so
 the option is set per program (:func:`wide_jit`, or ``compiler_options=`` with
 :func:`wide_vector_options`), not for the whole process.
+
+MJX's step is hundreds of small ops on arrays of a few elements per world. XLA:CPU's
+default pipeline runs its algebraic simplifier on them, and the fusions that follow
+recompute shared subexpressions in every consumer (the Nao arm's step: 2236
+multiplies in its fusions against 955 with the ``CPU_OPT_PRESET_FAST_COMPILE``
+preset, which skips that pipeline). With the preset the arm's step ran 2.8x faster
+(batch 50: 800 -> 295 us a step, this project's 2-core Zen 2 CPU) and the table
+lift's closed loop (50 trials x 120 periods x 20 physics steps) 816 -> 618 ms, its
+compile 10 % shorter; the numbers move by float rounding (1.5e-8 rad in the arm's
+joints after 100 steps, 2e-8 of the table lift's RMSEs). It is no rule for MJX
+programs: the reaching task's (inverse kinematics, then a rollout) compiled and ran
+slower with it (``task_gmr`` alone 56.2 -> 71.0 s), the DTW kernels ran the same and
+the whole reproduction under it took as long, so it is set per program
+(:func:`fast_compile_jit`, as ``hrijax.sim.mjx_jit``) where it was measured to pay.
 """
 
 from __future__ import annotations
@@ -18,7 +33,14 @@ import functools
 import os
 from pathlib import Path
 
-__all__ = ["has_avx512", "set_small_loop_threshold", "wide_jit", "wide_vector_options"]
+__all__ = [
+    "fast_compile_jit",
+    "fast_compile_options",
+    "has_avx512",
+    "set_small_loop_threshold",
+    "wide_jit",
+    "wide_vector_options",
+]
 
 # XLA:CPU compiles a while loop whose body moves fewer bytes than this into one kernel
 # (its SmallWhileLoopHoistingPass, the threshold an XLA backend option)
@@ -26,6 +48,8 @@ SMALL_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
 SMALL_LOOP_BYTES = 1_000_000
 
 _OPTION = "xla_cpu_prefer_vector_width"
+PRESET_OPTION = "xla_cpu_opt_preset"
+FAST_COMPILE = "CPU_OPT_PRESET_FAST_COMPILE"
 
 
 def has_avx512(cpuinfo: str | os.PathLike = "/proc/cpuinfo") -> bool:
@@ -55,35 +79,66 @@ def wide_vector_options(
     return {_OPTION: 512} if backend == "cpu" else {}
 
 
-def wide_jit(fun=None, **jit_kwargs):
-    """``jax.jit(fun, **jit_kwargs)`` with :func:`wide_vector_options` where it is
-    called at the top level. JAX takes ``compiler_options`` only there: called
-    under another transformation (a tracer among the arguments) it is a plain
-    ``jax.jit`` and the outer program's options apply. The options are decided at the
-    first call (importing a module that uses it does not start JAX). Usable as
-    ``@wide_jit`` or ``@wide_jit(static_argnames=...)``."""
-    if fun is None:
-        return functools.partial(wide_jit, **jit_kwargs)
+def fast_compile_options(backend: str | None = None, environ=None) -> dict:
+    """``compiler_options`` for ``jax.jit``: ``{"xla_cpu_opt_preset":
+    "CPU_OPT_PRESET_FAST_COMPILE"}`` on a CPU backend, else ``{}`` (also where the
+    user's ``XLA_FLAGS`` sets a preset: theirs wins). ``backend`` as
+    :func:`wide_vector_options`."""
+    environ = os.environ if environ is None else environ
+    if PRESET_OPTION in environ.get("XLA_FLAGS", ""):
+        return {}
+    if backend is None:
+        import jax
+
+        backend = jax.default_backend()
+    return {PRESET_OPTION: FAST_COMPILE} if backend == "cpu" else {}
+
+
+def _jit_with(options_fn, fun, jit_kwargs):
+    """``jax.jit(fun, **jit_kwargs)`` with ``compiler_options=options_fn()`` where it is
+    called at the top level (JAX takes them only there: under another transformation,
+    a tracer among the arguments, it is a plain ``jax.jit`` and the outer program's
+    options apply). The options are decided at the first call, so importing a module
+    that uses it does not start JAX."""
     import jax
 
     plain = jax.jit(fun, **jit_kwargs)
-    wide = []
+    chosen = []
 
     @functools.wraps(fun)
     def call(*args, **kwargs):
         if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((args, kwargs))):
             return plain(*args, **kwargs)
-        if not wide:
-            options = wide_vector_options()
-            wide.append(jax.jit(fun, compiler_options=options, **jit_kwargs) if options else plain)
-        return wide[0](*args, **kwargs)
+        if not chosen:
+            options = options_fn()
+            own = jax.jit(fun, compiler_options=options, **jit_kwargs) if options else plain
+            chosen.append(own)
+        return chosen[0](*args, **kwargs)
 
     def cache_size():  # compiles so far, both programs
-        extra = wide[0]._cache_size() if wide and wide[0] is not plain else 0
+        extra = chosen[0]._cache_size() if chosen and chosen[0] is not plain else 0
         return plain._cache_size() + extra
 
     call._cache_size = cache_size
     return call
+
+
+def wide_jit(fun=None, **jit_kwargs):
+    """``jax.jit(fun, **jit_kwargs)`` with :func:`wide_vector_options` where it is
+    called at the top level (see :func:`_jit_with`). Usable as ``@wide_jit`` or
+    ``@wide_jit(static_argnames=...)``."""
+    if fun is None:
+        return functools.partial(wide_jit, **jit_kwargs)
+    return _jit_with(wide_vector_options, fun, jit_kwargs)
+
+
+def fast_compile_jit(fun=None, **jit_kwargs):
+    """``jax.jit(fun, **jit_kwargs)`` with :func:`fast_compile_options` where it is
+    called at the top level (see :func:`_jit_with`): for programs that step MJX on a
+    CPU. Usable as ``@fast_compile_jit`` or ``@fast_compile_jit(static_argnames=...)``."""
+    if fun is None:
+        return functools.partial(fast_compile_jit, **jit_kwargs)
+    return _jit_with(fast_compile_options, fun, jit_kwargs)
 
 
 def set_small_loop_threshold(nbytes: int = SMALL_LOOP_BYTES, environ=None) -> bool:

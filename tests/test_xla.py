@@ -10,7 +10,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hrijax._xla import has_avx512, set_small_loop_threshold, wide_jit, wide_vector_options
+from hrijax._xla import (
+    FAST_COMPILE,
+    fast_compile_jit,
+    fast_compile_options,
+    has_avx512,
+    set_small_loop_threshold,
+    wide_jit,
+    wide_vector_options,
+)
 
 AVX512 = "processor\t: 0\nflags\t\t: fpu sse avx2 avx512f avx512dq\n"
 AVX2 = "processor\t: 0\nflags\t\t: fpu sse avx2 avx512_fake\n"
@@ -55,6 +63,39 @@ def test_wide_jit_is_jit_with_the_same_numbers():
     grad = jax.jit(jax.grad(lambda y: wide(y, n=2).sum()))(x)
     np.testing.assert_allclose(grad, jax.grad(lambda y: f(y, 2).sum())(x), rtol=1e-6)
     assert wide.__name__ == "f"
+
+
+def test_fast_compile_preset_only_on_a_cpu_backend_and_a_user_preset_wins():
+    preset = {"xla_cpu_opt_preset": FAST_COMPILE}
+    assert fast_compile_options("cpu", {}) == preset
+    assert fast_compile_options("cpu", {"XLA_FLAGS": "--xla_cpu_ftz=true"}) == preset
+    assert fast_compile_options("gpu", {}) == {}
+    mine = {"XLA_FLAGS": "--xla_cpu_opt_preset=CPU_OPT_PRESET_FAST_RUNTIME"}
+    assert fast_compile_options("cpu", mine) == {}
+
+
+def test_fast_compile_jit_compiles_with_the_preset_and_gives_the_numbers_to_rounding():
+    def f(x, n):
+        y = x
+        for _ in range(n):  # a chain of small ops, as in an MJX step
+            y = jnp.sin(y) * jnp.cos(x) + y * y / (1.0 + x * x)
+        return jnp.cumsum(y)
+
+    x = jnp.linspace(-1.0, 1.0, 23)
+    fast = fast_compile_jit(f, static_argnames="n")
+    assert fast._cache_size() == 0
+    np.testing.assert_allclose(fast(x, n=6), jax.jit(lambda y: f(y, 6))(x), rtol=1e-5, atol=1e-6)
+    assert fast._cache_size() == 1 and fast.__name__ == "f"
+    # the preset changes the program (it skips XLA's simplification pipeline)
+    g = lambda y: f(y, 6)  # noqa: E731
+    preset = jax.jit(g, compiler_options=fast_compile_options()).lower(x).compile().as_text()
+    assert preset != jax.jit(g).lower(x).compile().as_text()
+    grad = jax.jit(jax.grad(lambda y: fast(y, n=2).sum()))(x)  # nested: a plain jit
+    np.testing.assert_allclose(grad, jax.grad(lambda y: f(y, 2).sum())(x), rtol=1e-5, atol=1e-6)
+    with pytest.raises(RuntimeError, match="not a valid enum value"):  # refused, not ignored
+        jax.jit(lambda y: f(y, 1), compiler_options={"xla_cpu_opt_preset": "FAST"}).lower(
+            x
+        ).compile()
 
 
 def test_small_loop_threshold_is_added_once_and_a_user_setting_wins():

@@ -1,6 +1,7 @@
 """The simulated world: an MJX Nao, kinematics, rollouts; mocap in ``hrijax.sim.mocap`` and
 simulated human subjects in ``hrijax.sim.subjects``."""
 
+from hrijax.sim._mjx import mjx_jit
 from hrijax.sim.kinematics import (
     IKResult,
     forward_kinematics,
@@ -28,6 +29,7 @@ __all__ = [
     "forward_kinematics",
     "inverse_kinematics",
     "load_nao",
+    "mjx_jit",
     "rollout",
     "servo_setpoints",
     "site_jacobian",
