@@ -62,36 +62,38 @@ def has_avx512(cpuinfo: str | os.PathLike = "/proc/cpuinfo") -> bool:
     return any(line.startswith("flags") and "avx512f" in line.split() for line in text.splitlines())
 
 
-def wide_vector_options(
-    backend: str | None = None, environ=None, cpuinfo: str | os.PathLike = "/proc/cpuinfo"
-) -> dict:
-    """``compiler_options`` for ``jax.jit``: ``{"xla_cpu_prefer_vector_width": 512}``
-    on an AVX-512 CPU backend, else ``{}``. A width the user put in ``XLA_FLAGS``
-    wins (then ``{}``). ``backend``: default ``jax.default_backend()`` (starts JAX's
-    backends: call it when the program is built, not at import)."""
+def _cpu_option(option: str, value, backend, environ) -> dict:
+    """``{option: value}`` on a CPU backend unless the user's ``XLA_FLAGS`` sets
+    ``option`` (theirs wins), else ``{}``. ``backend``: default
+    ``jax.default_backend()`` (starts JAX's backends: call it when the program is
+    built, not at import)."""
     environ = os.environ if environ is None else environ
-    if _OPTION in environ.get("XLA_FLAGS", "") or not has_avx512(cpuinfo):
+    if option in environ.get("XLA_FLAGS", ""):
         return {}
     if backend is None:
         import jax
 
         backend = jax.default_backend()
-    return {_OPTION: 512} if backend == "cpu" else {}
+    return {option: value} if backend == "cpu" else {}
+
+
+def wide_vector_options(
+    backend: str | None = None, environ=None, cpuinfo: str | os.PathLike = "/proc/cpuinfo"
+) -> dict:
+    """``compiler_options`` for ``jax.jit``: ``{"xla_cpu_prefer_vector_width": 512}``
+    on an AVX-512 CPU backend, else ``{}``. A width the user put in ``XLA_FLAGS``
+    wins (then ``{}``). ``backend`` as :func:`_cpu_option`."""
+    if not has_avx512(cpuinfo):
+        return {}
+    return _cpu_option(_OPTION, 512, backend, environ)
 
 
 def fast_compile_options(backend: str | None = None, environ=None) -> dict:
     """``compiler_options`` for ``jax.jit``: ``{"xla_cpu_opt_preset":
     "CPU_OPT_PRESET_FAST_COMPILE"}`` on a CPU backend, else ``{}`` (also where the
     user's ``XLA_FLAGS`` sets a preset: theirs wins). ``backend`` as
-    :func:`wide_vector_options`."""
-    environ = os.environ if environ is None else environ
-    if PRESET_OPTION in environ.get("XLA_FLAGS", ""):
-        return {}
-    if backend is None:
-        import jax
-
-        backend = jax.default_backend()
-    return {PRESET_OPTION: FAST_COMPILE} if backend == "cpu" else {}
+    :func:`_cpu_option`."""
+    return _cpu_option(PRESET_OPTION, FAST_COMPILE, backend, environ)
 
 
 def _jit_with(options_fn, fun, jit_kwargs):
@@ -134,8 +136,13 @@ def wide_jit(fun=None, **jit_kwargs):
 
 def fast_compile_jit(fun=None, **jit_kwargs):
     """``jax.jit(fun, **jit_kwargs)`` with :func:`fast_compile_options` where it is
-    called at the top level (see :func:`_jit_with`): for programs that step MJX on a
-    CPU. Usable as ``@fast_compile_jit`` or ``@fast_compile_jit(static_argnames=...)``."""
+    called at the top level (see :func:`_jit_with`; nested in another ``jit`` it is a
+    plain ``jax.jit``), for programs that step MJX in long closed loops: the table
+    lift's loop (50 trials x 120 periods x 20 physics steps of the Nao arm) ran 816 ->
+    618 ms with it, the numbers the same up to float rounding. Measure yours both
+    ways: the reaching task's programs (inverse kinematics, then a rollout) ran slower
+    with it (this module's docstring). Public as ``hrijax.sim.mjx_jit``. Usable as
+    ``@fast_compile_jit`` or ``@fast_compile_jit(static_argnames=...)``."""
     if fun is None:
         return functools.partial(fast_compile_jit, **jit_kwargs)
     return _jit_with(fast_compile_options, fun, jit_kwargs)

@@ -11,6 +11,8 @@ import contextlib
 import io
 import sys
 
+from hrijax._xla import fast_compile_jit
+
 _out = io.StringIO()
 with contextlib.redirect_stdout(_out):
     from mujoco import mjx  # noqa: E402
@@ -31,16 +33,8 @@ def mjx_promotion():
         yield
 
 
-def mjx_jit(fun=None, **jit_kwargs):
-    """``jax.jit`` with XLA:CPU's ``CPU_OPT_PRESET_FAST_COMPILE`` preset on a CPU backend
-    (the user's ``XLA_FLAGS`` preset wins; other backends: a plain ``jax.jit``), for
-    programs that step MJX in long closed loops: the table lift's loop (50 trials x
-    120 periods x 20 physics steps of the Nao arm) ran 816 -> 618 ms with it, the
-    numbers the same up to float rounding. Measure yours both ways: the reaching
-    task's programs (inverse kinematics, then a rollout) ran slower with it
-    (:mod:`hrijax._xla`). Options apply where it is called at the top level; nested
-    in another ``jit`` it is a plain ``jax.jit``. Usable as ``@mjx_jit`` or
-    ``@mjx_jit(static_argnames=...)``."""
-    from hrijax._xla import fast_compile_jit
-
-    return fast_compile_jit(fun, **jit_kwargs)
+# ``jax.jit`` with XLA:CPU's fast-compile preset on a CPU backend, for programs that
+# step MJX in long closed loops (the table lift's loop: 816 -> 618 ms, the numbers the
+# same up to float rounding); measure yours both ways: the reaching task's programs
+# ran slower with it (see hrijax._xla)
+mjx_jit = fast_compile_jit
