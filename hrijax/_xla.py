@@ -101,27 +101,34 @@ def _jit_with(options_fn, fun, jit_kwargs):
     called at the top level (JAX takes them only there: under another transformation,
     a tracer among the arguments, it is a plain ``jax.jit`` and the outer program's
     options apply). The options are decided at the first call, so importing a module
-    that uses it does not start JAX."""
+    that uses it does not start JAX. ``.lower(*args, **kwargs)`` lowers the program a
+    top-level call runs, with its options (``.lower(...).compile().as_text()`` shows
+    what XLA made of it)."""
     import jax
 
     plain = jax.jit(fun, **jit_kwargs)
     chosen = []
 
+    def own():
+        if not chosen:
+            options = options_fn()
+            chosen.append(
+                jax.jit(fun, compiler_options=options, **jit_kwargs) if options else plain
+            )
+        return chosen[0]
+
     @functools.wraps(fun)
     def call(*args, **kwargs):
         if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((args, kwargs))):
             return plain(*args, **kwargs)
-        if not chosen:
-            options = options_fn()
-            own = jax.jit(fun, compiler_options=options, **jit_kwargs) if options else plain
-            chosen.append(own)
-        return chosen[0](*args, **kwargs)
+        return own()(*args, **kwargs)
 
     def cache_size():  # compiles so far, both programs
         extra = chosen[0]._cache_size() if chosen and chosen[0] is not plain else 0
         return plain._cache_size() + extra
 
     call._cache_size = cache_size
+    call.lower = lambda *args, **kwargs: own().lower(*args, **kwargs)
     return call
 
 

@@ -63,6 +63,10 @@ def test_wide_jit_is_jit_with_the_same_numbers():
     grad = jax.jit(jax.grad(lambda y: wide(y, n=2).sum()))(x)
     np.testing.assert_allclose(grad, jax.grad(lambda y: f(y, 2).sum())(x), rtol=1e-6)
     assert wide.__name__ == "f"
+    # what a top-level call runs: the program compiled with wide_vector_options
+    mine = jax.jit(f, static_argnames="n", compiler_options=wide_vector_options())
+    text = mine.lower(x, n=2).compile().as_text()
+    assert wide.lower(x, n=2).compile().as_text() == text
 
 
 def test_fast_compile_preset_only_on_a_cpu_backend_and_a_user_preset_wins():
@@ -86,10 +90,12 @@ def test_fast_compile_jit_compiles_with_the_preset_and_gives_the_numbers_to_roun
     assert fast._cache_size() == 0
     np.testing.assert_allclose(fast(x, n=6), jax.jit(lambda y: f(y, 6))(x), rtol=1e-5, atol=1e-6)
     assert fast._cache_size() == 1 and fast.__name__ == "f"
-    # the preset changes the program (it skips XLA's simplification pipeline)
-    g = lambda y: f(y, 6)  # noqa: E731
-    preset = jax.jit(g, compiler_options=fast_compile_options()).lower(x).compile().as_text()
-    assert preset != jax.jit(g).lower(x).compile().as_text()
+    # the wrapper's own program is the preset's, which differs from the default
+    # pipeline's (the preset skips XLA's simplification pipeline)
+    preset = jax.jit(f, static_argnames="n", compiler_options=fast_compile_options())
+    text = preset.lower(x, n=6).compile().as_text()
+    assert fast.lower(x, n=6).compile().as_text() == text
+    assert text != jax.jit(f, static_argnames="n").lower(x, n=6).compile().as_text()
     grad = jax.jit(jax.grad(lambda y: fast(y, n=2).sum()))(x)  # nested: a plain jit
     np.testing.assert_allclose(grad, jax.grad(lambda y: f(y, 2).sum())(x), rtol=1e-5, atol=1e-6)
     with pytest.raises(RuntimeError, match="not a valid enum value"):  # refused, not ignored
