@@ -91,13 +91,27 @@ def _on_host(a):
     return np.asarray(a)
 
 
-def _join(parts, n: int):
+def _join(parts, n: int, device=None):
     """Chunks' outputs (one leaf each) joined along the leading axis and trimmed to
-    ``n`` rows, on the host where the leaves allow it; a JAX array either way."""
+    ``n`` rows, on the host where the leaves allow it; a JAX array either way, on
+    ``device`` (None: the default device) when joined on the host."""
     host = [_on_host(p) for p in parts]
     if all(isinstance(h, np.ndarray) for h in host):
-        return jax.device_put(np.concatenate(host)[:n])
+        return jax.device_put(np.concatenate(host)[:n], device)
     return jnp.concatenate(parts)[:n]
+
+
+def _committed_device(args):
+    """The one device that the JAX arrays among ``args`` are committed to (by
+    ``jax.device_put(x, device)`` or as a program's output there), else None: the
+    chunks then go to the default device, as uncommitted arrays do."""
+    devices = {
+        d
+        for a in jax.tree.leaves(args)
+        if isinstance(a, jax.Array) and a.committed
+        for d in a.devices()
+    }
+    return devices.pop() if len(devices) == 1 else None
 
 
 def in_chunks(fn, size: int, *args):
@@ -106,11 +120,13 @@ def in_chunks(fn, size: int, *args):
     the padding dropped again) and concatenated: every batch size runs through the
     programs compiled for one chunk shape. Not traceable (a Python loop of calls).
     The slicing, padding and joining run on the host (NumPy: exact copies, no compiles);
-    ``fn`` gets JAX arrays."""
+    ``fn`` gets JAX arrays, on the device the inputs are committed to where they all
+    are on one (else the default device), and the joined outputs are put there too."""
     n = jax.tree.leaves(args)[0].shape[0]
+    device = _committed_device(args)
     args = _pad_rows(jax.tree.map(_on_host, args), -n % size)
     parts = [
-        fn(*jax.tree.map(lambda a, i=i: jax.device_put(a[i : i + size]), args))
+        fn(*jax.tree.map(lambda a, i=i: jax.device_put(a[i : i + size], device), args))
         for i in range(0, n, size)
     ]
-    return jax.tree.map(lambda *p: _join(p, n), *parts)
+    return jax.tree.map(lambda *p: _join(p, n, device), *parts)

@@ -37,6 +37,14 @@ def test_sharded_map_on_two_host_devices():
             np.asarray(pairwise_dtw(xs, devices=jax.devices())), np.asarray(pairwise_dtw(xs)),
             rtol=1e-6,
         )
+        from hrijax.runner.sharding import chunked_map
+        second = jax.devices()[1]  # inputs committed to one device: the chunks stay there
+        got = chunked_map(jax.jit(lambda a: a * 2.0), jax.device_put(xs, second), chunk=3)
+        assert got.devices() == {second} and got.committed
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(xs) * 2.0)
+        assert chunked_map(jax.jit(lambda a: a + 1.0), xs, chunk=3).devices() == {
+            jax.devices()[0]
+        }
         from hrijax.soft_dtw import soft_dtw_barycenter
         holey = xs[:5].at[1, 3:6].set(jnp.nan)  # 5 series over 2 devices: one padded row
         kw = dict(init=xs[0], n_iter=4, allow_missing=True, optimizer="adam", learning_rate=0.05)
