@@ -85,7 +85,8 @@ def chunked_map(fn, *args, chunk: int):
     chunks of ``chunk`` rows (the last padded by repeating its last row and trimmed):
     one compile for every batch size, where a call on the whole batch compiles once
     per size. ``fn`` is called eagerly, once per chunk (jit it, or let the jitted
-    functions inside it compile)."""
+    functions inside it compile). Inputs committed to one device (``jax.device_put(x,
+    device)``) keep it: the chunks and the result go there; else the default device."""
     if not isinstance(chunk, (int, np.integer)) or chunk < 1:
         raise ValueError(f"chunk must be an int >= 1, got {chunk!r}")
     _devices_and_batch("chunked_map", args, [])

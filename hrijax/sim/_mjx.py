@@ -33,8 +33,6 @@ def mjx_promotion():
         yield
 
 
-# ``jax.jit`` with XLA:CPU's fast-compile preset on a CPU backend, for programs that
-# step MJX in long closed loops (the table lift's loop: 816 -> 618 ms, the numbers the
-# same up to float rounding); measure yours both ways: the reaching task's programs
-# ran slower with it (see hrijax._xla)
+# the public name of hrijax._xla.fast_compile_jit (its docstring has what it does,
+# what it was measured to give, and where it did not pay)
 mjx_jit = fast_compile_jit
