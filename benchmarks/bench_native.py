@@ -50,9 +50,12 @@ def _compile(workdir: Path):
     i = ctypes.c_int
     out = {}
     for sweep, (symbol, source, _) in SWEEPS.items():
-        lib = workdir / f"{symbol}.so"
-        flags = ["-O3", "-march=native", "-ffast-math", "-shared", "-fPIC"]
-        subprocess.run([cc, *flags, str(NATIVE / source), "-o", str(lib), "-lm"], check=True)
+        obj, lib = workdir / f"{symbol}.o", workdir / f"{symbol}.so"
+        flags = ["-O3", "-march=native", "-ffast-math", "-fPIC"]
+        subprocess.run([cc, *flags, "-c", str(NATIVE / source), "-o", str(obj)], check=True)
+        # linked without -ffast-math: with it the driver adds crtfastmath, whose loading
+        # turns on flush-to-zero for the whole process (JAX's kernels included)
+        subprocess.run([cc, "-shared", str(obj), "-o", str(lib), "-lm"], check=True)
         fn = getattr(ctypes.CDLL(str(lib)), symbol)
         fn.argtypes = [i, i, i, i, f32, f32, f32, ctypes.c_float, f32, f32, f32]
         fn.restype = None
@@ -134,6 +137,11 @@ def _case(fns, name, zs, ys, gamma, repeats):
     return ratios
 
 
+def _flushes_subnormals() -> bool:
+    tiny = np.array([1e-39], np.float32)
+    return bool((tiny * np.float32(1.0))[0] == 0.0)
+
+
 def main(repeats: int = 15):
     set_small_loop_threshold()  # as `hrijax reproduce` runs it (before JAX's backends start)
     with tempfile.TemporaryDirectory() as tmp:
@@ -141,6 +149,8 @@ def main(repeats: int = 15):
         if fns is None:
             print("no C compiler (cc, gcc or $CC): nothing to compare")
             return {}
+        if _flushes_subnormals():
+            raise RuntimeError("loading the C references turned on flush-to-zero in this process")
         rng = np.random.default_rng(0)
         out = {}
         for name, (B, T, d, gamma) in {
