@@ -6,7 +6,8 @@ two sweeps: ``soft_dtw_ref.c`` row by row with the pairs in the vector lanes, an
 ``soft_dtw_diagonals.c`` by anti-diagonals with the rows in the lanes (hrijax's
 order). They measure how far the XLA-generated kernel is from native code on this
 CPU. The C is compiled here with the system's C compiler (``cc``, or ``$CC``) at
-``-O3 -march=native -ffast-math``; without one the benchmark says so and exits.
+``-O3 -march=native -ffast-math`` and linked without ``-ffast-math`` (so that loading
+it leaves flush-to-zero off); without a compiler the benchmark says so and exits.
 
 Workloads: the objective of ``bench_dtw``'s barycenter (20 pairs of 200 x 4, the
 value and the gradient in the moving series) and the chapter 2 grid's

@@ -58,7 +58,6 @@ void soft_dtw_value_grad_diagonals(int n, int m, int d, int B, const float *rest
   /* backward: E diagonals k+1 (E1) and k+2 (E2), index i (n = pad 0) */
   float *E0 = P0, *E1 = P1, *E2 = P2;
   for (size_t x = 0; x < (size_t)B * (n + 1); x++) { E1[x] = 0.f; E2[x] = 0.f; E0[x] = 0.f; }
-  memset(gz, 0, sizeof(float) * B * n * d);
   memset(gt, 0, sizeof(float) * B * d * n);
   for (int k = K - 1; k >= 0; k--) {
     int lo = k - m + 1 > 0 ? k - m + 1 : 0, hi = k < n - 1 ? k : n - 1;
