@@ -38,7 +38,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from hrijax.soft_dtw import _engine
+from hrijax.soft_dtw import _engine, _native
 
 __all__ = ["soft_dtw_to_data"]
 
@@ -274,7 +274,9 @@ def _values_bwd(metric, res, g):
 _values.defvjp(_values_fwd, _values_bwd)
 
 
-def soft_dtw_to_data(zs, ys, gamma, band, metric: str = "sqeuclidean", y_weight=None):
+def soft_dtw_to_data(
+    zs, ys, gamma, band, metric: str = "sqeuclidean", y_weight=None, native: bool = True
+):
     """Soft-DTW values ``(B,)`` from ``zs (B, n, d)`` to the data ``ys (B, m, d)``.
 
     Full lengths; ``band`` an int scalar (``n + m``: no band), as
@@ -283,12 +285,19 @@ def soft_dtw_to_data(zs, ys, gamma, band, metric: str = "sqeuclidean", y_weight=
     sample's cost (0: missing). Differentiable in ``zs`` and ``gamma``; ``ys`` and
     ``y_weight`` are treated as constants (``lax.stop_gradient``). Unvalidated: a
     building block.
+
+    float32 on a CPU runs the C kernel of :mod:`hrijax.soft_dtw._native` where it
+    could be built (the same values to float rounding, differentiable once);
+    ``native=False`` forces the XLA loops here.
     """
     if metric not in ("sqeuclidean", "euclidean"):
         raise ValueError(f"metric must be 'euclidean' or 'sqeuclidean', got {metric!r}")
     if y_weight is None:
         y_weight = jnp.ones(ys.shape[:2], ys.dtype)
     ys, y_weight = lax.stop_gradient(ys), lax.stop_gradient(y_weight)
+    dtypes = {jnp.dtype(a.dtype) for a in (zs, ys, y_weight)}
+    if native and len(dtypes) == 1 and _native.available(dtypes.pop(), zs.shape[-1]):
+        return _native.soft_dtw_values(zs, ys, y_weight, gamma, jnp.asarray(band), metric)
     return _values(zs, ys, y_weight, gamma, jnp.asarray(band), metric)
 
 

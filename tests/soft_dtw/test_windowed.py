@@ -44,12 +44,14 @@ def test_matches_cost_matrix_kernel(x64, rng, monkeypatch, n_blocks, n, m, band,
     np.testing.assert_allclose(dg1, dg0, rtol=1e-9, atol=1e-11)
 
 
-def test_float32_and_blocks_cover_every_diagonal(rng):
+@pytest.mark.parametrize("native", [False, True])
+def test_float32_and_blocks_cover_every_diagonal(rng, native):
     """In float32 at a barycenter-like size the value agrees with the float64 one to
     float rounding, and so does the gradient: within 2e-5 of its largest entry (the
     backward takes the forward's softmin shares, so no exponent is a difference of two
     accumulated costs; the cost-matrix kernel in float32 is off by up to 3e-3 here);
-    every anti-diagonal lies in exactly one block."""
+    every anti-diagonal lies in exactly one block. The XLA kernel and the C one (where
+    it is built; else the XLA one twice)."""
     for n, m in ((250, 250), (40, 90), (90, 40)):
         ks = [k for k0, k1, _, _ in _engine.blocks(n, m, 8) for k in range(k0, k1)]
         assert ks == list(range(n + m - 1))
@@ -64,7 +66,7 @@ def test_float32_and_blocks_cover_every_diagonal(rng):
         ref, dref = np.asarray(ref), np.asarray(dref)
     zs, ys = jnp.asarray(z64, jnp.float32), jnp.asarray(y64, jnp.float32)
     got, dgot = jax.value_and_grad(
-        lambda z: _windowed.soft_dtw_to_data(z, ys, jnp.float32(0.5), 240).sum()
+        lambda z: _windowed.soft_dtw_to_data(z, ys, jnp.float32(0.5), 240, native=native).sum()
     )(zs)
     assert dgot.dtype == jnp.float32
     np.testing.assert_allclose(got, ref, rtol=1e-5)

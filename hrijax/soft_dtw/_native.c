@@ -1,0 +1,224 @@
+/* Soft-DTW from moving series to fixed data (Cuturi & Blondel 2017, Alg. 1 and 2) in
+   plain C, as XLA FFI handlers: hrijax.soft_dtw._native compiles it on first use and
+   soft_dtw_to_data (hrijax.soft_dtw._windowed) calls it on CPUs, float32. The same
+   recursion, costs and band as the XLA kernel there, swept the same way: anti-diagonal
+   by anti-diagonal, each on only the rows its cells occupy, the rows in the vector
+   lanes, the data reversed so that y[k - i] is contiguous in i. One pair at a time: its
+   softmin shares (two floats a cell, packed by diagonal, n m + 2 K + 2 floats each)
+   stay in the CPU's caches between the forward and the backward sweep.
+
+   Per pair, in JAX's layout: z (n, d), y (m, d), w (m) the data samples' weights,
+   gamma > 0, band the Sakoe-Chiba half-width (>= n + m: no band), metric 0 squared
+   Euclidean, 1 Euclidean. Out: val; with the gradient also gz (n, d) = d val / d z and
+   ed = <E, D> (for d val / d gamma = (val - ed) / gamma). */
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "xla/ffi/api/c_api.h"
+
+#define BIG 1e30f
+
+#define INLINE static inline __attribute__((always_inline))
+
+/* ||z_i - y_j||^2 over the d dimensions: zt (d, n), yk = the reversed data at
+   diagonal k, (d, m) with row stride m, so y_{k-i} of dimension q is yk[q m + i]. With
+   d a constant (the callers below), the loop unrolls inside the vectorized sweep. */
+INLINE float sq_dist(const float *restrict zt, const float *restrict yk, int i, int d, int n, int m) {
+  float acc = 0.f;
+#pragma GCC unroll 4
+  for (int q = 0; q < d; q++) {
+    const float df = zt[(size_t)q * n + i] - yk[(size_t)q * m + i];
+    acc += df * df;
+  }
+  return acc;
+}
+
+INLINE void pair(int n, int m, int d, const float *restrict z, const float *restrict y,
+                 const float *restrict w, float gamma, int band, int metric, int want_grad,
+                 float *restrict val, float *restrict gz, float *restrict ed, float *restrict buf) {
+  const int K = n + m - 1;
+  const float inv = 1.0f / gamma;
+  /* i - j <= up and j - i <= right: the band widened by the length difference */
+  const int up = (n > m ? n - m : 0) + band, right = (m > n ? m - n : 0) + band;
+  float *zt = buf, *yr = zt + (size_t)d * n, *wr = yr + (size_t)d * m;
+  float *P0 = wr + m, *P1 = P0 + (n + 1), *P2 = P1 + (n + 1);
+  float *SU = P2 + (n + 1), *SL = SU + ((size_t)n * m + 2 * (size_t)K + 2);
+  for (int i = 0; i < n; i++)
+    for (int q = 0; q < d; q++) zt[(size_t)q * n + i] = z[(size_t)i * d + q];
+  for (int j = 0; j < m; j++) {
+    wr[m - 1 - j] = w[j];
+    for (int q = 0; q < d; q++) yr[(size_t)q * m + (m - 1 - j)] = y[(size_t)j * d + q];
+  }
+  /* P: diagonals k (new), k - 1, k - 2 at index i + 1 (0: row -1) */
+  for (int i = 0; i <= n; i++) { P1[i] = BIG; P2[i] = BIG; }
+  P2[0] = 0.0f; /* the virtual cell (-1, -1) */
+  size_t base = 0; /* diagonal k's shares: slots 0 and len + 1 hold 0 */
+  for (int k = 0; k < K; k++) {
+    const int lo = k - m + 1 > 0 ? k - m + 1 : 0, hi = k < n - 1 ? k : n - 1, len = hi - lo + 1;
+    const float *wk = wr + (m - 1 - k), *yk = yr + (m - 1 - k);
+    float *su = SU + base + 1 - lo, *sl = SL + base + 1 - lo;
+    P0[lo] = BIG; /* row lo - 1 on this diagonal: outside */
+#pragma GCC ivdep
+    for (int i = lo; i <= hi; i++) {
+      const float a = P1[i], l = P1[i + 1], g = P2[i]; /* up, left, diagonal predecessors */
+      const float least = fminf(fminf(a, l), g);
+      const float ea = expf(fmaxf((least - a) * inv, -80.f));
+      const float el = expf(fmaxf((least - l) * inv, -80.f));
+      const float eg = expf(fmaxf((least - g) * inv, -80.f));
+      const float tot = ea + el + eg, r = 1.0f / tot; /* tot >= 1 */
+      const float sq = sq_dist(zt, yk, i, d, n, m);
+      const float local = metric == 1 ? sqrtf(sq) : sq;
+      const int inside = (2 * i - k <= up) & (k - 2 * i <= right);
+      const float cost = inside ? wk[i] * local : BIG;
+      if (want_grad) { su[i] = ea * r; sl[i] = el * r; }
+      P0[i + 1] = fminf(cost + least - gamma * logf(tot), BIG);
+    }
+    if (want_grad) { su[lo - 1] = 0.f; sl[lo - 1] = 0.f; su[hi + 1] = 0.f; sl[hi + 1] = 0.f; }
+    if (hi + 2 <= n) P0[hi + 2] = BIG; /* row hi + 1: outside */
+    base += (size_t)len + 2;
+    float *t = P2; P2 = P1; P1 = P0; P0 = t;
+  }
+  *val = P1[n]; /* cell (n - 1, m - 1) */
+  if (!want_grad) return;
+  /* backward: E of diagonals k (E0), k + 1 (E1), k + 2 (E2) at index i (n: a pad of 0).
+     A successor outside its diagonal's rows has E = 0 there (each diagonal's E is set
+     on one row either side of its own), and its share slot holds 0, not garbage (the
+     slots around each diagonal, and two after the last one for diagonal K), so every
+     such term vanishes and the sweep needs no conditions. */
+  SU[base] = SU[base + 1] = SL[base] = SL[base + 1] = 0.f;
+  float *E0 = P0, *E1 = P1, *E2 = P2, *G = SL + ((size_t)n * m + 2 * (size_t)K + 2);
+  for (int i = 0; i <= n; i++) { E0[i] = 0.f; E1[i] = 0.f; E2[i] = 0.f; }
+  memset(G, 0, sizeof(float) * (size_t)d * n);
+  float dot = 0.f;
+  size_t start1 = base, start2 = base; /* where diagonals k + 1 and k + 2 start */
+  for (int k = K - 1; k >= 0; k--) {
+    const int lo = k - m + 1 > 0 ? k - m + 1 : 0, hi = k < n - 1 ? k : n - 1, len = hi - lo + 1;
+    const int lo1 = k + 2 - m > 0 ? k + 2 - m : 0, lo2 = k + 3 - m > 0 ? k + 3 - m : 0;
+    const int last = k == K - 1; /* the one cell (n - 1, m - 1): E = 1 */
+    start2 = start1;
+    start1 = base;
+    base -= (size_t)len + 2;
+    const float *wk = wr + (m - 1 - k), *yk = yr + (m - 1 - k);
+    const float *su1 = SU + start1 + 1 - lo1, *sl1 = SL + start1 + 1 - lo1;
+    const float *su2 = SU + start2 + 1 - lo2, *sl2 = SL + start2 + 1 - lo2;
+    float part = 0.f; /* <E, D> on this diagonal */
+#pragma GCC ivdep
+    for (int i = lo; i <= hi; i++) {
+      const float wd = fmaxf(1.f - su2[i + 1] - sl2[i + 1], 0.f);
+      const int inside = (2 * i - k <= up) & (k - 2 * i <= right);
+      const float e = last ? 1.f : E1[i + 1] * su1[i + 1] + E1[i] * sl1[i] + E2[i + 1] * wd;
+      const float ew = inside ? e * wk[i] : 0.f;
+      E0[i] = inside ? e : 0.f;
+      /* the local cost again, and each cell's scale of z_i - y_j in the gradient */
+      const float sq = sq_dist(zt, yk, i, d, n, m);
+      float scale;
+      if (metric == 1) {
+        const float root = sqrtf(sq);
+        part += ew * root;
+        scale = sq > 0.f ? ew / root : 0.f;
+      } else {
+        part += ew * sq;
+        scale = 2.f * ew;
+      }
+#pragma GCC unroll 4
+      for (int q = 0; q < d; q++)
+        G[(size_t)q * n + i] += scale * (zt[(size_t)q * n + i] - yk[(size_t)q * m + i]);
+    }
+    if (lo >= 1) E0[lo - 1] = 0.f;
+    E0[hi + 1] = 0.f;
+    dot += part;
+    float *t = E2; E2 = E1; E1 = E0; E0 = t;
+  }
+  for (int i = 0; i < n; i++)
+    for (int q = 0; q < d; q++) gz[(size_t)i * d + q] = G[(size_t)q * n + i];
+  *ed = dot;
+}
+
+/* All P pairs; gamma and band per group of `group` consecutive pairs (vmap's batch). */
+INLINE int sweep_all(long P, long group, int n, int m, int d, const float *z, const float *y,
+                     const float *w, const float *gamma, const int *band, int metric, int want_grad,
+                     float *val, float *gz, float *ed) {
+  const size_t K = (size_t)n + m - 1;
+  const size_t floats = (size_t)d * n + (size_t)d * m + m + 3 * ((size_t)n + 1) +
+                        (want_grad ? 2 * ((size_t)n * m + 2 * K + 2) + (size_t)d * n : 0);
+  float *buf = malloc(sizeof(float) * floats);
+  if (buf == NULL) return -1;
+  for (long p = 0; p < P; p++) {
+    const float *zp = z + (size_t)p * n * d, *yp = y + (size_t)p * m * d, *wp = w + (size_t)p * m;
+    pair(n, m, d, zp, yp, wp, gamma[p / group], band[p / group], metric, want_grad, val + p,
+         want_grad ? gz + (size_t)p * n * d : NULL, want_grad ? ed + p : NULL, buf);
+  }
+  free(buf);
+  return 0;
+}
+
+/* the sweep compiled for d = 1, 2 and 4 (the loops over dimensions unrolled inside the
+   vectorized loops over rows; the caller pads d = 3 to 4 and sends d > 4 to XLA) */
+INLINE int sweep(long P, long group, int n, int m, int d, const float *z, const float *y,
+                 const float *w, const float *gamma, const int *band, int metric, int want_grad,
+                 float *val, float *gz, float *ed) {
+  switch (d) {
+#define CASE(D) \
+  case D: return sweep_all(P, group, n, m, D, z, y, w, gamma, band, metric, want_grad, val, gz, ed);
+    CASE(1) CASE(2) CASE(4)
+#undef CASE
+    default: return -2;
+  }
+}
+
+/* ---- the XLA FFI handlers (jax.ffi.ffi_call), written against XLA's C API ----
+   Arguments: z (..., B, n, d), y (..., B, m, d), w (..., B, m) float32, gamma (...)
+   float32, band (...) int32, where ... are vmap's axes (broadcast). Results: val
+   (..., B); with the gradient also gz (..., B, n, d) and ed (..., B). */
+static XLA_FFI_Error *fail(const XLA_FFI_Api *api, XLA_FFI_Error_Code code, const char *message) {
+  XLA_FFI_Error_Create_Args args = {XLA_FFI_Error_Create_Args_STRUCT_SIZE, NULL, message, code};
+  return api->XLA_FFI_Error_Create(&args);
+}
+
+INLINE XLA_FFI_Error *handle(XLA_FFI_CallFrame *frame, int metric, int want_grad) {
+  if (frame->extension_start != NULL && frame->extension_start->type == XLA_FFI_Extension_Metadata) {
+    XLA_FFI_Metadata *meta = ((XLA_FFI_Metadata_Extension *)frame->extension_start)->metadata;
+    meta->api_version.struct_size = XLA_FFI_Api_Version_STRUCT_SIZE;
+    meta->api_version.extension_start = NULL;
+    meta->api_version.major_version = XLA_FFI_API_MAJOR;
+    meta->api_version.minor_version = XLA_FFI_API_MINOR;
+    meta->traits = 0;
+    meta->state_type_id.type_id = 0; /* no state */
+    return NULL;
+  }
+  if (frame->stage != XLA_FFI_ExecutionStage_EXECUTE) return NULL;
+  const int n_rets = want_grad ? 3 : 1;
+  if (frame->args.size != 5 || frame->rets.size != n_rets)
+    return fail(frame->api, XLA_FFI_Error_Code_INVALID_ARGUMENT, "hrijax soft-DTW: wrong arity");
+  XLA_FFI_Buffer **a = (XLA_FFI_Buffer **)frame->args.args, **r = (XLA_FFI_Buffer **)frame->rets.rets;
+  for (int k = 0; k < 5; k++)
+    if (frame->args.types[k] != XLA_FFI_ArgType_BUFFER ||
+        a[k]->dtype != (k == 4 ? XLA_FFI_DataType_S32 : XLA_FFI_DataType_F32))
+      return fail(frame->api, XLA_FFI_Error_Code_INVALID_ARGUMENT,
+                  "hrijax soft-DTW: arguments must be float32 z, y, w, gamma and int32 band");
+  const int64_t rank = a[0]->rank, *dims = a[0]->dims;
+  if (rank < 3 || a[1]->rank != rank)
+    return fail(frame->api, XLA_FFI_Error_Code_INVALID_ARGUMENT, "hrijax soft-DTW: z and y must be (..., B, n, d)");
+  long P = 1, groups = 1;
+  for (int64_t k = 0; k < rank - 2; k++) P *= dims[k];
+  for (int64_t k = 0; k < a[3]->rank; k++) groups *= a[3]->dims[k];
+  const int n = (int)dims[rank - 2], d = (int)dims[rank - 1], m = (int)a[1]->dims[rank - 2];
+  if (P == 0 || n == 0 || m == 0) return NULL;
+  if (groups < 1 || P % groups != 0)
+    return fail(frame->api, XLA_FFI_Error_Code_INVALID_ARGUMENT, "hrijax soft-DTW: gamma must be (...)");
+  const int rc = sweep(P, P / groups, n, m, d, a[0]->data, a[1]->data, a[2]->data, a[3]->data,
+                           a[4]->data, metric, want_grad, r[0]->data,
+                           want_grad ? r[1]->data : NULL, want_grad ? r[2]->data : NULL);
+  if (rc == -2)
+    return fail(frame->api, XLA_FFI_Error_Code_INVALID_ARGUMENT, "hrijax soft-DTW: d must be 1, 2 or 4");
+  if (rc != 0)
+    return fail(frame->api, XLA_FFI_Error_Code_RESOURCE_EXHAUSTED, "hrijax soft-DTW: out of memory");
+  return NULL;
+}
+
+XLA_FFI_Error *hrijax_soft_dtw_value_sqeuclidean(XLA_FFI_CallFrame *f) { return handle(f, 0, 0); }
+XLA_FFI_Error *hrijax_soft_dtw_value_euclidean(XLA_FFI_CallFrame *f) { return handle(f, 1, 0); }
+XLA_FFI_Error *hrijax_soft_dtw_grad_sqeuclidean(XLA_FFI_CallFrame *f) { return handle(f, 0, 1); }
+XLA_FFI_Error *hrijax_soft_dtw_grad_euclidean(XLA_FFI_CallFrame *f) { return handle(f, 1, 1); }

@@ -1,0 +1,233 @@
+"""The soft-DTW kernel in C (private): compiled on first use, called as an XLA FFI target.
+
+:func:`~hrijax.soft_dtw._windowed.soft_dtw_to_data` (the soft-DTW barycenter's
+objective) runs ``_native.c`` instead of its XLA loops when the arrays are float32 on
+a CPU and a C compiler is found: the same recursion (Cuturi & Blondel 2017, Alg. 1
+and 2 with the stored softmin shares), costs, weights and band, swept by
+anti-diagonals in the same order, one pair at a time. XLA generates about 8-11 ns a
+cell for it on this project's 2-core Zen 2 CPU; the C takes about 5 (its measurement:
+``benchmarks/bench_native.py``). Values and gradients agree with the XLA kernel to
+float rounding (glibc's vector ``expf``/``logf`` instead of XLA's; the tests state the
+tolerances).
+
+How it is built: the system's C compiler (``$CC``, else ``cc`` or ``gcc``) at ``-O3
+-march=native -ffast-math`` against the XLA FFI C header that jaxlib ships
+(``jax.ffi.include_dir()``), linked without ``-ffast-math`` (its ``crtfastmath`` would
+turn on flush-to-zero in the whole process), into a cache directory
+(``$HRIJAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/hrijax`` or ``~/.cache/hrijax``; a
+temporary one when that is not writable) under a name keyed by the source, the
+FFI header, the compiler's version and the CPU, so a binary is never run on a CPU it
+was not built for. It takes about half a second, once per machine. Without a compiler, or when the
+build fails (a warning says why), the XLA kernel runs, with the same results to float
+rounding. ``HRIJAX_NATIVE=0`` turns the C kernel off.
+
+It is called with ``jax.ffi.ffi_call`` (no Python at run time; ``jax.pure_callback``
+cost about 0.6-0.9 ms a call in conversions) with ``vmap_method="broadcast_all"``, so
+a ``vmap`` of problems is one call over all of their pairs; inside ``shard_map`` each
+device calls it on its share. It differentiates once (``jax.custom_vjp``): the forward
+sweep keeps the gradient, the backward only scales it.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+import warnings
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: builds are not serialized between processes
+    fcntl = None
+from functools import partial
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["available", "soft_dtw_values"]
+
+SOURCE = Path(__file__).with_name("_native.c")
+ENV_SWITCH = "HRIJAX_NATIVE"
+METRICS = ("sqeuclidean", "euclidean")
+# -O2 with the vectorizer compiles in half -O3's time (about 2.5 s on this project's
+# 2-core CPU) and ran the kernel as fast
+_FLAGS = (
+    "-O2",
+    "-ftree-vectorize",
+    "-fvect-cost-model=dynamic",
+    "-march=native",
+    "-ffast-math",
+    "-fPIC",
+)
+# the data dimensions the C is compiled for (3 is padded to 4; more run on XLA)
+MAX_DIMS = 4
+
+
+def _compiler() -> str | None:
+    return os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+
+
+def _cpu_signature() -> str:
+    """What ``-march=native`` depends on: the machine and the CPU's model and flags."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        lines = []
+    keep = ("model name", "flags", "Features", "CPU part", "cpu family", "model\t")
+    first = {}
+    for line in lines:
+        key = line.split(":")[0]
+        if line.startswith(keep) and key not in first:
+            first[key] = line
+    return "|".join([platform.machine(), platform.processor(), *sorted(first.values())])
+
+
+def _cache_dir() -> Path:
+    if os.environ.get("HRIJAX_CACHE_DIR"):
+        return Path(os.environ["HRIJAX_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "hrijax"
+
+
+def _writable(path: Path) -> bool:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return False
+    return os.access(path, os.W_OK)
+
+
+def _header() -> Path:
+    return Path(jax.ffi.include_dir()) / "xla" / "ffi" / "api" / "c_api.h"
+
+
+def _build(cc: str, directory: Path) -> Path:
+    """The shared library of ``_native.c`` in ``directory``, compiled there the first
+    time (its name is keyed by what the binary depends on). Raises on a failed build."""
+    version = subprocess.run([cc, "--version"], capture_output=True, text=True, check=False)
+    parts = [SOURCE.read_text(), _header().read_text(), version.stdout, " ".join(_FLAGS)]
+    key = hashlib.sha256("\n".join([*parts, _cpu_signature()]).encode()).hexdigest()[:16]
+    lib = directory / f"soft_dtw_{key}.so"
+    if lib.exists():
+        return lib
+    with open(directory / f"soft_dtw_{key}.lock", "w") as lock:
+        if fcntl is not None:
+            fcntl.flock(lock, fcntl.LOCK_EX)  # one build at a time: the others wait for it
+        if not lib.exists():
+            _compile(cc, lib)
+    return lib
+
+
+def _compile(cc: str, lib: Path) -> None:
+    """Compile and link ``_native.c`` to ``lib`` (raises ``RuntimeError`` on failure)."""
+    with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
+        obj, out = Path(tmp) / "k.o", Path(tmp) / "k.so"
+        include = f"-I{jax.ffi.include_dir()}"
+        for cmd in (
+            [cc, *_FLAGS, include, "-c", str(SOURCE), "-o", str(obj)],
+            # without -ffast-math: its crtfastmath would set flush-to-zero process-wide
+            [cc, "-shared", str(obj), "-o", str(out), "-lm"],
+        ):
+            run = subprocess.run(cmd, capture_output=True, text=True, check=False)
+            if run.returncode != 0:
+                raise RuntimeError(f"{' '.join(cmd)} failed: {run.stderr.strip()[-500:]}")
+        os.replace(out, lib)  # atomic: never a half-written library under its name
+
+
+def _target(metric: str, want_grad: bool) -> str:
+    return f"hrijax_soft_dtw_{'grad' if want_grad else 'value'}_{metric}"
+
+
+@functools.cache
+def _registered() -> bool:
+    """Build the library and register its four FFI targets; False where the C kernel is
+    turned off, no compiler is found or the build fails (with a warning)."""
+    if os.environ.get(ENV_SWITCH, "1").strip().lower() in ("0", "false", "no", "off"):
+        return False
+    cc = _compiler()
+    if cc is None:
+        return False
+    directory = _cache_dir()
+    if not _writable(directory):
+        directory = Path(tempfile.mkdtemp(prefix="hrijax-native-"))
+    try:
+        lib = ctypes.CDLL(str(_build(cc, directory)))
+        for metric in METRICS:
+            for want_grad in (False, True):
+                name = _target(metric, want_grad)
+                handler = jax.ffi.pycapsule(getattr(lib, name))
+                jax.ffi.register_ffi_target(name, handler, platform="cpu")
+    except (OSError, RuntimeError, AttributeError) as err:
+        warnings.warn(
+            f"hrijax: the C soft-DTW kernel could not be built ({err}); using the XLA kernel",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return False
+    return True
+
+
+def available(dtype=jnp.float32, dims: int = 1) -> bool:
+    """Whether :func:`soft_dtw_values` runs the C kernel for arrays of ``dtype`` with
+    ``dims`` data dimensions here: float32, at most :data:`MAX_DIMS` dimensions, JAX's
+    default backend a CPU, and the kernel built (see the module)."""
+    return (
+        jnp.dtype(dtype) == jnp.float32
+        and 1 <= dims <= MAX_DIMS
+        and jax.default_backend() == "cpu"
+        and _registered()
+    )
+
+
+def _call(zs, ys, w, gamma, band, metric, want_grad):
+    B, n, d = zs.shape
+    if d == 3:  # compiled for 1, 2 and 4: a zero dimension costs nothing
+        zs, ys = (jnp.pad(a, ((0, 0), (0, 0), (0, 1))) for a in (zs, ys))
+    value = jax.ShapeDtypeStruct((B,), jnp.float32)
+    grad = jax.ShapeDtypeStruct(zs.shape, jnp.float32)
+    shapes = (value, grad, value) if want_grad else value
+    gamma = jnp.reshape(gamma, ()).astype(jnp.float32)
+    band = jnp.minimum(jnp.reshape(band, ()), n + ys.shape[1]).astype(jnp.int32)
+    call = jax.ffi.ffi_call(_target(metric, want_grad), shapes, vmap_method="broadcast_all")
+    out = call(zs, ys, w, gamma, band)
+    if want_grad:
+        values, dz, e_dot_d = out
+        return values, dz[..., :d], e_dot_d
+    return out
+
+
+@partial(jax.custom_vjp, nondiff_argnums=(5,))
+def soft_dtw_values(zs, ys, y_weight, gamma, band, metric):
+    """Soft-DTW values ``(B,)`` from ``zs (B, n, d)`` to ``ys (B, m, d)`` (float32),
+    the data samples weighted by ``y_weight (B, m)``; ``gamma`` > 0 and ``band`` (an
+    int, ``n + m``: no band) scalars: :func:`~hrijax.soft_dtw._windowed.soft_dtw_to_data`'s
+    values, in C. Differentiable once in ``zs`` and ``gamma`` (``ys``, ``y_weight``
+    get zero cotangents). Unvalidated: check :func:`available` first."""
+    return _call(zs, ys, y_weight, gamma, band, metric, want_grad=False)
+
+
+def _values_fwd(zs, ys, y_weight, gamma, band, metric):
+    values, dz, e_dot_d = _call(zs, ys, y_weight, gamma, band, metric, want_grad=True)
+    return values, (values, dz, e_dot_d, ys, y_weight, gamma)
+
+
+def _values_bwd(metric, res, g):
+    values, dz, e_dot_d, ys, y_weight, gamma = res
+    # d value / d gamma = (value - <E, D>) / gamma (see soft._gamma_gradient)
+    dgamma = jnp.sum(g * (values - e_dot_d) / gamma)
+    return (
+        dz * g[:, None, None],
+        jnp.zeros_like(ys),
+        jnp.zeros_like(y_weight),
+        jnp.reshape(dgamma, jnp.shape(gamma)).astype(gamma.dtype),
+        None,
+    )
+
+
+soft_dtw_values.defvjp(_values_fwd, _values_bwd)
