@@ -2,7 +2,10 @@
 
 Workload (issue 2): 20 demonstrations x 200 steps x 4 joints; all 190 pairs; the
 barycenters on these smooth series and on random walks of the same size.
-Run: ``python -m benchmarks.bench_dtw`` (needs the ``bench`` extra).
+Run: ``python -m benchmarks.bench_dtw`` (needs the ``bench`` extra). The soft-DTW
+rows that go through the barycenter's kernel (value+grad, the barycenters) run its C
+version where it is built; ``HRIJAX_NATIVE=0 python -m benchmarks.bench_dtw`` times
+the XLA one.
 """
 
 from __future__ import annotations
@@ -40,9 +43,13 @@ def main(n_series: int = 20, T: int = 200, d: int = 4, gamma: float = 0.1):
     X += rng.normal(scale=0.01, size=X.shape)
     X64 = X.astype(np.float64)
     X32 = jnp.asarray(X, jnp.float32)
+    from hrijax.soft_dtw import _native
+
+    kernel = "C (hrijax.soft_dtw._native)" if _native.available() else "XLA"
     print(
         f"workload: {n_series} series x {T} steps x {d} dims; {jax.devices()[0].platform}, "
-        f"{os.cpu_count()} cpus, float32 for hrijax"
+        f"{os.cpu_count()} cpus, float32 for hrijax; the barycenter's soft-DTW kernel: "
+        f"{kernel} (HRIJAX_NATIVE=0 runs the XLA one)"
     )
     ratios = {}
 
