@@ -4,20 +4,22 @@
 objective) runs ``_native.c`` instead of its XLA loops when the arrays are float32 on
 a CPU and a C compiler is found: the same recursion (Cuturi & Blondel 2017, Alg. 1
 and 2 with the stored softmin shares), costs, weights and band, swept by
-anti-diagonals in the same order, one pair at a time. XLA generates about 8-11 ns a
-cell for it on this project's 2-core Zen 2 CPU; the C takes about 5 (its measurement:
-``benchmarks/bench_native.py``). Values and gradients agree with the XLA kernel to
-float rounding (glibc's vector ``expf``/``logf`` instead of XLA's; the tests state the
-tolerances).
+anti-diagonals in the same order, one pair at a time. XLA's loops take 8.1-9.3 ns a
+cell for a value and gradient on this project's 2-core Zen 2 CPU, the C 4.5-5.7
+(``benchmarks/bench_native.py``: 1.65-2.0x). Values and gradients agree with the XLA
+kernel to float rounding (the tests state the tolerances). The data dimensions are
+unrolled at compile time for d = 1, 2 and 4; d = 3 is padded with a zero dimension and
+d > 4 runs on XLA.
 
-How it is built: the system's C compiler (``$CC``, else ``cc`` or ``gcc``) at ``-O3
--march=native -ffast-math`` against the XLA FFI C header that jaxlib ships
+How it is built: the system's C compiler (``$CC``, else ``cc`` or ``gcc``) at ``-O2
+-ftree-vectorize -march=native -ffast-math`` against the XLA FFI C header that jaxlib ships
 (``jax.ffi.include_dir()``), linked without ``-ffast-math`` (its ``crtfastmath`` would
 turn on flush-to-zero in the whole process), into a cache directory
 (``$HRIJAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/hrijax`` or ``~/.cache/hrijax``; a
 temporary one when that is not writable) under a name keyed by the source, the
 FFI header, the compiler's version and the CPU, so a binary is never run on a CPU it
-was not built for. It takes about half a second, once per machine. Without a compiler, or when the
+was not built for. It takes about 2.5 s, once per machine (a lock file keeps two
+processes from building it at once). Without a compiler, or when the
 build fails (a warning says why), the XLA kernel runs, with the same results to float
 rounding. ``HRIJAX_NATIVE=0`` turns the C kernel off.
 
