@@ -1,11 +1,12 @@
 """DBA against tslearn's implementation; the soft-DTW barycenter."""
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from tslearn.barycenters import dtw_barycenter_averaging, softdtw_barycenter
 
-from hrijax.soft_dtw import dba, soft_dtw, soft_dtw_barycenter
+from hrijax.soft_dtw import _native, dba, soft_dtw, soft_dtw_barycenter
 
 from .test_pipeline import warped_demos
 
@@ -44,6 +45,32 @@ def test_soft_dtw_barycenter_objective_vs_tslearn(x64, rng):
     assert losses[-1] < losses[0]
     # reaches tslearn's (scipy L-BFGS-B) objective within 1 %
     assert objective(ours.barycenter) <= objective(ref) + 0.01 * abs(objective(ref))
+
+
+@pytest.mark.parametrize("d", [1, 2])
+def test_soft_dtw_barycenter_float32_vs_tslearn(rng, d):
+    """float32 runs the C kernel where it is built (``hrijax.soft_dtw._native``; the XLA
+    loops elsewhere): it reaches tslearn's float64 objective within 1 %, as float64
+    does above, and the XLA loops' own float32 barycenter within 1e-3 of the data's
+    scale (L-BFGS from the same start; rounding moves the iterates a little)."""
+    _, demos = warped_demos(rng, n=4, T=30, d=d)
+    gamma = 0.1
+    ref = softdtw_barycenter(demos, gamma=gamma, init=demos[0], max_iter=30)
+    x32 = jnp.asarray(demos, jnp.float32)
+    ours = soft_dtw_barycenter(x32, gamma, init=x32[0], n_iter=30)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(_native, "available", lambda *a, **k: False)
+        jax.clear_caches()
+        xla = soft_dtw_barycenter(x32, gamma, init=x32[0], n_iter=30)
+    jax.clear_caches()
+
+    def objective(z):
+        return np.mean([float(soft_dtw(z, x, gamma)) for x in demos])
+
+    assert ours.barycenter.dtype == jnp.float32
+    assert objective(ours.barycenter) <= objective(ref) + 0.01 * abs(objective(ref))
+    scale = float(np.abs(demos).max())
+    np.testing.assert_allclose(ours.barycenter, xla.barycenter, atol=1e-3 * scale)
 
 
 def test_soft_dtw_barycenter_jit_vmap(rng):
