@@ -90,11 +90,16 @@ def _cpu_signature() -> str:
     return "|".join([platform.machine(), platform.processor(), *sorted(first.values())])
 
 
-def _cache_dir() -> Path:
+def _cache_dir() -> Path | None:
+    """Where the built library is kept; None where no home directory is known."""
     if os.environ.get("HRIJAX_CACHE_DIR"):
         return Path(os.environ["HRIJAX_CACHE_DIR"])
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "hrijax"
+    if os.environ.get("XDG_CACHE_HOME"):
+        return Path(os.environ["XDG_CACHE_HOME"]) / "hrijax"
+    try:
+        return Path.home() / ".cache" / "hrijax"
+    except RuntimeError:  # no HOME and no passwd entry
+        return None
 
 
 def _writable(path: Path) -> bool:
@@ -146,6 +151,22 @@ def _target(metric: str, want_grad: bool) -> str:
     return f"hrijax_soft_dtw_{'grad' if want_grad else 'value'}_{metric}"
 
 
+_LOADED: list = []  # the library this process registered the targets from
+
+
+def _register(path: Path) -> None:
+    """Load the library and register its four FFI targets, once a process: XLA refuses
+    a second handler under a target's name."""
+    if _LOADED:
+        return
+    lib = ctypes.CDLL(str(path))
+    for metric in METRICS:
+        for want_grad in (False, True):
+            name = _target(metric, want_grad)
+            jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(getattr(lib, name)), platform="cpu")
+    _LOADED.append(lib)
+
+
 @functools.cache
 def _registered() -> bool:
     """Build the library and register its four FFI targets; False where the C kernel is
@@ -156,15 +177,10 @@ def _registered() -> bool:
     if cc is None:
         return False
     directory = _cache_dir()
-    if not _writable(directory):
+    if directory is None or not _writable(directory):
         directory = Path(tempfile.mkdtemp(prefix="hrijax-native-"))
     try:
-        lib = ctypes.CDLL(str(_build(cc, directory)))
-        for metric in METRICS:
-            for want_grad in (False, True):
-                name = _target(metric, want_grad)
-                handler = jax.ffi.pycapsule(getattr(lib, name))
-                jax.ffi.register_ffi_target(name, handler, platform="cpu")
+        _register(_build(cc, directory))
     except (OSError, RuntimeError, AttributeError) as err:
         warnings.warn(
             f"hrijax: the C soft-DTW kernel could not be built ({err}); using the XLA kernel",

@@ -178,3 +178,22 @@ def test_build_is_cached_and_keyed(tmp_path):
     for target in ("value", "grad"):
         for metric in _native.METRICS:
             assert hasattr(lib, f"hrijax_soft_dtw_{target}_{metric}")
+
+
+@needs_native
+def test_without_a_cache_directory_builds_in_a_temporary_one(monkeypatch):
+    """No home directory known (or the cache not writable): the library is built in a
+    temporary directory and the C kernel still runs."""
+    _native._registered.cache_clear()
+    try:
+        monkeypatch.setattr(_native, "_cache_dir", lambda: None)
+        assert _native.available()
+        z = jnp.ones((1, 4, 1), jnp.float32)
+        np.testing.assert_allclose(
+            _windowed.soft_dtw_to_data(z, z, 0.1, 8),
+            _windowed.soft_dtw_to_data(z, z, 0.1, 8, native=False),
+            rtol=1e-6,
+        )
+    finally:
+        monkeypatch.undo()
+        _native._registered.cache_clear()
