@@ -35,6 +35,80 @@ INLINE float sq_dist(const float *restrict zt, const float *restrict yk, int i, 
   return acc;
 }
 
+/* ---- the XLA FFI handlers (jax.ffi.ffi_call), written against XLA's C API ----
+   Arguments: z (..., B, n, d), y (..., B, m, d) float32 and, for the soft-DTW, w (...,
+   B, m) and gamma (...) float32; band (...) int32 last, where ... are vmap's axes
+   (broadcast). Results: val (..., B); with the soft-DTW's gradient also gz (..., B, n,
+   d) and ed (..., B); with the hard DTW's paths also paths and lengths. */
+static XLA_FFI_Error *fail(const XLA_FFI_Api *api, XLA_FFI_Error_Code code, const char *message) {
+  XLA_FFI_Error_Create_Args args = {XLA_FFI_Error_Create_Args_STRUCT_SIZE, NULL, message, code};
+  return api->XLA_FFI_Error_Create(&args);
+}
+
+/* The call's shapes: P pairs in groups of `group` (a gamma and band each), n, m, d. */
+typedef struct { long P, group; int n, m, d; } Shapes;
+
+/* The metadata query, stages other than execution, arity and dtypes; the shapes of
+   z, y (the first two arguments) and of the last one (the per-group scalars). Returns
+   1 and sets *out (NULL: nothing to do) when the handler must return at once. */
+static int prologue(XLA_FFI_CallFrame *frame, int n_args, int n_rets, Shapes *shapes,
+                    XLA_FFI_Error **out) {
+  *out = NULL;
+  if (frame->extension_start != NULL && frame->extension_start->type == XLA_FFI_Extension_Metadata) {
+    XLA_FFI_Metadata *meta = ((XLA_FFI_Metadata_Extension *)frame->extension_start)->metadata;
+    meta->api_version.struct_size = XLA_FFI_Api_Version_STRUCT_SIZE;
+    meta->api_version.extension_start = NULL;
+    meta->api_version.major_version = XLA_FFI_API_MAJOR;
+    meta->api_version.minor_version = XLA_FFI_API_MINOR;
+    meta->traits = 0;
+    meta->state_type_id.type_id = 0; /* no state */
+    return 1;
+  }
+  if (frame->stage != XLA_FFI_ExecutionStage_EXECUTE) return 1;
+  const XLA_FFI_Api *api = frame->api;
+  if (frame->args.size != n_args || frame->rets.size != n_rets) {
+    *out = fail(api, XLA_FFI_Error_Code_INVALID_ARGUMENT, "hrijax DTW kernel: wrong arity");
+    return 1;
+  }
+  XLA_FFI_Buffer **a = (XLA_FFI_Buffer **)frame->args.args;
+  for (int k = 0; k < n_args; k++)
+    if (frame->args.types[k] != XLA_FFI_ArgType_BUFFER ||
+        a[k]->dtype != (k == n_args - 1 ? XLA_FFI_DataType_S32 : XLA_FFI_DataType_F32)) {
+      *out = fail(api, XLA_FFI_Error_Code_INVALID_ARGUMENT,
+                  "hrijax DTW kernel: float32 arguments and an int32 band expected");
+      return 1;
+    }
+  const int64_t rank = a[0]->rank, *dims = a[0]->dims;
+  if (rank < 3 || a[1]->rank != rank) {
+    *out = fail(api, XLA_FFI_Error_Code_INVALID_ARGUMENT, "hrijax DTW kernel: z, y must be (..., B, n, d)");
+    return 1;
+  }
+  long P = 1, groups = 1;
+  for (int64_t k = 0; k < rank - 2; k++) P *= dims[k];
+  for (int64_t k = 0; k < a[n_args - 1]->rank; k++) groups *= a[n_args - 1]->dims[k];
+  shapes->n = (int)dims[rank - 2];
+  shapes->d = (int)dims[rank - 1];
+  shapes->m = (int)a[1]->dims[rank - 2];
+  if (P == 0 || shapes->n == 0 || shapes->m == 0) return 1;
+  if (groups < 1 || P % groups != 0) {
+    *out = fail(api, XLA_FFI_Error_Code_INVALID_ARGUMENT, "hrijax DTW kernel: band must be (...)");
+    return 1;
+  }
+  shapes->P = P;
+  shapes->group = P / groups;
+  return 0;
+}
+
+static XLA_FFI_Error *status(const XLA_FFI_Api *api, int rc) {
+  if (rc == -2) return fail(api, XLA_FFI_Error_Code_INVALID_ARGUMENT, "hrijax DTW kernel: d must be 1, 2 or 4");
+  if (rc != 0) return fail(api, XLA_FFI_Error_Code_RESOURCE_EXHAUSTED, "hrijax DTW kernel: out of memory");
+  return NULL;
+}
+
+/* HRIJAX_PART 1 or 2 compiles only the soft-DTW or the hard DTW half (the two are
+   compiled in parallel and linked together); undefined, both. */
+#if HRIJAX_PART != 2
+
 INLINE void pair(int n, int m, int d, const float *restrict z, const float *restrict y,
                  const float *restrict w, float gamma, int band, int metric, int want_grad,
                  float *restrict val, float *restrict gz, float *restrict ed, float *restrict buf) {
@@ -168,57 +242,121 @@ INLINE int sweep(long P, long group, int n, int m, int d, const float *z, const 
   }
 }
 
-/* ---- the XLA FFI handlers (jax.ffi.ffi_call), written against XLA's C API ----
-   Arguments: z (..., B, n, d), y (..., B, m, d), w (..., B, m) float32, gamma (...)
-   float32, band (...) int32, where ... are vmap's axes (broadcast). Results: val
-   (..., B); with the gradient also gz (..., B, n, d) and ed (..., B). */
-static XLA_FFI_Error *fail(const XLA_FFI_Api *api, XLA_FFI_Error_Code code, const char *message) {
-  XLA_FFI_Error_Create_Args args = {XLA_FFI_Error_Create_Args_STRUCT_SIZE, NULL, message, code};
-  return api->XLA_FFI_Error_Create(&args);
-}
-
+/* soft-DTW: z, y, w, gamma, band -> val [, gz, ed] */
 INLINE XLA_FFI_Error *handle(XLA_FFI_CallFrame *frame, int metric, int want_grad) {
-  if (frame->extension_start != NULL && frame->extension_start->type == XLA_FFI_Extension_Metadata) {
-    XLA_FFI_Metadata *meta = ((XLA_FFI_Metadata_Extension *)frame->extension_start)->metadata;
-    meta->api_version.struct_size = XLA_FFI_Api_Version_STRUCT_SIZE;
-    meta->api_version.extension_start = NULL;
-    meta->api_version.major_version = XLA_FFI_API_MAJOR;
-    meta->api_version.minor_version = XLA_FFI_API_MINOR;
-    meta->traits = 0;
-    meta->state_type_id.type_id = 0; /* no state */
-    return NULL;
-  }
-  if (frame->stage != XLA_FFI_ExecutionStage_EXECUTE) return NULL;
-  const int n_rets = want_grad ? 3 : 1;
-  if (frame->args.size != 5 || frame->rets.size != n_rets)
-    return fail(frame->api, XLA_FFI_Error_Code_INVALID_ARGUMENT, "hrijax soft-DTW: wrong arity");
+  Shapes sh;
+  XLA_FFI_Error *err;
+  if (prologue(frame, 5, want_grad ? 3 : 1, &sh, &err)) return err;
   XLA_FFI_Buffer **a = (XLA_FFI_Buffer **)frame->args.args, **r = (XLA_FFI_Buffer **)frame->rets.rets;
-  for (int k = 0; k < 5; k++)
-    if (frame->args.types[k] != XLA_FFI_ArgType_BUFFER ||
-        a[k]->dtype != (k == 4 ? XLA_FFI_DataType_S32 : XLA_FFI_DataType_F32))
-      return fail(frame->api, XLA_FFI_Error_Code_INVALID_ARGUMENT,
-                  "hrijax soft-DTW: arguments must be float32 z, y, w, gamma and int32 band");
-  const int64_t rank = a[0]->rank, *dims = a[0]->dims;
-  if (rank < 3 || a[1]->rank != rank)
-    return fail(frame->api, XLA_FFI_Error_Code_INVALID_ARGUMENT, "hrijax soft-DTW: z and y must be (..., B, n, d)");
-  long P = 1, groups = 1;
-  for (int64_t k = 0; k < rank - 2; k++) P *= dims[k];
-  for (int64_t k = 0; k < a[3]->rank; k++) groups *= a[3]->dims[k];
-  const int n = (int)dims[rank - 2], d = (int)dims[rank - 1], m = (int)a[1]->dims[rank - 2];
-  if (P == 0 || n == 0 || m == 0) return NULL;
-  if (groups < 1 || P % groups != 0)
-    return fail(frame->api, XLA_FFI_Error_Code_INVALID_ARGUMENT, "hrijax soft-DTW: gamma must be (...)");
-  const int rc = sweep(P, P / groups, n, m, d, a[0]->data, a[1]->data, a[2]->data, a[3]->data,
-                           a[4]->data, metric, want_grad, r[0]->data,
-                           want_grad ? r[1]->data : NULL, want_grad ? r[2]->data : NULL);
-  if (rc == -2)
-    return fail(frame->api, XLA_FFI_Error_Code_INVALID_ARGUMENT, "hrijax soft-DTW: d must be 1, 2 or 4");
-  if (rc != 0)
-    return fail(frame->api, XLA_FFI_Error_Code_RESOURCE_EXHAUSTED, "hrijax soft-DTW: out of memory");
-  return NULL;
+  return status(frame->api, sweep(sh.P, sh.group, sh.n, sh.m, sh.d, a[0]->data, a[1]->data,
+                                  a[2]->data, a[3]->data, a[4]->data, metric, want_grad, r[0]->data,
+                                  want_grad ? r[1]->data : NULL, want_grad ? r[2]->data : NULL));
 }
 
 XLA_FFI_Error *hrijax_soft_dtw_value_sqeuclidean(XLA_FFI_CallFrame *f) { return handle(f, 0, 0); }
 XLA_FFI_Error *hrijax_soft_dtw_value_euclidean(XLA_FFI_CallFrame *f) { return handle(f, 1, 0); }
 XLA_FFI_Error *hrijax_soft_dtw_grad_sqeuclidean(XLA_FFI_CallFrame *f) { return handle(f, 0, 1); }
 XLA_FFI_Error *hrijax_soft_dtw_grad_euclidean(XLA_FFI_CallFrame *f) { return handle(f, 1, 1); }
+
+#endif
+#if HRIJAX_PART != 1
+
+/* ---- hard DTW (eq. 2.7): the min-plus recursion on the same sweep ----
+   Per pair: z (n, d), y (m, d), band, metric; out val and, with want_paths, the optimal
+   path in hrijax.soft_dtw.dtw's format: path (K, 2) rows from (0, 0), -1 after length.
+   Each cell keeps its cheapest predecessor (0 the diagonal, 1 up, 2 left; ties in that
+   order, as hrijax.soft_dtw._engine.backtrack); moves (K, n) bytes in buf. */
+INLINE void hard_pair(int n, int m, int d, const float *restrict z, const float *restrict y,
+                      int band, int metric, int want_paths, float *restrict val,
+                      int *restrict path, int *restrict length, float *restrict buf) {
+  const int K = n + m - 1;
+  const int up = (n > m ? n - m : 0) + band, right = (m > n ? m - n : 0) + band;
+  float *zt = buf, *yr = zt + (size_t)d * n;
+  float *P0 = yr + (size_t)d * m, *P1 = P0 + (n + 1), *P2 = P1 + (n + 1);
+  unsigned char *moves = (unsigned char *)(P2 + (n + 1));
+  for (int i = 0; i < n; i++)
+    for (int q = 0; q < d; q++) zt[(size_t)q * n + i] = z[(size_t)i * d + q];
+  for (int j = 0; j < m; j++)
+    for (int q = 0; q < d; q++) yr[(size_t)q * m + (m - 1 - j)] = y[(size_t)j * d + q];
+  for (int i = 0; i <= n; i++) { P1[i] = BIG; P2[i] = BIG; }
+  P2[0] = 0.0f;
+  for (int k = 0; k < K; k++) {
+    const int lo = k - m + 1 > 0 ? k - m + 1 : 0, hi = k < n - 1 ? k : n - 1;
+    const float *yk = yr + (m - 1 - k);
+    unsigned char *mv = moves + (size_t)k * n;
+    P0[lo] = BIG;
+#pragma GCC ivdep
+    for (int i = lo; i <= hi; i++) {
+      const float a = P1[i], l = P1[i + 1], g = P2[i]; /* up, left, diagonal */
+      const float up_left = fminf(a, l);
+      const float sq = sq_dist(zt, yk, i, d, n, m);
+      const float local = metric == 1 ? sqrtf(sq) : sq;
+      const int inside = (2 * i - k <= up) & (k - 2 * i <= right);
+      const float cost = inside ? local : BIG;
+      P0[i + 1] = fminf(cost + fminf(up_left, g), BIG);
+      if (want_paths) mv[i] = g <= up_left ? 0 : (a <= l ? 1 : 2);
+    }
+    if (hi + 2 <= n) P0[hi + 2] = BIG;
+    float *t = P2; P2 = P1; P1 = P0; P0 = t;
+  }
+  *val = P1[n];
+  if (!want_paths) return;
+  int i = n - 1, j = m - 1, steps = 0;
+  for (;;) { /* from the last cell back to (0, 0), written from the end, then moved up */
+    path[2 * (K - 1 - steps)] = i;
+    path[2 * (K - 1 - steps) + 1] = j;
+    steps++;
+    if (i == 0 && j == 0) break;
+    const unsigned char move = moves[(size_t)(i + j) * n + i];
+    i -= move != 2;
+    j -= move != 1;
+  }
+  memmove(path, path + 2 * (K - steps), sizeof(int) * 2 * (size_t)steps);
+  for (int s = 2 * steps; s < 2 * K; s++) path[s] = -1;
+  *length = steps;
+}
+
+INLINE int hard_all(long P, long group, int n, int m, int d, const float *z, const float *y,
+                    const int *band, int metric, int want_paths, float *val, int *paths,
+                    int *lengths) {
+  const size_t K = (size_t)n + m - 1;
+  const size_t floats = (size_t)d * n + (size_t)d * m + 3 * ((size_t)n + 1) +
+                        (want_paths ? (K * n + 3) / 4 : 0);
+  float *buf = malloc(sizeof(float) * floats);
+  if (buf == NULL) return -1;
+  for (long p = 0; p < P; p++)
+    hard_pair(n, m, d, z + (size_t)p * n * d, y + (size_t)p * m * d, band[p / group], metric,
+              want_paths, val + p, want_paths ? paths + (size_t)p * K * 2 : NULL,
+              want_paths ? lengths + p : NULL, buf);
+  free(buf);
+  return 0;
+}
+
+INLINE int hard(long P, long group, int n, int m, int d, const float *z, const float *y,
+                const int *band, int metric, int want_paths, float *val, int *paths, int *lengths) {
+  switch (d) {
+#define CASE(D) \
+  case D: return hard_all(P, group, n, m, D, z, y, band, metric, want_paths, val, paths, lengths);
+    CASE(1) CASE(2) CASE(4)
+#undef CASE
+    default: return -2;
+  }
+}
+
+/* hard DTW: z, y, band -> val [, paths (..., B, K, 2), lengths (..., B)] int32 */
+INLINE XLA_FFI_Error *handle_hard(XLA_FFI_CallFrame *frame, int metric, int want_paths) {
+  Shapes sh;
+  XLA_FFI_Error *err;
+  if (prologue(frame, 3, want_paths ? 3 : 1, &sh, &err)) return err;
+  XLA_FFI_Buffer **a = (XLA_FFI_Buffer **)frame->args.args, **r = (XLA_FFI_Buffer **)frame->rets.rets;
+  return status(frame->api, hard(sh.P, sh.group, sh.n, sh.m, sh.d, a[0]->data, a[1]->data,
+                                 a[2]->data, metric, want_paths, r[0]->data,
+                                 want_paths ? r[1]->data : NULL, want_paths ? r[2]->data : NULL));
+}
+
+XLA_FFI_Error *hrijax_dtw_value_sqeuclidean(XLA_FFI_CallFrame *f) { return handle_hard(f, 0, 0); }
+XLA_FFI_Error *hrijax_dtw_value_euclidean(XLA_FFI_CallFrame *f) { return handle_hard(f, 1, 0); }
+XLA_FFI_Error *hrijax_dtw_paths_sqeuclidean(XLA_FFI_CallFrame *f) { return handle_hard(f, 0, 1); }
+XLA_FFI_Error *hrijax_dtw_paths_euclidean(XLA_FFI_CallFrame *f) { return handle_hard(f, 1, 1); }
+
+#endif

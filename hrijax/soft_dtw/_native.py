@@ -51,8 +51,9 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+from jax import lax
 
-__all__ = ["available", "soft_dtw_values"]
+__all__ = ["available", "dtw_paths", "dtw_values", "soft_dtw_values"]
 
 SOURCE = Path(__file__).with_name("_native.c")
 ENV_SWITCH = "HRIJAX_NATIVE"
@@ -120,10 +121,10 @@ def _build(cc: str, directory: Path) -> Path:
     version = subprocess.run([cc, "--version"], capture_output=True, text=True, check=False)
     parts = [SOURCE.read_text(), _header().read_text(), version.stdout, " ".join(_FLAGS)]
     key = hashlib.sha256("\n".join([*parts, _cpu_signature()]).encode()).hexdigest()[:16]
-    lib = directory / f"soft_dtw_{key}.so"
+    lib = directory / f"kernels_{key}.so"
     if lib.exists():
         return lib
-    with open(directory / f"soft_dtw_{key}.lock", "w") as lock:
+    with open(directory / f"kernels_{key}.lock", "w") as lock:
         if fcntl is not None:
             fcntl.flock(lock, fcntl.LOCK_EX)  # one build at a time: the others wait for it
         if not lib.exists():
@@ -132,18 +133,29 @@ def _build(cc: str, directory: Path) -> Path:
 
 
 def _compile(cc: str, lib: Path) -> None:
-    """Compile and link ``_native.c`` to ``lib`` (raises ``RuntimeError`` on failure)."""
+    """Compile ``_native.c``'s two halves (the soft-DTW and the hard DTW) in parallel
+    and link them to ``lib``; raises ``RuntimeError`` on failure."""
     with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
-        obj, out = Path(tmp) / "k.o", Path(tmp) / "k.so"
+        objects = [Path(tmp) / f"part{k}.o" for k in (1, 2)]
         include = f"-I{jax.ffi.include_dir()}"
-        for cmd in (
-            [cc, *_FLAGS, include, "-c", str(SOURCE), "-o", str(obj)],
-            # without -ffast-math: its crtfastmath would set flush-to-zero process-wide
-            [cc, "-shared", str(obj), "-o", str(out), "-lm"],
-        ):
-            run = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        compiles = [
+            [cc, *_FLAGS, f"-DHRIJAX_PART={k}", include, "-c", str(SOURCE), "-o", str(obj)]
+            for k, obj in zip((1, 2), objects, strict=True)
+        ]
+        runs = [
+            subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            for cmd in compiles
+        ]
+        for cmd, run in zip(compiles, runs, strict=True):
+            _, err = run.communicate()
             if run.returncode != 0:
-                raise RuntimeError(f"{' '.join(cmd)} failed: {run.stderr.strip()[-500:]}")
+                raise RuntimeError(f"{' '.join(cmd)} failed: {err.strip()[-500:]}")
+        out = Path(tmp) / "kernels.so"
+        # without -ffast-math: its crtfastmath would set flush-to-zero process-wide
+        link = [cc, "-shared", *map(str, objects), "-o", str(out), "-lm"]
+        run = subprocess.run(link, capture_output=True, text=True, check=False)
+        if run.returncode != 0:
+            raise RuntimeError(f"{' '.join(link)} failed: {run.stderr.strip()[-500:]}")
         os.replace(out, lib)  # atomic: never a half-written library under its name
 
 
@@ -151,25 +163,32 @@ def _target(metric: str, want_grad: bool) -> str:
     return f"hrijax_soft_dtw_{'grad' if want_grad else 'value'}_{metric}"
 
 
+def _hard_target(metric: str, want_paths: bool) -> str:
+    return f"hrijax_dtw_{'paths' if want_paths else 'value'}_{metric}"
+
+
+TARGETS = tuple(
+    name(metric, flag) for name in (_target, _hard_target) for metric in METRICS for flag in (0, 1)
+)
+
+
 _LOADED: list = []  # the library this process registered the targets from
 
 
 def _register(path: Path) -> None:
-    """Load the library and register its four FFI targets, once a process: XLA refuses
-    a second handler under a target's name."""
+    """Load the library and register its FFI targets, once a process: XLA refuses a
+    second handler under a target's name."""
     if _LOADED:
         return
     lib = ctypes.CDLL(str(path))
-    for metric in METRICS:
-        for want_grad in (False, True):
-            name = _target(metric, want_grad)
-            jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(getattr(lib, name)), platform="cpu")
+    for name in TARGETS:
+        jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(getattr(lib, name)), platform="cpu")
     _LOADED.append(lib)
 
 
 @functools.cache
 def _registered() -> bool:
-    """Build the library and register its four FFI targets; False where the C kernel is
+    """Build the library and register its FFI targets; False where the C kernel is
     turned off, no compiler is found or the build fails (with a warning)."""
     if os.environ.get(ENV_SWITCH, "1").strip().lower() in ("0", "false", "no", "off"):
         return False
@@ -192,9 +211,10 @@ def _registered() -> bool:
 
 
 def available(dtype=jnp.float32, dims: int = 1) -> bool:
-    """Whether :func:`soft_dtw_values` runs the C kernel for arrays of ``dtype`` with
-    ``dims`` data dimensions here: float32, at most :data:`MAX_DIMS` dimensions, JAX's
-    default backend a CPU, and the kernel built (see the module)."""
+    """Whether :func:`soft_dtw_values`, :func:`dtw_values` and :func:`dtw_paths` run
+    the C kernels for arrays of ``dtype`` with ``dims`` data dimensions here: float32,
+    at most :data:`MAX_DIMS` dimensions, JAX's default backend a CPU, and the kernels
+    built (see the module)."""
     return (
         jnp.dtype(dtype) == jnp.float32
         and 1 <= dims <= MAX_DIMS
@@ -203,17 +223,26 @@ def available(dtype=jnp.float32, dims: int = 1) -> bool:
     )
 
 
+def _padded(zs, ys):
+    """d = 3 as 4 (the C is compiled for 1, 2 and 4): a zero dimension costs nothing."""
+    if zs.shape[-1] != 3:
+        return zs, ys
+    return tuple(jnp.pad(a, ((0, 0), (0, 0), (0, 1))) for a in (zs, ys))
+
+
+def _band32(band, n, m):
+    return jnp.minimum(jnp.reshape(band, ()), n + m).astype(jnp.int32)
+
+
 def _call(zs, ys, w, gamma, band, metric, want_grad):
     B, n, d = zs.shape
-    if d == 3:  # compiled for 1, 2 and 4: a zero dimension costs nothing
-        zs, ys = (jnp.pad(a, ((0, 0), (0, 0), (0, 1))) for a in (zs, ys))
+    zs, ys = _padded(zs, ys)
     value = jax.ShapeDtypeStruct((B,), jnp.float32)
     grad = jax.ShapeDtypeStruct(zs.shape, jnp.float32)
     shapes = (value, grad, value) if want_grad else value
     gamma = jnp.reshape(gamma, ()).astype(jnp.float32)
-    band = jnp.minimum(jnp.reshape(band, ()), n + ys.shape[1]).astype(jnp.int32)
     call = jax.ffi.ffi_call(_target(metric, want_grad), shapes, vmap_method="broadcast_all")
-    out = call(zs, ys, w, gamma, band)
+    out = call(zs, ys, w, gamma, _band32(band, n, ys.shape[1]))
     if want_grad:
         values, dz, e_dot_d = out
         return values, dz[..., :d], e_dot_d
@@ -249,3 +278,50 @@ def _values_bwd(metric, res, g):
 
 
 soft_dtw_values.defvjp(_values_fwd, _values_bwd)
+
+
+def _hard_call(zs, ys, band, metric, want_paths):
+    B, n, _ = zs.shape
+    m = ys.shape[1]
+    zs, ys = _padded(zs, ys)
+    value = jax.ShapeDtypeStruct((B,), jnp.float32)
+    if want_paths:
+        shapes = (
+            value,
+            jax.ShapeDtypeStruct((B, n + m - 1, 2), jnp.int32),
+            jax.ShapeDtypeStruct((B,), jnp.int32),
+        )
+    else:
+        shapes = value
+    call = jax.ffi.ffi_call(_hard_target(metric, want_paths), shapes, vmap_method="broadcast_all")
+    return call(zs, ys, _band32(band, n, m))
+
+
+def dtw_values(zs, ys, band, metric, reference):
+    """Hard DTW values ``(B,)`` of ``zs (B, n, d)``, ``ys (B, m, d)`` (float32), ``band``
+    an int scalar (``n + m``: no band): :func:`~hrijax.soft_dtw._windowed.dtw_to_data`'s
+    values, in C. Differentiable through ``reference(zs, ys, band)`` (the XLA kernel),
+    which computes the derivatives (a C primal, XLA tangents)."""
+
+    @jax.custom_jvp
+    def values(z, y, b):
+        return _hard_call(z, y, b, metric, want_paths=False)
+
+    @values.defjvp
+    def _(primals, tangents):
+        z, y, b = primals
+        tangent = jax.jvp(lambda z_, y_: reference(z_, y_, b), (z, y), tangents[:2])[1]
+        return values(z, y, b), tangent
+
+    return values(zs, ys, band)
+
+
+def dtw_paths(zs, ys, band, metric):
+    """:func:`~hrijax.soft_dtw._windowed.dtw_paths_to_data` in C: ``(values (B,), paths
+    (B, K, 2), lengths (B,))``, the paths' ints of JAX's default int type. Not
+    differentiable (the barycenter averaging and the warps use the paths)."""
+    values, paths, lengths = _hard_call(
+        lax.stop_gradient(zs), lax.stop_gradient(ys), band, metric, want_paths=True
+    )
+    int_ = jnp.asarray(0).dtype
+    return values, paths.astype(int_), lengths.astype(int_)

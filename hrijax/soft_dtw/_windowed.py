@@ -54,9 +54,10 @@ _HARD_BLOCKS = 4
 
 def check_dp_runs(dp_runs) -> int:
     """The public ``dp_runs`` argument (None: the default, 4) as the static int the
-    cores take: the runs of anti-diagonals the hard DTW sweeps, each on only the rows
-    its cells occupy. The values are the same for any count; more runs sweep fewer
-    cells (faster to run) and compile longer (each run is a loop of its own)."""
+    cores take: the runs of anti-diagonals the hard DTW sweeps in XLA's loops, each on
+    only the rows its cells occupy. The values are the same for any count; more runs
+    sweep fewer cells (faster to run) and compile longer (each run is a loop of its
+    own). The C kernel (:mod:`hrijax.soft_dtw._native`) takes no runs."""
     if dp_runs is None:
         return _HARD_BLOCKS
     if isinstance(dp_runs, bool) or not isinstance(dp_runs, int) or dp_runs < 1:
@@ -325,7 +326,13 @@ def _hard_forward(zs, ys, band, metric, keep_moves, n_blocks=_HARD_BLOCKS, band_
 
 
 def dtw_to_data(
-    zs, ys, band, metric: str = "euclidean", n_blocks: int = _HARD_BLOCKS, band_rows=None
+    zs,
+    ys,
+    band,
+    metric: str = "euclidean",
+    n_blocks: int = _HARD_BLOCKS,
+    band_rows=None,
+    native: bool = True,
 ):
     """Hard DTW values ``(B,)`` of the pairs ``zs (B, n, d)``, ``ys (B, m, d)``.
 
@@ -334,18 +341,39 @@ def dtw_to_data(
     anti-diagonals (more: fewer cells, longer compile). ``band_rows``: ``band``'s value
     as a static int (:func:`~hrijax.soft_dtw._engine.static_band`), so only the rows
     inside the band are swept; None sweeps every row. Unvalidated: a building block.
+
+    float32 on a CPU runs the C kernel of :mod:`hrijax.soft_dtw._native` where it
+    could be built (the same values to float rounding; ``n_blocks`` and ``band_rows``
+    do not apply there, it masks the band); ``native=False`` forces the XLA loops.
+    Derivatives come from the XLA loops either way.
     """
-    return _hard_forward(zs, ys, jnp.asarray(band), metric, False, n_blocks, band_rows)[0]
+
+    def reference(z, y, b):
+        return _hard_forward(z, y, b, metric, False, n_blocks, band_rows)[0]
+
+    band = jnp.asarray(band)
+    if native and _native.available(zs.dtype, zs.shape[-1]) and ys.dtype == zs.dtype:
+        return _native.dtw_values(zs, ys, band, metric, reference)
+    return reference(zs, ys, band)
 
 
 def dtw_paths_to_data(
-    zs, ys, band, metric: str = "euclidean", band_rows=None, n_blocks: int = _HARD_BLOCKS
+    zs,
+    ys,
+    band,
+    metric: str = "euclidean",
+    band_rows=None,
+    n_blocks: int = _HARD_BLOCKS,
+    native: bool = True,
 ):
     """As :func:`dtw_to_data`, with the optimal paths: ``(values (B,), paths (B, K, 2),
     lengths (B,))`` in :func:`~hrijax.soft_dtw.dtw.dtw`'s format (rows from ``(0, 0)``,
     ``-1`` after ``lengths``), ``K = n + m - 1``. The DP keeps one int8 move per cell
     instead of the accumulated costs, so the backtrack reads a quarter of the memory.
+    The C kernel runs where :func:`dtw_to_data`'s does (the paths found in C too).
     """
+    if native and _native.available(zs.dtype, zs.shape[-1]) and ys.dtype == zs.dtype:
+        return _native.dtw_paths(zs, ys, jnp.asarray(band), metric)
     n, m = zs.shape[1], ys.shape[1]
     values, moves = _hard_forward(zs, ys, jnp.asarray(band), metric, True, n_blocks, band_rows)
     walk = jax.vmap(_engine.backtrack_moves, (1, None, None))

@@ -208,9 +208,11 @@ def generalize(
       band: optional Sakoe-Chiba half-width (slope constraint) for the DTW.
       eps: eq. 2.8 variance floor (units of the data squared).
       smooth_window: odd moving-average window of the final filter (1 = none).
-      dp_runs: runs of anti-diagonals each DTW sweeps (None: 4). Any count gives the
-        same values; fewer compile faster and run slower (1 suits a program called
-        once or twice, e.g. on a new demo length: 2-3 s less compiling here).
+      dp_runs: runs of anti-diagonals each DTW sweeps in XLA's loops (None: 4). Any
+        count gives the same values; fewer compile faster and run slower (1 suits a
+        program called once or twice, e.g. on a new demo length: 2-3 s less compiling
+        here). Where the DTW runs in C (float32 of 1-4 dimensions on a CPU, README's
+        "The DTW kernels in C") it takes no runs and this does nothing.
 
     Returns:
       :class:`GeneralizeResult`.

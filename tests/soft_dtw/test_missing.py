@@ -7,6 +7,7 @@ import pytest
 from scipy.interpolate import PchipInterpolator
 
 from hrijax.soft_dtw import (
+    _native,
     dtw_distance,
     generalize,
     generalize_interpolated,
@@ -203,11 +204,14 @@ def test_banded_generalization_is_the_same_traced_or_static(rng):
     np.testing.assert_allclose(both.interpolation.trajectory, static, rtol=1e-5, atol=1e-6)
 
 
-def test_dp_runs_change_no_value(rng):
-    """``dp_runs`` (the hard DTWs' runs of anti-diagonals) is a compile/run trade-off
-    only: each run is a loop of its own in the program, and every count gives bitwise
-    the same generalizations and distances (float32, the library's default); a bad
-    count is an error naming the argument."""
+def test_dp_runs_change_no_value(rng, monkeypatch):
+    """``dp_runs`` (the hard DTWs' runs of anti-diagonals in the XLA loops) is a
+    compile/run trade-off only: each run is a loop of its own in the program, and every
+    count gives bitwise the same generalizations and distances (float32, the library's
+    default); a bad count is an error naming the argument. With the C kernels off (they
+    take no runs)."""
+    monkeypatch.setattr(_native, "available", lambda *a, **k: False)
+    jax.clear_caches()  # programs traced with the C kernels
     demos = jnp.asarray(warped_demos(rng, n=4, T=30)[1], jnp.float32)
     keys = jax.random.split(jax.random.PRNGKey(3), 4)
     holey = jnp.stack([remove_segments(k, d, 5, 0.3) for k, d in zip(keys, demos, strict=True)])
@@ -236,3 +240,4 @@ def test_dp_runs_change_no_value(rng):
             generalize(demos, dp_runs=bad)
         with pytest.raises(ValueError, match="dp_runs"):
             generalize_missing(holey, dp_runs=bad)
+    jax.clear_caches()  # and those traced with the XLA loops, for the tests after

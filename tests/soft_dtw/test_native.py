@@ -1,7 +1,8 @@
-"""The C soft-DTW kernel (``hrijax.soft_dtw._native``) against the float64 cost-matrix
-kernel (itself tested against tslearn) and against the XLA kernel it stands in for:
-values, gradients in the moving series and in gamma, bands, weights, both metrics,
-1-4 dimensions, ``vmap``, the fallbacks and the build's failure modes."""
+"""The C DTW kernels (``hrijax.soft_dtw._native``) against the float64 cost-matrix
+kernel (itself tested against tslearn) and against the XLA kernels they stand in for:
+soft-DTW values, gradients in the moving series and in gamma, hard DTW values and
+paths, bands, weights, both metrics, 1-4 dimensions, ``vmap``, the fallbacks and the
+build's failure modes."""
 
 import ctypes
 import subprocess
@@ -164,7 +165,7 @@ def test_build_is_cached_and_keyed(tmp_path):
     env = {"HRIJAX_CACHE_DIR": str(tmp_path), "JAX_PLATFORMS": "cpu", "PATH": "/usr/bin:/bin"}
     first = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert first.returncode == 0, first.stderr
-    built = sorted(tmp_path.glob("soft_dtw_*.so"))
+    built = sorted(tmp_path.glob("kernels_*.so"))
     assert len(built) == 1
     cc = tmp_path / "cc-that-fails"  # reports cc's version, fails to compile anything
     cc.write_text('#!/bin/sh\n[ "$1" = --version ] && exec cc --version\nexit 1\n')
@@ -173,11 +174,10 @@ def test_build_is_cached_and_keyed(tmp_path):
     second = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert second.returncode == 0, second.stderr
     assert second.stdout == first.stdout
-    assert sorted(tmp_path.glob("soft_dtw_*.so")) == built
+    assert sorted(tmp_path.glob("kernels_*.so")) == built
     lib = ctypes.CDLL(str(built[0]))
-    for target in ("value", "grad"):
-        for metric in _native.METRICS:
-            assert hasattr(lib, f"hrijax_soft_dtw_{target}_{metric}")
+    assert len(_native.TARGETS) == 8
+    assert all(hasattr(lib, name) for name in _native.TARGETS)
 
 
 @needs_native
@@ -197,3 +197,61 @@ def test_without_a_cache_directory_builds_in_a_temporary_one(monkeypatch):
     finally:
         monkeypatch.undo()
         _native._registered.cache_clear()
+
+
+@needs_native
+@pytest.mark.parametrize(
+    ("n", "m", "d", "band", "metric"),
+    [
+        (9, 7, 1, None, "euclidean"),
+        (9, 7, 2, 2, "sqeuclidean"),
+        (6, 11, 3, 1, "euclidean"),
+        (25, 25, 4, None, "sqeuclidean"),
+        (1, 5, 2, None, "euclidean"),
+        (5, 1, 1, None, "sqeuclidean"),
+        (30, 24, 4, 3, "euclidean"),
+    ],
+)
+def test_hard_dtw_matches_xla_kernel(rng, n, m, d, band, metric):
+    """Hard DTW in C against the XLA loops: values within 1e-6 relative, the same paths
+    and lengths (continuous data: no ties), the same dtypes; derivatives (from the XLA
+    loops) and ``vmap`` over problems with a band each."""
+    B = 3
+    zs = jnp.asarray(rng.normal(size=(B, n, d)), jnp.float32)
+    ys = jnp.asarray(np.cumsum(rng.normal(size=(B, m, d)), 1), jnp.float32)
+    b = n + m if band is None else band
+    got = _windowed.dtw_paths_to_data(zs, ys, b, metric)
+    want = _windowed.dtw_paths_to_data(zs, ys, b, metric, native=False)
+    np.testing.assert_allclose(got[0], want[0], rtol=1e-6)
+    for g, w in zip(got[1:], want[1:], strict=True):
+        assert g.dtype == w.dtype and g.shape == w.shape
+        np.testing.assert_array_equal(g, w)
+    np.testing.assert_allclose(_windowed.dtw_to_data(zs, ys, b, metric), want[0], rtol=1e-6)
+
+    def total(z, native):
+        return _windowed.dtw_to_data(z, ys, b, metric, native=native).sum()
+
+    np.testing.assert_allclose(
+        jax.grad(total)(zs, True), jax.grad(total)(zs, False), rtol=1e-6, atol=1e-6
+    )
+    bands = jnp.asarray([1, 3, n + m])[:B]
+    batched = jax.vmap(lambda z, y, bb: _windowed.dtw_paths_to_data(z, y, bb, metric))
+    reference = jax.vmap(
+        lambda z, y, bb: _windowed.dtw_paths_to_data(z, y, bb, metric, native=False)
+    )
+    zb, yb = jnp.stack([zs] * 3), jnp.stack([ys] * 3)
+    for g, w in zip(batched(zb, yb, bands), reference(zb, yb, bands), strict=True):
+        np.testing.assert_allclose(g, w, rtol=1e-6)
+
+
+@needs_native
+def test_hard_dtw_ties_break_as_the_xla_kernel():
+    """Constant and repeated series tie everywhere: the diagonal first, then up, then
+    left, as :func:`hrijax.soft_dtw._engine.backtrack`."""
+    z = jnp.zeros((2, 6, 1), jnp.float32)
+    y = jnp.asarray([[[0.0]] * 9, [[1.0], [1.0], [0.0], [0.0], [0.0], [1.0], [1.0], [0.0], [0.0]]])
+    y = y.astype(jnp.float32)
+    got = _windowed.dtw_paths_to_data(z, y, 15, "sqeuclidean")
+    want = _windowed.dtw_paths_to_data(z, y, 15, "sqeuclidean", native=False)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)

@@ -132,18 +132,21 @@ def test_banded_rows_give_the_full_sweep_bit_for_bit(rng, n, m):
     """A band known when tracing (``band_rows``) sweeps only the rows inside it, with one
     row to spare on either side of each run: the same values, the same paths and the
     same moves as the sweep over every row, at every band and run count; the runs are
-    narrower (at 250 x 250, band 10, 4 runs: at most 74 rows instead of 250)."""
+    narrower (at 250 x 250, band 10, 4 runs: at most 74 rows instead of 250). The XLA
+    loops (the C kernel takes no runs and masks the band)."""
     zs = jnp.asarray(np.cumsum(rng.normal(size=(5, n, 2)), 1), jnp.float32)
     ys = jnp.asarray(np.cumsum(rng.normal(size=(5, m, 2)), 1), jnp.float32)
     for band in (0, 1, 2, 7, 20):
         b = jnp.asarray(band)
         for n_blocks in (1, 4, 9):
-            full = _windowed.dtw_to_data(zs, ys, b, "euclidean", n_blocks)
-            narrow = _windowed.dtw_to_data(zs, ys, b, "euclidean", n_blocks, band_rows=band)
+            full = _windowed.dtw_to_data(zs, ys, b, "euclidean", n_blocks, native=False)
+            narrow = _windowed.dtw_to_data(
+                zs, ys, b, "euclidean", n_blocks, band_rows=band, native=False
+            )
             np.testing.assert_array_equal(narrow, full)
         for a, c in zip(
-            _windowed.dtw_paths_to_data(zs, ys, b),
-            _windowed.dtw_paths_to_data(zs, ys, b, band_rows=band),
+            _windowed.dtw_paths_to_data(zs, ys, b, native=False),
+            _windowed.dtw_paths_to_data(zs, ys, b, band_rows=band, native=False),
             strict=True,
         ):
             np.testing.assert_array_equal(c, a)
