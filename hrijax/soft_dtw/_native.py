@@ -1,15 +1,23 @@
-"""The soft-DTW kernel in C (private): compiled on first use, called as an XLA FFI target.
+"""The DTW kernels in C (private): compiled on first use, called as XLA FFI targets.
 
-:func:`~hrijax.soft_dtw._windowed.soft_dtw_to_data` (the soft-DTW barycenter's
-objective) runs ``_native.c`` instead of its XLA loops when the arrays are float32 on
-a CPU and a C compiler is found: the same recursion (Cuturi & Blondel 2017, Alg. 1
-and 2 with the stored softmin shares), costs, weights and band, swept by
-anti-diagonals in the same order, one pair at a time. XLA's loops take 8.1-9.3 ns a
-cell for a value and gradient on this project's 2-core Zen 2 CPU, the C 4.5-5.7
-(``benchmarks/bench_native.py``: 1.65-2.0x). Values and gradients agree with the XLA
-kernel to float rounding (the tests state the tolerances). The data dimensions are
-unrolled at compile time for d = 1, 2 and 4; d = 3 is padded with a zero dimension and
-d > 4 runs on XLA.
+Two of :mod:`hrijax.soft_dtw._windowed`'s kernels run ``_native.c`` instead of their
+XLA loops when the arrays are float32 on a CPU with 1-4 dimensions and a C compiler is
+found:
+
+* :func:`~hrijax.soft_dtw._windowed.soft_dtw_to_data` (the soft-DTW barycenter's
+  objective), as :func:`soft_dtw_values`: the same recursion (Cuturi & Blondel 2017,
+  Alg. 1 and 2 with the stored softmin shares), costs, weights and band, swept by
+  anti-diagonals in the same order, one pair at a time. XLA's loops take 8.1-9.3 ns a
+  cell for a value and gradient on this project's 2-core Zen 2 CPU, the C 4.5-5.7
+  (``benchmarks/bench_native.py``: 1.65-2.0x).
+* :func:`~hrijax.soft_dtw._windowed.dtw_to_data` and ``dtw_paths_to_data`` (eq. 2.7),
+  as :func:`dtw_values` and :func:`dtw_paths`: the min-plus recursion on the same sweep,
+  each cell's cheapest predecessor kept (ties: the diagonal, up, left) and the path
+  walked back in C.
+
+Values, gradients and paths agree with the XLA kernels to float rounding (the tests
+state the tolerances). The data dimensions are unrolled at compile time for d = 1, 2
+and 4; d = 3 is padded with a zero dimension and d > 4 runs on XLA.
 
 How it is built: the system's C compiler (``$CC``, else ``cc`` or ``gcc``) at ``-O2
 -ftree-vectorize -march=native -ffast-math`` against the XLA FFI C header that jaxlib ships
@@ -18,16 +26,18 @@ turn on flush-to-zero in the whole process), into a cache directory
 (``$HRIJAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/hrijax`` or ``~/.cache/hrijax``; a
 temporary one when that is not writable) under a name keyed by the source, the
 FFI header, the compiler's version and the CPU, so a binary is never run on a CPU it
-was not built for. It takes about 2.5 s, once per machine (a lock file keeps two
-processes from building it at once). Without a compiler, or when the
+was not built for. Its two halves (the soft-DTW, the hard DTW) compile in parallel,
+about 3-5 s, once per machine (a lock file keeps two processes from building it at
+once). Without a compiler, or when the
 build fails (a warning says why), the XLA kernel runs, with the same results to float
 rounding. ``HRIJAX_NATIVE=0`` turns the C kernel off.
 
 It is called with ``jax.ffi.ffi_call`` (no Python at run time; ``jax.pure_callback``
 cost about 0.6-0.9 ms a call in conversions) with ``vmap_method="broadcast_all"``, so
 a ``vmap`` of problems is one call over all of their pairs; inside ``shard_map`` each
-device calls it on its share. It differentiates once (``jax.custom_vjp``): the forward
-sweep keeps the gradient, the backward only scales it.
+device calls it on its share. The soft-DTW differentiates once (``jax.custom_vjp``):
+the forward sweep keeps the gradient, the backward only scales it. The hard DTW's
+derivatives come from the XLA loops (``jax.custom_jvp``).
 """
 
 from __future__ import annotations
@@ -202,7 +212,7 @@ def _registered() -> bool:
         _register(_build(cc, directory))
     except (OSError, RuntimeError, AttributeError) as err:
         warnings.warn(
-            f"hrijax: the C soft-DTW kernel could not be built ({err}); using the XLA kernel",
+            f"hrijax: the C DTW kernels could not be built ({err}); using the XLA kernels",
             RuntimeWarning,
             stacklevel=2,
         )

@@ -204,7 +204,7 @@ def soft_dtw_barycenter(
 
     On a CPU with float32 series of at most 4 dimensions the objective's soft-DTW runs
     in C (built on first use with the system's compiler and cached; README, "The
-    soft-DTW barycenter's kernel in C"), else in XLA's loops: the same result up to
+    DTW kernels in C"), else in XLA's loops: the same result up to
     float rounding. ``HRIJAX_NATIVE=0`` forces the XLA loops.
     """
     xs, weights, init, n_iter = _prepare(xs, weights, init, n_iter, allow_missing)
