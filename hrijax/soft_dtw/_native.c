@@ -24,14 +24,24 @@
 
 /* ||z_i - y_j||^2 over the d dimensions: zt (d, n), yk = the reversed data at
    diagonal k, (d, m) with row stride m, so y_{k-i} of dimension q is yk[q m + i]. With
-   d a constant (the callers below), the loop unrolls inside the vectorized sweep. */
+   d a constant (the callers below), the loop unrolls inside the vectorized sweep. The
+   order is XLA:CPU's for its sum of squares (hrijax.soft_dtw._windowed._sum_leading,
+   contracted by LLVM): d1^2 first, then d0 and the rest each as a fused multiply-add,
+   so that the hard DTW (compiled with -ffp-contract=fast and no fast-math) has the
+   XLA loops' costs bit for bit. */
 INLINE float sq_dist(const float *restrict zt, const float *restrict yk, int i, int d, int n, int m) {
-  float acc = 0.f;
+#define DIFF(q) (zt[(size_t)(q) * n + i] - yk[(size_t)(q) * m + i])
+  const float d0 = DIFF(0);
+  if (d == 1) return d0 * d0;
+  const float d1 = DIFF(1);
+  float acc = d1 * d1;
+  acc += d0 * d0;
 #pragma GCC unroll 4
-  for (int q = 0; q < d; q++) {
-    const float df = zt[(size_t)q * n + i] - yk[(size_t)q * m + i];
-    acc += df * df;
+  for (int q = 2; q < d; q++) {
+    const float dq = DIFF(q);
+    acc += dq * dq;
   }
+#undef DIFF
   return acc;
 }
 
@@ -262,6 +272,9 @@ XLA_FFI_Error *hrijax_soft_dtw_grad_euclidean(XLA_FFI_CallFrame *f) { return han
 #if HRIJAX_PART != 1
 
 /* ---- hard DTW (eq. 2.7): the min-plus recursion on the same sweep ----
+   Compiled without -ffast-math (HRIJAX_PART 2 has its own flags): correctly rounded
+   sqrt, no contraction of the squared distance's sums into FMAs, so the costs, the
+   values and the argmin of every cell are bit for bit those of the XLA loops.
    Per pair: z (n, d), y (m, d), band, metric; out val and, with want_paths, the optimal
    path in hrijax.soft_dtw.dtw's format: path (K, 2) rows from (0, 0), -1 after length.
    Each cell keeps its cheapest predecessor (0 the diagonal, 1 up, 2 left; ties in that
@@ -288,12 +301,13 @@ INLINE void hard_pair(int n, int m, int d, const float *restrict z, const float 
 #pragma GCC ivdep
     for (int i = lo; i <= hi; i++) {
       const float a = P1[i], l = P1[i + 1], g = P2[i]; /* up, left, diagonal */
-      const float up_left = fminf(a, l);
+      const float up_left = a < l ? a : l; /* as jnp.minimum: no fast-math here */
       const float sq = sq_dist(zt, yk, i, d, n, m);
       const float local = metric == 1 ? sqrtf(sq) : sq;
       const int inside = (2 * i - k <= up) & (k - 2 * i <= right);
       const float cost = inside ? local : BIG;
-      P0[i + 1] = fminf(cost + fminf(up_left, g), BIG);
+      const float best = up_left < g ? up_left : g, total = cost + best;
+      P0[i + 1] = total < BIG ? total : BIG;
       if (want_paths) mv[i] = g <= up_left ? 0 : (a <= l ? 1 : 2);
     }
     if (hi + 2 <= n) P0[hi + 2] = BIG;

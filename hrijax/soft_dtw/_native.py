@@ -68,16 +68,16 @@ __all__ = ["available", "dtw_paths", "dtw_values", "soft_dtw_values"]
 SOURCE = Path(__file__).with_name("_native.c")
 ENV_SWITCH = "HRIJAX_NATIVE"
 METRICS = ("sqeuclidean", "euclidean")
-# -O2 with the vectorizer compiles in half -O3's time (about 2.5 s on this project's
-# 2-core CPU) and ran the kernel as fast
-_FLAGS = (
-    "-O2",
-    "-ftree-vectorize",
-    "-fvect-cost-model=dynamic",
-    "-march=native",
-    "-ffast-math",
-    "-fPIC",
-)
+# -O2 with the vectorizer compiled in about 2.5 s where -O3 took 3.5 (this project's
+# 2-core CPU) and ran the kernels as fast. The soft-DTW half (HRIJAX_PART 1) with
+# -ffast-math (vectorized expf/logf); the hard DTW half (2) without it: a correctly
+# rounded sqrt and no FMA contraction, so its costs and argmins are the XLA loops' bit
+# for bit
+_FLAGS = ("-O2", "-ftree-vectorize", "-fvect-cost-model=dynamic", "-march=native", "-fPIC")
+_PART_FLAGS = {
+    1: ("-ffast-math",),
+    2: ("-fno-math-errno", "-fno-trapping-math", "-ffp-contract=fast"),
+}
 # the data dimensions the C is compiled for (3 is padded to 4; more run on XLA)
 MAX_DIMS = 4
 
@@ -129,7 +129,8 @@ def _build(cc: str, directory: Path) -> Path:
     """The shared library of ``_native.c`` in ``directory``, compiled there the first
     time (its name is keyed by what the binary depends on). Raises on a failed build."""
     version = subprocess.run([cc, "--version"], capture_output=True, text=True, check=False)
-    parts = [SOURCE.read_text(), _header().read_text(), version.stdout, " ".join(_FLAGS)]
+    flags = " ".join([*_FLAGS, *(f for part in _PART_FLAGS.values() for f in part)])
+    parts = [SOURCE.read_text(), _header().read_text(), version.stdout, flags]
     key = hashlib.sha256("\n".join([*parts, _cpu_signature()]).encode()).hexdigest()[:16]
     lib = directory / f"kernels_{key}.so"
     if lib.exists():
@@ -149,7 +150,8 @@ def _compile(cc: str, lib: Path) -> None:
         objects = [Path(tmp) / f"part{k}.o" for k in (1, 2)]
         include = f"-I{jax.ffi.include_dir()}"
         compiles = [
-            [cc, *_FLAGS, f"-DHRIJAX_PART={k}", include, "-c", str(SOURCE), "-o", str(obj)]
+            [cc, *_FLAGS, *_PART_FLAGS[k], f"-DHRIJAX_PART={k}", include, "-c", str(SOURCE)]
+            + ["-o", str(obj)]
             for k, obj in zip((1, 2), objects, strict=True)
         ]
         runs = [
