@@ -1,6 +1,7 @@
-/* Soft-DTW from moving series to fixed data (Cuturi & Blondel 2017, Alg. 1 and 2) in
-   plain C, as XLA FFI handlers: hrijax.soft_dtw._native compiles it on first use and
-   soft_dtw_to_data (hrijax.soft_dtw._windowed) calls it on CPUs, float32. The same
+/* Soft-DTW from moving series to fixed data (Cuturi & Blondel 2017, Alg. 1 and 2) and
+   the hard DTW (eq. 2.7, below) in plain C, as XLA FFI handlers: hrijax.soft_dtw._native
+   compiles it on first use and soft_dtw_to_data, dtw_to_data and dtw_paths_to_data
+   (hrijax.soft_dtw._windowed) call it on CPUs, float32. The same
    recursion, costs and band as the XLA kernel there, swept the same way: anti-diagonal
    by anti-diagonal, each on only the rows its cells occupy, the rows in the vector
    lanes, the data reversed so that y[k - i] is contiguous in i. One pair at a time: its
@@ -43,6 +44,20 @@ INLINE float sq_dist(const float *restrict zt, const float *restrict yk, int i, 
   }
 #undef DIFF
   return acc;
+}
+
+/* The sweep's inputs and start, shared by both kernels: z (n, d) as zt (d, n), y (m, d)
+   reversed as yr (d, m), so y_{k-i} is contiguous in i; the diagonals k - 1 (P1) and
+   k - 2 (P2) at index i + 1 (0: row -1), all outside but the virtual cell (-1, -1). */
+INLINE void start_sweep(int n, int m, int d, const float *restrict z, const float *restrict y,
+                        float *restrict zt, float *restrict yr, float *restrict P1,
+                        float *restrict P2) {
+  for (int i = 0; i < n; i++)
+    for (int q = 0; q < d; q++) zt[(size_t)q * n + i] = z[(size_t)i * d + q];
+  for (int j = 0; j < m; j++)
+    for (int q = 0; q < d; q++) yr[(size_t)q * m + (m - 1 - j)] = y[(size_t)j * d + q];
+  for (int i = 0; i <= n; i++) { P1[i] = BIG; P2[i] = BIG; }
+  P2[0] = 0.0f;
 }
 
 /* ---- the XLA FFI handlers (jax.ffi.ffi_call), written against XLA's C API ----
@@ -129,15 +144,8 @@ INLINE void pair(int n, int m, int d, const float *restrict z, const float *rest
   float *zt = buf, *yr = zt + (size_t)d * n, *wr = yr + (size_t)d * m;
   float *P0 = wr + m, *P1 = P0 + (n + 1), *P2 = P1 + (n + 1);
   float *SU = P2 + (n + 1), *SL = SU + ((size_t)n * m + 2 * (size_t)K + 2);
-  for (int i = 0; i < n; i++)
-    for (int q = 0; q < d; q++) zt[(size_t)q * n + i] = z[(size_t)i * d + q];
-  for (int j = 0; j < m; j++) {
-    wr[m - 1 - j] = w[j];
-    for (int q = 0; q < d; q++) yr[(size_t)q * m + (m - 1 - j)] = y[(size_t)j * d + q];
-  }
-  /* P: diagonals k (new), k - 1, k - 2 at index i + 1 (0: row -1) */
-  for (int i = 0; i <= n; i++) { P1[i] = BIG; P2[i] = BIG; }
-  P2[0] = 0.0f; /* the virtual cell (-1, -1) */
+  start_sweep(n, m, d, z, y, zt, yr, P1, P2); /* P0: the new diagonal */
+  for (int j = 0; j < m; j++) wr[m - 1 - j] = w[j];
   size_t base = 0; /* diagonal k's shares: slots 0 and len + 1 hold 0 */
   for (int k = 0; k < K; k++) {
     const int lo = k - m + 1 > 0 ? k - m + 1 : 0, hi = k < n - 1 ? k : n - 1, len = hi - lo + 1;
@@ -287,12 +295,7 @@ INLINE void hard_pair(int n, int m, int d, const float *restrict z, const float 
   float *zt = buf, *yr = zt + (size_t)d * n;
   float *P0 = yr + (size_t)d * m, *P1 = P0 + (n + 1), *P2 = P1 + (n + 1);
   unsigned char *moves = (unsigned char *)(P2 + (n + 1));
-  for (int i = 0; i < n; i++)
-    for (int q = 0; q < d; q++) zt[(size_t)q * n + i] = z[(size_t)i * d + q];
-  for (int j = 0; j < m; j++)
-    for (int q = 0; q < d; q++) yr[(size_t)q * m + (m - 1 - j)] = y[(size_t)j * d + q];
-  for (int i = 0; i <= n; i++) { P1[i] = BIG; P2[i] = BIG; }
-  P2[0] = 0.0f;
+  start_sweep(n, m, d, z, y, zt, yr, P1, P2);
   for (int k = 0; k < K; k++) {
     const int lo = k - m + 1 > 0 ? k - m + 1 : 0, hi = k < n - 1 ? k : n - 1;
     const float *yk = yr + (m - 1 - k);

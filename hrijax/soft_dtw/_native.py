@@ -20,7 +20,8 @@ state the tolerances). The data dimensions are unrolled at compile time for d = 
 and 4; d = 3 is padded with a zero dimension and d > 4 runs on XLA.
 
 How it is built: the system's C compiler (``$CC``, else ``cc`` or ``gcc``) at ``-O2
--ftree-vectorize -march=native -ffast-math`` against the XLA FFI C header that jaxlib ships
+-ftree-vectorize -march=native`` (the soft-DTW half with ``-ffast-math``, the hard DTW
+half without it, see ``_PART_FLAGS``) against the XLA FFI C header that jaxlib ships
 (``jax.ffi.include_dir()``), linked without ``-ffast-math`` (its ``crtfastmath`` would
 turn on flush-to-zero in the whole process), into a cache directory
 (``$HRIJAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/hrijax`` or ``~/.cache/hrijax``; a
@@ -29,8 +30,8 @@ FFI header, the compiler's version and the CPU, so a binary is never run on a CP
 was not built for. Its two halves (the soft-DTW, the hard DTW) compile in parallel,
 about 3-5 s, once per machine (a lock file keeps two processes from building it at
 once). Without a compiler, or when the
-build fails (a warning says why), the XLA kernel runs, with the same results to float
-rounding. ``HRIJAX_NATIVE=0`` turns the C kernel off.
+build fails (a warning says why), the XLA kernels run, with the same results to float
+rounding. ``HRIJAX_NATIVE=0`` turns the C kernels off.
 
 It is called with ``jax.ffi.ffi_call`` (no Python at run time; ``jax.pure_callback``
 cost about 0.6-0.9 ms a call in conversions) with ``vmap_method="broadcast_all"``, so
@@ -71,8 +72,8 @@ METRICS = ("sqeuclidean", "euclidean")
 # -O2 with the vectorizer compiled in about 2.5 s where -O3 took 3.5 (this project's
 # 2-core CPU) and ran the kernels as fast. The soft-DTW half (HRIJAX_PART 1) with
 # -ffast-math (vectorized expf/logf); the hard DTW half (2) without it: a correctly
-# rounded sqrt and no FMA contraction, so its costs and argmins are the XLA loops' bit
-# for bit
+# rounded sqrt, and FMA contraction in the order of XLA's (see sq_dist in the C), so its
+# costs and argmins are the XLA loops' bit for bit
 _FLAGS = ("-O2", "-ftree-vectorize", "-fvect-cost-model=dynamic", "-march=native", "-fPIC")
 _PART_FLAGS = {
     1: ("-ffast-math",),

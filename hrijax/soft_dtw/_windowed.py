@@ -65,6 +65,13 @@ def check_dp_runs(dp_runs) -> int:
     return dp_runs
 
 
+def _runs_native(native: bool, zs, *data) -> bool:
+    """Whether a kernel here runs in C (:mod:`hrijax.soft_dtw._native`): asked for, and
+    ``zs (B, n, d)`` and the data arrays all of one dtype the C takes."""
+    same = all(jnp.dtype(a.dtype) == jnp.dtype(zs.dtype) for a in data)
+    return native and same and _native.available(zs.dtype, zs.shape[-1])
+
+
 def _reversed_windows(ys, y_weight, n):
     """``ys (B, m, d)``, ``y_weight (B, m)`` or None -> reversed, zero-padded by
     ``n - 1`` on both sides: ``(d, B, m + 2n - 2)`` and ``(B, m + 2n - 2)`` or None."""
@@ -296,8 +303,7 @@ def soft_dtw_to_data(
     if y_weight is None:
         y_weight = jnp.ones(ys.shape[:2], ys.dtype)
     ys, y_weight = lax.stop_gradient(ys), lax.stop_gradient(y_weight)
-    dtypes = {jnp.dtype(a.dtype) for a in (zs, ys, y_weight)}
-    if native and len(dtypes) == 1 and _native.available(dtypes.pop(), zs.shape[-1]):
+    if _runs_native(native, zs, ys, y_weight):
         return _native.soft_dtw_values(zs, ys, y_weight, gamma, jnp.asarray(band), metric)
     return _values(zs, ys, y_weight, gamma, jnp.asarray(band), metric)
 
@@ -352,7 +358,7 @@ def dtw_to_data(
         return _hard_forward(z, y, b, metric, False, n_blocks, band_rows)[0]
 
     band = jnp.asarray(band)
-    if native and _native.available(zs.dtype, zs.shape[-1]) and ys.dtype == zs.dtype:
+    if _runs_native(native, zs, ys):
         return _native.dtw_values(zs, ys, band, metric, reference)
     return reference(zs, ys, band)
 
@@ -372,7 +378,7 @@ def dtw_paths_to_data(
     instead of the accumulated costs, so the backtrack reads a quarter of the memory.
     The C kernel runs where :func:`dtw_to_data`'s does (the paths found in C too).
     """
-    if native and _native.available(zs.dtype, zs.shape[-1]) and ys.dtype == zs.dtype:
+    if _runs_native(native, zs, ys):
         return _native.dtw_paths(zs, ys, jnp.asarray(band), metric)
     n, m = zs.shape[1], ys.shape[1]
     values, moves = _hard_forward(zs, ys, jnp.asarray(band), metric, True, n_blocks, band_rows)
