@@ -1,6 +1,7 @@
 """XLA compile options: 512-bit vectors for the DTW kernels on AVX-512 CPUs, XLA:CPU's
-fast-compile preset for the MJX programs, and the small-loop threshold ``hrijax
-reproduce`` sets for its processes.
+fast-compile preset for the MJX programs, LLVM's lowest optimization level for the
+programs that run once, and the small-loop threshold ``hrijax reproduce`` sets for its
+processes.
 
 XLA vectorizes CPU kernels for 256-bit registers by default, also on CPUs with
 AVX-512. The DP loops of :mod:`hrijax.soft_dtw` are bound by the exponentials and
@@ -25,6 +26,16 @@ programs: the reaching task's (inverse kinematics, then a rollout) compiled and 
 slower with it (``task_gmr`` alone 56.2 -> 71.0 s), the DTW kernels ran the same and
 the whole reproduction under it took as long, so it is set per program
 (:func:`fast_compile_jit`, as ``hrijax.sim.mjx_jit``) where it was measured to pay.
+
+A sampler is compiled for every new shape and then called once: its run is
+milliseconds, its compile seconds, most of them in LLVM's optimization passes. With
+``xla_backend_optimization_level=0`` (:func:`single_run_jit`) the chapter 2 gesture
+sampler compiled in 2.1 instead of 4.4 s (250 and 500 samples, 7 demos; this
+project's 2-core Zen 2 CPU) and ran in 20-34 instead of 6-8 ms; the angles moved by
+float rounding (up to 8e-6 rad: no FMA contraction, LLVM's scalar ``sin``/``exp``).
+Programs that are called many times or run long stay at the default: the reaching
+task's executor (inverse kinematics at every step, then MJX) compiled in half the time
+at level 0 but ran 45 s longer; level 1 compiled only 20 % faster.
 """
 
 from __future__ import annotations
@@ -38,6 +49,8 @@ __all__ = [
     "fast_compile_options",
     "has_avx512",
     "set_small_loop_threshold",
+    "single_run_jit",
+    "single_run_options",
     "wide_jit",
     "wide_vector_options",
 ]
@@ -50,6 +63,7 @@ SMALL_LOOP_BYTES = 1_000_000
 _OPTION = "xla_cpu_prefer_vector_width"
 PRESET_OPTION = "xla_cpu_opt_preset"
 FAST_COMPILE = "CPU_OPT_PRESET_FAST_COMPILE"
+OPT_LEVEL_OPTION = "xla_backend_optimization_level"
 
 
 def has_avx512(cpuinfo: str | os.PathLike = "/proc/cpuinfo") -> bool:
@@ -94,6 +108,13 @@ def fast_compile_options(backend: str | None = None, environ=None) -> dict:
     user's ``XLA_FLAGS`` sets a preset: theirs wins). ``backend`` as
     :func:`_cpu_option`."""
     return _cpu_option(PRESET_OPTION, FAST_COMPILE, backend, environ)
+
+
+def single_run_options(backend: str | None = None, environ=None) -> dict:
+    """``compiler_options`` for ``jax.jit``: ``{"xla_backend_optimization_level": 0}``
+    on a CPU backend, else ``{}`` (also where the user's ``XLA_FLAGS`` sets the level:
+    theirs wins). ``backend`` as :func:`_cpu_option`."""
+    return _cpu_option(OPT_LEVEL_OPTION, 0, backend, environ)
 
 
 def _jit_with(options_fn, fun, jit_kwargs):
@@ -153,6 +174,18 @@ def fast_compile_jit(fun=None, **jit_kwargs):
     if fun is None:
         return functools.partial(fast_compile_jit, **jit_kwargs)
     return _jit_with(fast_compile_options, fun, jit_kwargs)
+
+
+def single_run_jit(fun=None, **jit_kwargs):
+    """``jax.jit(fun, **jit_kwargs)`` with :func:`single_run_options` where it is called
+    at the top level (see :func:`_jit_with`; nested in another ``jit`` it is a plain
+    ``jax.jit``), for programs compiled for a shape and then called once or a few
+    times, whose run is short against their compile (the samplers; this module's
+    docstring): the numbers are the default program's up to float rounding. Usable as
+    ``@single_run_jit`` or ``@single_run_jit(static_argnames=...)``."""
+    if fun is None:
+        return functools.partial(single_run_jit, **jit_kwargs)
+    return _jit_with(single_run_options, fun, jit_kwargs)
 
 
 def set_small_loop_threshold(nbytes: int = SMALL_LOOP_BYTES, environ=None) -> bool:

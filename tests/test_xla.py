@@ -1,5 +1,6 @@
 """512-bit CPU vectors for the DTW kernels: only on AVX-512 CPU backends, per program;
-the small-loop threshold of ``hrijax reproduce``'s processes."""
+the fast-compile preset and LLVM's lowest level, per program; the small-loop threshold
+of ``hrijax reproduce``'s processes."""
 
 import os
 import subprocess
@@ -16,6 +17,8 @@ from hrijax._xla import (
     fast_compile_options,
     has_avx512,
     set_small_loop_threshold,
+    single_run_jit,
+    single_run_options,
     wide_jit,
     wide_vector_options,
 )
@@ -23,6 +26,14 @@ from hrijax._xla import (
 AVX512 = "processor\t: 0\nflags\t\t: fpu sse avx2 avx512f avx512dq\n"
 AVX2 = "processor\t: 0\nflags\t\t: fpu sse avx2 avx512_fake\n"
 WIDE = {"xla_cpu_prefer_vector_width": 512}
+
+
+def _x86_with_fma() -> bool:
+    try:
+        text = open("/proc/cpuinfo").read()
+    except OSError:
+        return False
+    return any(line.startswith("flags") and "fma" in line.split() for line in text.splitlines())
 
 
 def _cpuinfo(tmp_path, name, text):
@@ -102,6 +113,36 @@ def test_fast_compile_jit_compiles_with_the_preset_and_gives_the_numbers_to_roun
         jax.jit(lambda y: f(y, 1), compiler_options={"xla_cpu_opt_preset": "FAST"}).lower(
             x
         ).compile()
+
+
+def test_single_run_level_only_on_a_cpu_backend_and_a_user_level_wins():
+    level0 = {"xla_backend_optimization_level": 0}
+    assert single_run_options("cpu", {}) == level0
+    assert single_run_options("cpu", {"XLA_FLAGS": "--xla_cpu_ftz=true"}) == level0
+    assert single_run_options("gpu", {}) == {}
+    mine = {"XLA_FLAGS": "--xla_backend_optimization_level=3"}
+    assert single_run_options("cpu", mine) == {}
+
+
+def test_single_run_jit_compiles_at_level_0_and_gives_the_numbers_to_rounding():
+    def f(x, n):
+        return x * x[::-1] + n * x  # multiply-adds for LLVM to contract
+
+    x = jax.random.normal(jax.random.PRNGKey(3), (900,))
+    once = single_run_jit(f, static_argnames="n")
+    assert once._cache_size() == 0
+    default = jax.jit(lambda y: f(y, 2.0))(x)
+    got = once(x, n=2.0)
+    np.testing.assert_allclose(got, default, rtol=1e-5, atol=1e-6)
+    assert once._cache_size() == 1 and once.__name__ == "f"
+    # the wrapper runs the level-0 program: bit for bit its numbers, which differ from
+    # the default pipeline's (LLVM contracts the multiply-adds into FMAs only above 0)
+    level0 = jax.jit(lambda y: f(y, 2.0), compiler_options=single_run_options())(x)
+    np.testing.assert_array_equal(got, level0)
+    if _x86_with_fma():
+        assert not np.array_equal(np.asarray(got), np.asarray(default))
+    nested = jax.jit(lambda y: once(y, n=2.0))(x)  # nested: a plain jit
+    np.testing.assert_array_equal(nested, default)
 
 
 def test_small_loop_threshold_is_added_once_and_a_user_setting_wins():

@@ -14,7 +14,6 @@ Angles in rad, the four thesis angles in the order of :data:`JOINTS`.
 from __future__ import annotations
 
 import dataclasses
-from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -23,6 +22,7 @@ import numpy as np
 
 from hrijax import geometry
 from hrijax import soft_dtw as sd
+from hrijax._xla import single_run_jit
 from hrijax.series import moving_average
 from hrijax.sim import THESIS_TO_NAO, rollout
 from hrijax.sim.mocap import MocapNoise, capture_plate
@@ -133,11 +133,13 @@ def sample(
     )
 
 
-@partial(jax.jit, static_argnames=("n_trials", "n_steps", "noise", "window"))
+@single_run_jit(static_argnames=("n_trials", "n_steps", "noise", "window"))
 def _sample_core(key, subjects, keys, n_keys, n_trials, n_steps, noise, window) -> Trials:
     """:func:`sample` after validation, one program for every gesture at a demo length
     (the keyframes padded, their count traced): op by op, each new length compiled
-    about 150 small programs (6-7 s on this project's 2-core CPU)."""
+    about 150 small programs (6-7 s on this project's 2-core CPU). Compiled at LLVM's
+    lowest level (:func:`hrijax._xla.single_run_jit`): 2.1 instead of 4.4 s for a run
+    of 20-34 instead of 6-8 ms, the angles the same up to float rounding."""
     k_demo, k_cap = jax.random.split(key)
     demo_keys = jax.random.split(k_demo, n_trials)
     cap_keys = jax.random.split(k_cap, n_trials)

@@ -35,6 +35,7 @@ import numpy as np
 
 from hrijax import geometry
 from hrijax import gmm as G
+from hrijax._xla import single_run_jit
 from hrijax.series import pchip_fill
 from hrijax.sim import forward_kinematics, inverse_kinematics, rollout
 from hrijax.sim.subjects import (
@@ -263,10 +264,14 @@ class Tables(NamedTuple):
     grasp: jax.Array
 
 
-@partial(jax.jit, static_argnames=("config", "nao", "n_tables"))
+@single_run_jit(static_argnames=("config", "nao", "n_tables"))
 def new_tables(key, config: Config, nao, n_tables: int) -> Tables:
     """``n_tables`` poses: grasp points at random right-arm configurations, yaw within
-    ``+-table_yaw_deg``."""
+    ``+-table_yaw_deg``. Compiled at LLVM's lowest level at the top level
+    (:func:`hrijax._xla.single_run_jit`: 2.1 -> 0.7 s, the poses the same to 1e-7 m).
+    The reaching task's other programs keep the default: with its sampler, calibration
+    and bias at level 0 the demos moved by float rounding and the chapter 3 BIC's
+    choice flipped (K = 8 -> 7: EM at K = 8 ends in another local optimum)."""
     k_q, k_yaw = jax.random.split(key)
     q = _random_arm(nao, k_q, n_tables, 0.3, 0.7)
     g = jax.vmap(lambda qq: forward_kinematics(nao, qq, "RHand"))(q)

@@ -16,7 +16,6 @@ The closed loop itself (:func:`lift_trial`, :func:`lift_arm`) is
 from __future__ import annotations
 
 import dataclasses
-from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -26,6 +25,7 @@ import optax
 from jax import lax
 
 from hrijax import kalman as K
+from hrijax._xla import single_run_jit
 from hrijax.control import (
     LearningResult,
     TableLiftEnv,
@@ -155,10 +155,13 @@ def sample(
     return _sample_core(key, subjects, speed, config.obs_noise, shape, *profile)
 
 
-@partial(jax.jit, static_argnames=("shape", "n_steps", "irregular"))
+@single_run_jit(static_argnames=("shape", "n_steps", "irregular"))
 def _sample_core(key, subjects, speed, obs_noise, shape, n_steps, irregular) -> Trials:
     """:func:`sample` after picking the subjects: one program (eagerly, hundreds of ops;
-    only the shapes and the profile are static, so every speed shares it)."""
+    only the shapes and the profile are static, so every speed shares it), compiled at
+    LLVM's lowest level (:func:`hrijax._xla.single_run_jit`; the table lift's three
+    sampler programs 8.0 -> 2.6 s; nested in a jit, as in :func:`calibrate_speed`, it
+    is part of that program)."""
     subjects = subjects._replace(lift_time=subjects.lift_time / speed)
     keys = jax.random.split(key, shape[0] * shape[1]).reshape(*shape, -1)
 
