@@ -80,13 +80,22 @@ def test_wide_jit_is_jit_with_the_same_numbers():
     assert wide.lower(x, n=2).compile().as_text() == text
 
 
-def test_fast_compile_preset_only_on_a_cpu_backend_and_a_user_preset_wins():
-    preset = {"xla_cpu_opt_preset": FAST_COMPILE}
-    assert fast_compile_options("cpu", {}) == preset
-    assert fast_compile_options("cpu", {"XLA_FLAGS": "--xla_cpu_ftz=true"}) == preset
-    assert fast_compile_options("gpu", {}) == {}
-    mine = {"XLA_FLAGS": "--xla_cpu_opt_preset=CPU_OPT_PRESET_FAST_RUNTIME"}
-    assert fast_compile_options("cpu", mine) == {}
+@pytest.mark.parametrize(
+    "options_fn, option, user_flag",
+    [
+        (fast_compile_options, {"xla_cpu_opt_preset": FAST_COMPILE},
+         "--xla_cpu_opt_preset=CPU_OPT_PRESET_FAST_RUNTIME"),
+        (single_run_options, {"xla_backend_optimization_level": 0},
+         "--xla_backend_optimization_level=3"),
+    ],
+)  # fmt: skip
+def test_per_program_options_only_on_a_cpu_backend_and_a_user_setting_wins(
+    options_fn, option, user_flag
+):
+    assert options_fn("cpu", {}) == option
+    assert options_fn("cpu", {"XLA_FLAGS": "--xla_cpu_ftz=true"}) == option
+    assert options_fn("gpu", {}) == {}
+    assert options_fn("cpu", {"XLA_FLAGS": user_flag}) == {}
 
 
 def test_fast_compile_jit_compiles_with_the_preset_and_gives_the_numbers_to_rounding():
@@ -113,15 +122,6 @@ def test_fast_compile_jit_compiles_with_the_preset_and_gives_the_numbers_to_roun
         jax.jit(lambda y: f(y, 1), compiler_options={"xla_cpu_opt_preset": "FAST"}).lower(
             x
         ).compile()
-
-
-def test_single_run_level_only_on_a_cpu_backend_and_a_user_level_wins():
-    level0 = {"xla_backend_optimization_level": 0}
-    assert single_run_options("cpu", {}) == level0
-    assert single_run_options("cpu", {"XLA_FLAGS": "--xla_cpu_ftz=true"}) == level0
-    assert single_run_options("gpu", {}) == {}
-    mine = {"XLA_FLAGS": "--xla_backend_optimization_level=3"}
-    assert single_run_options("cpu", mine) == {}
 
 
 def test_single_run_jit_compiles_at_level_0_and_gives_the_numbers_to_rounding():
