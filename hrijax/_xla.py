@@ -32,7 +32,11 @@ milliseconds, its compile seconds, most of them in LLVM's optimization passes. W
 ``xla_backend_optimization_level=0`` (:func:`single_run_jit`) the chapter 2 gesture
 sampler compiled in 2.1 instead of 4.4 s (250 and 500 samples, 7 demos; this
 project's 2-core Zen 2 CPU) and ran in 20-34 instead of 6-8 ms; the angles moved by
-float rounding (up to 8e-6 rad: no FMA contraction, LLVM's scalar ``sin``/``exp``).
+float rounding (up to 8e-6 rad: no FMA contraction). Larger batches run longer at level
+0 but still gain: 20 subjects x 50 demos of 250 samples compiled in 1.6 instead of 5.5
+s and ran in 0.72 instead of 0.19 s (so from about 6000 demos of that length in one
+call the default is faster: for sweeps of that size put
+``--xla_backend_optimization_level=2`` in ``XLA_FLAGS``, which wins).
 Programs that are called many times or run long stay at the default: the reaching
 task's executor (inverse kinematics at every step, then MJX) compiled in half the time
 at level 0 but ran 45 s longer; level 1 compiled only 20 % faster.
