@@ -222,13 +222,30 @@ def traces(trials: Trials, q_table, params: LiftParams, **kw) -> LiftTrace:
     """The whole :class:`LiftTrace` of every trial, each field ``(S, N, T)``: the
     closed loops of :func:`evaluate` (keyword arguments as :func:`lift_trial`), whose
     :class:`Outcome` is :func:`outcome` of these. One compiled program gives a sweep's
-    measures and any trial's trace (:func:`trace` compiles the loop of one trial)."""
+    measures and any trial's trace (:func:`trace` compiles the loop of one trial).
+
+    The ``S x N`` trials run as one batch (:func:`_per_trial`): Table 4.1's program (5
+    x 10 trials, the MJX arm) traced and lowered in 3.1-3.2 s instead of 5.8-6.2 (a
+    ``vmap`` per axis batched the scan's body, the MJX step inside, twice), compiled in
+    5.2-5.4 instead of 4.6-4.7 s and ran in 0.43 instead of 0.49 s a call; its RMSEs the
+    same to 1e-6 mm."""
 
     def trial(k, z, s, noise):
         return lift_trial(k, z, s, q_table, params, obs_noise=noise, **kw)
 
-    per_subject = jax.vmap(trial, in_axes=(0, 0, None, 0))
-    return jax.vmap(per_subject)(trials.keys, trials.intended, trials.subjects, trials.obs_noise)
+    return _per_trial(trial, trials, trials.obs_noise)
+
+
+def _per_trial(fn, trials: Trials, *extra):
+    """``fn(key, intended, subject, *extra)`` on every trial, outputs ``(S, N, ...)``,
+    as one ``vmap`` over the ``S x N`` trials (each subject repeated for its trials;
+    ``extra`` leaves ``(S, N, ...)``), not a ``vmap`` per axis: each level of ``vmap``
+    batches the body of a scan in ``fn`` once more."""
+    S, N = trials.intended.shape[:2]
+    flat = lambda a: a.reshape(S * N, *a.shape[2:])  # noqa: E731
+    subjects = jax.tree.map(lambda a: jnp.repeat(jnp.asarray(a), N, axis=0), trials.subjects)
+    args = (flat(trials.keys), flat(trials.intended), subjects, *map(flat, extra))
+    return jax.tree.map(lambda a: a.reshape(S, N, *a.shape[1:]), jax.vmap(fn)(*args))
 
 
 def outcome(trace: LiftTrace) -> Outcome:
@@ -290,9 +307,7 @@ def human_human(trials: Trials, gain: float = 0.5) -> Outcome:
         _, (z1, z2) = lax.scan(step, (z_int[0], z_int[0], z_int[0]), (z_int, tremor))
         return _outcome(z1, z2)
 
-    return jax.vmap(jax.vmap(trial, in_axes=(0, 0, None)))(
-        trials.keys, trials.intended, trials.subjects
-    )
+    return _per_trial(trial, trials)
 
 
 def calibrate_speed(

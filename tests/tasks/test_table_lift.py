@@ -99,6 +99,9 @@ def test_sample_evaluate_summarize_match_the_loop(lift_setup):
     # the human-human team follows the leader closely but not exactly
     hh = T.human_human(trials).rmse
     assert np.all(np.asarray(hh) > 0) and np.all(np.asarray(hh) < np.asarray(out.rmse) * 3)
+    # the trials run as one batch: subject 1's trials alone give its row (its parameters)
+    alone = jax.tree.map(lambda a: a[1:2], trials)
+    chex.assert_trees_all_close(T.human_human(alone).rmse[0], hh[1], rtol=1e-6)
 
 
 def test_sample_errors():
