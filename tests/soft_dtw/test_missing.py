@@ -182,10 +182,11 @@ def test_missing_mask_compiles_once_per_bucket_of_lengths():
     from hrijax.series import _mask_core
 
     before = _mask_core._cache_size()
-    for T, gap, frac in [(61, 3, 0.2), (64, 5, 0.4), (100, 7, 0.5), (127, 1, 0.1)]:
+    for T, gap, frac in [(61, 3, 0.2), (127, 1, 0.1), (250, 50, 0.2), (511, 10, 0.6)]:
         mask = missing_mask(jax.random.PRNGKey(gap), T, gap, frac)
         assert mask.shape == (T,) and int(mask.sum()) == round(frac * T)
-    assert _mask_core._cache_size() - before <= 1  # lengths up to 127: one program
+        assert runs(mask).max() == gap
+    assert _mask_core._cache_size() - before <= 1  # lengths up to 511: one program
 
 
 def test_banded_generalization_is_the_same_traced_or_static(rng):
