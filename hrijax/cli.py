@@ -106,7 +106,9 @@ def _reproduce(args) -> int:
     # the children of a parallel run work under their parent's lock)
     alone = processes.count == 1 and args.run_report is None
     lock = lock_store(Path(args.out), on_wait=waiting) if alone else None
-    t0 = time.perf_counter()
+    from hrijax.runner.timing import cpu_seconds
+
+    t0, cpu0 = time.perf_counter(), cpu_seconds()
     with lock or contextlib.nullcontext(), interrupts_remembered():
         if jobs > 1:
             failed = _run_in_children(args, names, overrides, jobs, runs)
@@ -117,7 +119,8 @@ def _reproduce(args) -> int:
         runs[0].dump(Path(args.run_report))
         return 0
     if jobs > 1:
-        print(f"all: {time.perf_counter() - t0:.1f} s wall, {jobs} experiments at a time")
+        wall, cpu = time.perf_counter() - t0, cpu_seconds() - cpu0
+        print(f"all: {wall:.1f} s wall, {cpu:.1f} s of CPU, {jobs} experiments at a time")
     if processes.index == 0:
         claims = write_claims(Path(args.out), quick=args.quick)
         if claims is not None:
@@ -171,6 +174,7 @@ def _run_experiments(args, names, overrides, processes, runs) -> None:
     from hrijax.runner.timing import (
         compile_profile,
         compile_seconds,
+        cpu_seconds,
         enable_compilation_cache,
         top_compiles,
     )
@@ -185,18 +189,22 @@ def _run_experiments(args, names, overrides, processes, runs) -> None:
         )
         where = f" (process {processes.index} of {processes.count})" if processes.count > 1 else ""
         print(f"== {name}: {EXPERIMENTS[name]}  ->  {store.dir}{where}")
-        t0, c0, p0 = time.perf_counter(), compile_seconds(), compile_profile()
+        t0, c0, p0, cpu0 = time.perf_counter(), compile_seconds(), compile_profile(), cpu_seconds()
         summary = module.run(config, store)
         seconds, compiling = time.perf_counter() - t0, compile_seconds() - c0
+        cpu = cpu_seconds() - cpu0
         print(summary)
         running = seconds - compiling
-        print(f"   ({seconds:.1f} s: {compiling:.1f} s compiling, {running:.1f} s running)")
+        print(
+            f"   ({seconds:.1f} s: {compiling:.1f} s compiling, {running:.1f} s running; "
+            f"{cpu:.1f} s of CPU)"
+        )
         top = top_compiles(p0, compile_profile())
         if top:
             most = ", ".join(f"{f} {s:.1f} s ({c}x)" for f, s, c in top)
             print(f"   most compile time: {most}")
         seed = store.config.get("seed", "-")
-        runs.append(RunRecord(name, seed, seconds, compiling, list(store.outputs)))
+        runs.append(RunRecord(name, seed, seconds, compiling, list(store.outputs), cpu))
         distributed.barrier(f"hrijax-{name}")
 
 

@@ -58,14 +58,16 @@ def hint_of(module) -> Hint:
 
 
 class RunRecord(NamedTuple):
-    """One experiment's run: its seed, wall and compile seconds and the files it wrote,
-    ``[(kind, path, caption)]`` with kind ``"table"`` or ``"figure"``."""
+    """One experiment's run: its seed, wall and compile seconds, the files it wrote,
+    ``[(kind, path, caption)]`` with kind ``"table"`` or ``"figure"``, and its CPU
+    seconds (:func:`~hrijax.runner.timing.cpu_seconds`; NaN where not measured)."""
 
     name: str
     seed: object
     seconds: float
     compile_seconds: float
     outputs: list
+    cpu_seconds: float = float("nan")
 
     def dump(self, path: Path) -> None:
         data = self._asdict()

@@ -93,13 +93,13 @@ def write_index(out: Path, runs, *, quick: bool = False, processes=(0, 1), jobs:
     if (out / "claims.md").exists():
         lines += ["The thesis' claims and whether they hold: [claims.md](claims.md).", ""]
     lines += [
-        "| experiment | what | seed | time (s) | of it compiling (s) |",
-        "|---|---|---|---|---|",
+        "| experiment | what | seed | time (s) | of it compiling (s) | CPU (s) |",
+        "|---|---|---|---|---|---|",
     ]
-    for name, seed, seconds, compile_s, _ in runs:
+    for r in runs:
         lines.append(
-            f"| [{name}](#{name}) | {EXPERIMENTS.get(name, '')} | {seed} | {seconds:.1f} "
-            f"| {compile_s:.1f} |"
+            f"| [{r.name}](#{r.name}) | {EXPERIMENTS.get(r.name, '')} | {r.seed} | "
+            f"{r.seconds:.1f} | {r.compile_seconds:.1f} | {r.cpu_seconds:.1f} |"
         )
     devices = ", ".join(sorted({d.device_kind for d in jax.local_devices()}))
     lines += [
@@ -113,10 +113,10 @@ def write_index(out: Path, runs, *, quick: bool = False, processes=(0, 1), jobs:
         "",
     ]
     done = set()
-    for name, _, _, _, outputs in runs:
-        done.add(name)
-        lines += [f"## {name}", ""]
-        for kind, path, caption in outputs:
+    for r in runs:
+        done.add(r.name)
+        lines += [f"## {r.name}", ""]
+        for kind, path, caption in r.outputs:
             if kind == "figure":
                 lines.append(f"- figure: [{caption}]({_link(out, path)})")
             else:

@@ -10,7 +10,13 @@ from __future__ import annotations
 
 import threading
 
-__all__ = ["compile_profile", "compile_seconds", "enable_compilation_cache", "top_compiles"]
+__all__ = [
+    "compile_profile",
+    "compile_seconds",
+    "cpu_seconds",
+    "enable_compilation_cache",
+    "top_compiles",
+]
 
 _EVENTS = (
     "/jax/core/compile/jaxpr_trace_duration",
@@ -41,6 +47,20 @@ def compile_seconds() -> float:
         jax.monitoring.register_event_duration_secs_listener(_listener)
         _registered[0] = True
     return _total[0]
+
+
+def cpu_seconds() -> float:
+    """CPU seconds (user + system, every thread) this process and its finished child
+    processes have used so far; subtract two reads for a stretch of work. Beside the
+    wall time it shows how much of a stretch was work: an experiment in the background
+    of ``hrijax reproduce`` (nice 19) waits for the cycles the others leave, and its
+    compiles' wall seconds count the waiting too."""
+    import resource
+
+    own, children = (
+        resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+    )
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
 def compile_profile() -> dict[str, tuple[float, int]]:

@@ -31,7 +31,8 @@ def _fake(tmp_path, fail=()):
             "print('== ' + name + ' ran')\n"
             f"if name in {list(fail)!r}:\n"
             "    print('broken', file=sys.stderr); sys.exit(3)\n"
-            "RunRecord(name, 7, 1.5, 0.5, [('table', Path('/x/t.md'), 'a table')]).dump(report)\n"
+            "RunRecord(name, 7, 1.5, 0.5, [('table', Path('/x/t.md'), 'a table')], 0.4)"
+            ".dump(report)\n"
         )
         return [sys.executable, "-c", code]
 
@@ -98,7 +99,7 @@ def test_run_jobs_starts_the_background_one_at_the_lowest_priority(tmp_path):
     records, failed = jobs.run_jobs(names, _fake(tmp_path), 2, hints=HINTS, on_done=printed.append)
     assert failed == [] and [r.name for r in records] == names  # in the order asked
     assert records[0] == jobs.RunRecord(
-        "gestures", 7, 1.5, 0.5, [("table", Path("/x/t.md"), "a table")]
+        "gestures", 7, 1.5, 0.5, [("table", Path("/x/t.md"), "a table")], 0.4
     )
     assert sorted(printed) == sorted(f"== {n} ran" for n in names)
     nice = {n: _times(tmp_path, n)[2] for n in names}

@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import re
 
 import pytest
 
@@ -126,6 +127,12 @@ def test_gestures_quick_run_and_resume(tmp_path, capsys):
         'gestures=["sweep", "knock"]',
     ]
     assert cli.main(args) == 0
+    # wall, compile and CPU seconds: the CPU a stretch used, not the seconds it waited
+    timing = re.search(
+        r"\((\S+) s: (\S+) s compiling, \S+ s running; (\S+) s of CPU\)", capsys.readouterr().out
+    )
+    wall, compiling, cpu = map(float, timing.groups())
+    assert 0 < compiling < wall and cpu > 0
     table = tmp_path / "gestures" / "table_2_1_v5.md"
     first = table.read_text()
     assert "shoulder_yaw" in first and "0.0189" in first  # ours beside the thesis
@@ -142,6 +149,7 @@ def test_gestures_quick_run_and_resume(tmp_path, capsys):
     assert [after[c] for c in cells] == mtimes and "robot_v32.json" in after
     index = (tmp_path / "index.md").read_text()  # the run's report page links every output
     assert "[Table 2.1, Nao v5](gestures/table_2_1_v5.md)" in index
+    assert "| of it compiling (s) | CPU (s) |" in index
     assert "(gestures/sweep_shoulder_yaw.png)" in index and "jax " in index
 
 
