@@ -54,8 +54,14 @@ def cpu_seconds() -> float:
     processes have used so far; subtract two reads for a stretch of work. Beside the
     wall time it shows how much of a stretch was work: an experiment in the background
     of ``hrijax reproduce`` (nice 19) waits for the cycles the others leave, and its
-    compiles' wall seconds count the waiting too."""
-    import resource
+    compiles' wall seconds count the waiting too. Where the ``resource`` module is
+    missing (Windows), this process's own CPU time only."""
+    try:
+        import resource
+    except ImportError:
+        import time
+
+        return time.process_time()
 
     own, children = (
         resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)

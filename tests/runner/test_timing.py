@@ -25,3 +25,11 @@ def test_cpu_seconds_count_work_not_waiting_and_finished_children():
     code = "import time\nend = time.process_time() + 0.3\nwhile time.process_time() < end: pass"
     subprocess.run([sys.executable, "-c", code], check=True)
     assert cpu_seconds() - before >= 0.29
+
+
+def test_cpu_seconds_without_the_resource_module(monkeypatch):
+    """Where ``resource`` is missing (Windows): this process's CPU time."""
+    monkeypatch.setitem(sys.modules, "resource", None)  # import resource -> ImportError
+    before = cpu_seconds()
+    _spin(0.2)
+    assert 0.19 <= cpu_seconds() - before < 1.0
