@@ -56,14 +56,19 @@ def moving_average(x, window: int) -> jax.Array:
     return out[:, 0] if squeeze else out
 
 
-def _moving_average(x, window: int):
+def _moving_average(x, window: int, length=None):
+    """:func:`moving_average` of ``(T, d)``; with ``length`` (may be traced) that of
+    the first ``length`` samples of a padded ``x``, the same numbers, padded (its
+    samples from ``length`` on are not an average)."""
     h = window // 2
     T = x.shape[0]
+    n = T if length is None else length
     c = jnp.concatenate([jnp.zeros((1, x.shape[1]), x.dtype), jnp.cumsum(x, axis=0)])
     t = jnp.arange(T)
-    lo = jnp.clip(t - h, 0, T)
-    hi = jnp.clip(t + h + 1, 0, T)
-    return (c[hi] - c[lo]) / (hi - lo)[:, None].astype(x.dtype)
+    lo = jnp.clip(t - h, 0, n)
+    hi = jnp.clip(t + h + 1, 0, n)
+    count = hi - lo if length is None else jnp.maximum(hi - lo, 1)  # padding: no 0 / 0
+    return (c[hi] - c[lo]) / count[:, None].astype(x.dtype)
 
 
 def time_normalize(x, n_steps: int, *, length=None) -> jax.Array:

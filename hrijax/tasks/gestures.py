@@ -23,7 +23,7 @@ import numpy as np
 from hrijax import geometry
 from hrijax import soft_dtw as sd
 from hrijax._xla import single_run_jit
-from hrijax.series import moving_average
+from hrijax.series import _moving_average
 from hrijax.sim import THESIS_TO_NAO, rollout
 from hrijax.sim.mocap import MocapNoise, capture_plate
 from hrijax.sim.subjects import GESTURES, default_gesture_subjects, random_gesture_subjects
@@ -128,31 +128,53 @@ def sample(
         (default_gesture_subjects, random_gesture_subjects),
     )
     keys, n_keys = padded_keyframes(gesture)
-    return _sample_core(
-        key, subjects, keys, n_keys, n_trials, config.n_steps, config.noise, config.prefilter_window
+    n_steps = config.n_steps
+    size = _length_bucket(n_steps, config.noise)
+    out = _sample_core(
+        key, subjects, keys, n_keys, n_steps, n_trials, size, config.noise, config.prefilter_window
     )
+    return out if size == n_steps else Trials(*(a[:, :, :n_steps] for a in out))
 
 
-@single_run_jit(static_argnames=("n_trials", "n_steps", "noise", "window"))
-def _sample_core(key, subjects, keys, n_keys, n_trials, n_steps, noise, window) -> Trials:
-    """:func:`sample` after validation, one program for every gesture at a demo length
-    (the keyframes padded, their count traced): op by op, each new length compiled
-    about 150 small programs (6-7 s on this project's 2-core CPU). Compiled at LLVM's
-    lowest level (:func:`hrijax._xla.single_run_jit`): 2.1 instead of 4.4 s for a run
-    of 20-34 instead of 6-8 ms, the angles the same up to float rounding."""
+# the smallest bucket of demo lengths of the sampler: every length up to 512 (chapter 2's
+# 100-500 samples) in one program instead of one each (1.6-2.0 s of compiling a length
+# on this project's 2-core CPU; a call takes milliseconds at these sizes)
+_SMALLEST_LENGTH_BUCKET = 512
+
+
+def _length_bucket(n_steps: int, noise: MocapNoise) -> int:
+    """The padded length the sampler runs at: the smallest power of two >= ``n_steps``,
+    at least :data:`_SMALLEST_LENGTH_BUCKET`. Only where the padded demos' first
+    ``n_steps`` samples are the unpadded ones: every random draw is a prefix of the
+    longer one (partitionable threefry, JAX's default) and no plate drops out
+    (``missing_mask`` places its gaps over the whole recording); else ``n_steps``."""
+    if noise.dropout_fraction > 0 or not jax.config.jax_threefry_partitionable:
+        return n_steps
+    return max(_SMALLEST_LENGTH_BUCKET, 1 << (n_steps - 1).bit_length())
+
+
+@single_run_jit(static_argnames=("n_trials", "size", "noise", "window"))
+def _sample_core(key, subjects, keys, n_keys, n_steps, n_trials, size, noise, window) -> Trials:
+    """:func:`sample` after validation, padded to ``size`` samples: one program for every
+    gesture (the keyframes padded, their count traced) and every demo length
+    ``n_steps <= size`` (traced; the first ``n_steps`` samples are the demos, the same
+    numbers as unpadded). Op by op, each new length compiled about 150 small programs
+    (6-7 s on this project's 2-core CPU). Compiled at LLVM's lowest level
+    (:func:`hrijax._xla.single_run_jit`): 2.1 instead of 4.4 s for a run of 20-34
+    instead of 6-8 ms, the angles the same up to float rounding."""
     k_demo, k_cap = jax.random.split(key)
     demo_keys = jax.random.split(k_demo, n_trials)
     cap_keys = jax.random.split(k_cap, n_trials)
 
     def one_subject(subject):
-        perform = jax.vmap(lambda k: perform_keyframes(k, subject, keys, n_keys, n_steps))
+        perform = jax.vmap(lambda k: perform_keyframes(k, subject, keys, n_keys, size, n_steps))
         trials = perform(demo_keys)
         return jax.vmap(lambda k, r, p: _captured_angles(k, r, p, noise))(
             cap_keys, trials.rotations, trials.positions
         )
 
     raw = jax.vmap(one_subject)(subjects)
-    filtered = jax.vmap(jax.vmap(lambda a: moving_average(a, window)))(raw)
+    filtered = jax.vmap(jax.vmap(lambda a: _moving_average(a, window, n_steps)))(raw)
     return Trials(raw, filtered)
 
 

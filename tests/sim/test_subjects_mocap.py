@@ -118,3 +118,33 @@ def test_keyframe_path_reads_only_the_first_n_keys():
     np.testing.assert_array_equal(keyframe_path(padded, s, 4), keyframe_path(keys, s))
     traced = jax.jit(keyframe_path)(padded, s, jnp.int32(4))
     np.testing.assert_allclose(traced, keyframe_path(keys, s), atol=1e-6)
+
+
+def test_padded_grid_interp_and_gesture_are_prefixes_of_the_short_ones():
+    """A demo of ``n`` samples padded to ``size`` (``length`` traced): its first ``n``
+    samples are the unpadded demo's (the grid and the interpolation bit for bit, the
+    random draws prefixes of the longer draws)."""
+    from hrijax.sim.subjects._motion import interp_prefix, unit_grid
+    from hrijax.sim.subjects.gestures import padded_keyframes, perform_keyframes
+
+    grid = jax.jit(unit_grid, static_argnums=0)
+    for n in (2, 3, 30, 101, 250):
+        padded = np.asarray(grid(256 if n <= 256 else 512, n))
+        np.testing.assert_array_equal(padded[:n], np.asarray(jnp.linspace(0.0, 1.0, n)))
+        assert np.all(np.diff(padded) > 0)  # the padding continues past 1
+    rng = np.random.default_rng(0)
+    xp = jnp.asarray(np.sort(rng.uniform(size=40)), jnp.float32).at[0].set(0.0)
+    fp = jnp.asarray(rng.normal(size=40), jnp.float32)
+    for n in (2, 17, 40):
+        x = jnp.concatenate([xp[:n], jnp.linspace(0.0, float(xp[n - 1]), 33)])
+        np.testing.assert_array_equal(
+            jax.jit(interp_prefix)(x, xp, fp, n), jnp.interp(x, xp[:n], fp[:n])
+        )
+    keys, n_keys = padded_keyframes("knock")
+    play = jax.jit(perform_keyframes, static_argnums=4)
+    for n in (24, 61):
+        short = perform_gesture(jax.random.PRNGKey(5), subject(2), "knock", n)
+        long = play(jax.random.PRNGKey(5), subject(2), keys, n_keys, 64, n)
+        assert long.angles.shape == (64, 5)
+        np.testing.assert_allclose(long.angles[:n], short.angles, atol=1e-6)
+        np.testing.assert_allclose(long.positions[:, :n], short.positions, atol=1e-6)

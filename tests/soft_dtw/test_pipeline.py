@@ -85,6 +85,19 @@ def test_moving_average_matches_numpy(x64, rng):
     np.testing.assert_allclose(np.asarray(moving_average(c, 7)), c)  # ends not pulled to 0
 
 
+def test_moving_average_of_a_padded_series_is_the_short_ones(rng):
+    """``_moving_average(x, w, length)`` (the padded samplers' filter, ``length``
+    traced): its first ``length`` samples are ``moving_average(x[:length], w)``."""
+    from hrijax.series import _moving_average
+
+    x = jnp.asarray(rng.normal(size=(40, 3)), jnp.float32)
+    padded = jax.jit(_moving_average, static_argnums=1)
+    for n, w in ((40, 5), (23, 5), (7, 9), (2, 3)):
+        out = np.asarray(padded(x, w, n))
+        assert np.isfinite(out).all()
+        np.testing.assert_allclose(out[:n], moving_average(x[:n], w), rtol=1e-5, atol=1e-6)
+
+
 def test_time_normalize_matches_interp(x64, rng):
     x = rng.normal(size=(37, 2))
     out = np.asarray(time_normalize(x, 100))

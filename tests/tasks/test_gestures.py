@@ -30,28 +30,42 @@ def test_sample_and_evaluate_match_the_pipeline(trials):
     assert np.isnan(np.asarray(out.mse)).all()  # no robot: no execution error
 
 
-def test_sample_is_one_program_per_length_with_the_op_by_op_numbers():
-    """Every gesture at a demo length runs through one compiled sampler (its keyframes
-    padded, their count traced); the demos are those of the gesture's own keyframes
-    op by op, up to float rounding."""
+def test_sample_is_one_program_with_the_op_by_op_numbers():
+    """Every gesture at every demo length up to 512 runs through one compiled sampler
+    (its keyframes padded, their count traced; the demos padded to 512 samples, their
+    length traced); the demos are those of the gesture's own keyframes at their own
+    length op by op, up to float rounding, and so are their filtered versions."""
     from hrijax.sim.subjects import GESTURES, default_gesture_subjects, perform_gesture
     from hrijax.sim.subjects.gestures import padded_keyframes
 
-    config = T.Config(n_steps=24)
     subjects = jax.tree.map(lambda a: a[1:2], default_gesture_subjects())
     size = T._sample_core._cache_size()
-    for gesture in ("knock", "letter_N"):  # 7 and 4 keyframes
+    for gesture, n_steps in (("knock", 24), ("letter_N", 24), ("knock", 37)):  # 7, 4 keys
+        config = T.Config(n_steps=n_steps)
         key = T.gesture_key(0, gesture)
         tr = T.sample(key, config, 1, 2, gesture=gesture, subjects=subjects)
+        chex.assert_shape([tr.raw, tr.filtered], (1, 2, n_steps, 4))
         keys, n_keys = padded_keyframes(gesture)
         assert keys.shape == (7, 5) and n_keys == len(GESTURES[gesture])
         k_demo, k_cap = (jax.random.split(half, 2) for half in jax.random.split(key))
         subject = jax.tree.map(lambda a: a[0], subjects)
         for n, (kd, kc) in enumerate(zip(k_demo, k_cap, strict=True)):
-            trial = perform_gesture(kd, subject, gesture, 24)
+            trial = perform_gesture(kd, subject, gesture, n_steps)
             raw = T._captured_angles(kc, trial.rotations, trial.positions, config.noise)
             np.testing.assert_allclose(tr.raw[0, n], raw, atol=2e-5)
+            np.testing.assert_allclose(tr.filtered[0, n], sd.moving_average(raw, 5), atol=2e-5)
     assert T._sample_core._cache_size() == size + 1
+
+
+def test_sample_with_plate_dropouts_runs_at_its_own_length():
+    """Dropouts are placed over the whole recording, so a padded recording would lose
+    other samples: with them the sampler runs unpadded (its own program)."""
+    from hrijax.sim.mocap import MocapNoise
+
+    noise = MocapNoise(0.001, 0.01, dropout_fraction=0.2, dropout_length=4)
+    assert T._length_bucket(30, noise) == 30
+    assert T._length_bucket(30, MocapNoise(0.001, 0.01)) == 512
+    assert T._length_bucket(513, MocapNoise(0.001, 0.01)) == 1024
 
 
 def test_play_on_the_nao_tracks_the_generalization(trials):

@@ -31,13 +31,39 @@ def keyframe_path(keys, s, n_keys=None):
     return keys[seg] * (1 - frac) + keys[seg + 1] * frac
 
 
-def monotone_warp(key, T: int, strength, n_modes: int = 3):
+def unit_grid(T: int, length=None):
+    """``T`` points: ``jnp.linspace(0, 1, T)``, or with ``length`` (an int, may be
+    traced, ``2 <= length <= T``) a padded grid whose first ``length`` points are
+    ``jnp.linspace(0, 1, length)``'s, bit for bit (the same ``i * (1 / (length -
+    1))``, the last exactly 1), and the rest continue past 1 (increasing), so one
+    program serves every ``length`` up to ``T``."""
+    if length is None:
+        return jnp.linspace(0.0, 1.0, T)
+    dtype = jnp.result_type(float)
+    div = jnp.asarray(length, dtype) - 1
+    i = jnp.arange(T, dtype=dtype)
+    return jnp.where(i == div, jnp.asarray(1.0, dtype), (1.0 / div) * i)
+
+
+def interp_prefix(x, xp, fp, length):
+    """``jnp.interp(x, xp[:length], fp[:length])`` for ``x`` in ``[xp[0],
+    xp[length - 1]]`` and strictly increasing ``xp``, with ``length`` traced: the
+    same interval (``searchsorted`` clipped to ``[1, length - 1]``) and the same
+    arithmetic as ``jnp.interp``, so the same values bit for bit."""
+    i = jnp.clip(jnp.searchsorted(xp, x, side="right"), 1, length - 1)
+    x_left, f_left = xp[i - 1], fp[i - 1]
+    return f_left + ((x - x_left) / (xp[i] - x_left)) * (fp[i] - f_left)
+
+
+def monotone_warp(key, T: int, strength, n_modes: int = 3, *, length=None):
     """A smooth random monotone map of [0, 1] onto itself, sampled at ``T`` points.
 
     ``w(t) = t + sum_k a_k sin(pi k t) / (pi k)`` with ``sum |a_k| <= strength < 1``,
     so ``w' = 1 + sum_k a_k cos(pi k t) > 0`` and ``w(0) = 0``, ``w(1) = 1``.
+    ``length``: sampled on :func:`unit_grid` ``(T, length)`` (the first ``length``
+    points are those of ``T = length``; the rest padding).
     """
-    t = jnp.linspace(0.0, 1.0, T)
+    t = unit_grid(T, length)
     a = jax.random.uniform(key, (n_modes,), minval=-1.0, maxval=1.0)
     a = strength * a / jnp.maximum(jnp.sum(jnp.abs(a)), 1e-9)
     k = jnp.arange(1, n_modes + 1, dtype=t.dtype)

@@ -20,7 +20,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from hrijax.geometry import rotation_from_fixed_xyz
-from hrijax.sim.subjects._motion import keyframe_path, monotone_warp, random_params, smooth_noise
+from hrijax.sim.subjects._motion import (
+    interp_prefix,
+    keyframe_path,
+    monotone_warp,
+    random_params,
+    smooth_noise,
+    unit_grid,
+)
 
 __all__ = [
     "GESTURES",
@@ -210,17 +217,22 @@ def padded_keyframes(gesture: str):
     return jnp.asarray(np.concatenate([keys, pad])), keys.shape[0]
 
 
-def perform_keyframes(key, subject: GestureSubject, keys, n_keys, n_steps: int):
+def perform_keyframes(key, subject: GestureSubject, keys, n_keys, n_steps: int, length=None):
     """:func:`perform_gesture` of the gesture whose keyframes are the first ``n_keys``
-    rows of ``keys (K_max, 5)`` (rad; ``n_keys`` may be traced, ``n_steps`` static)."""
+    rows of ``keys (K_max, 5)`` (rad; ``n_keys`` may be traced, ``n_steps`` static).
+
+    ``length`` (optional, may be traced, ``2 <= length <= n_steps``): a recording of
+    ``length`` samples padded to ``n_steps``: its first ``length`` samples are those of
+    ``n_steps=length`` (the random draws are prefixes of the longer draws), the rest
+    padding, so one program serves every length up to ``n_steps``."""
     k_warp, k_tremor, k_jitter = jax.random.split(key, 3)
-    t = jnp.linspace(0.0, 1.0, n_steps)
+    t = unit_grid(n_steps, length)
     jitter = 0.02 * jax.random.normal(k_jitter, (2,))  # repetition-to-repetition timing
     start = jnp.clip(subject.start + jitter[0], 0.0, 0.3)
     stop = jnp.clip(subject.stop + jitter[1], 0.7, 1.0)
     s = jnp.clip((t - start) / (stop - start), 0.0, 1.0)
-    w = monotone_warp(k_warp, n_steps, subject.warp)
-    s = jnp.interp(s, t, w)
+    w = monotone_warp(k_warp, n_steps, subject.warp, length=length)
+    s = jnp.interp(s, t, w) if length is None else interp_prefix(s, t, w, length)
     path = keyframe_path(keys, s, n_keys)
     path = keys[:1] + subject.amplitude * (path - keys[:1])
     angles = path + smooth_noise(k_tremor, n_steps, 5, subject.tremor)
