@@ -38,6 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from hrijax import _random
 from hrijax import soft_dtw as sd
 from hrijax.runner.jobs import Hint
 from hrijax.runner.sharding import chunked_map, device_map
@@ -285,16 +286,18 @@ class Evaluator:
         return {m: np.asarray(errors[m]) for m in self.methods}, gens
 
 
-@jax.jit
 def _split_dimensions(holey, truth, init):
     """``(S, D, N, T, d)``, ``(S, T, d)``, ``(S, D, T, d)`` -> each dimension a data set
-    of its own: ``(S d, D, N, T, 1)``, ``(S d, T, 1)``, ``(S d, D, T, 1)``."""
+    of its own: ``(S d, D, N, T, 1)``, ``(S d, T, 1)``, ``(S d, D, T, 1)``, NumPy. On
+    the host, like the grid's other glue: as a jitted program it compiled for every
+    data shape and sharding (0.3-0.4 s each) to move a few hundred kB."""
+    holey, truth, init = (np.asarray(a) for a in (holey, truth, init))
     S, D, N, T, d = holey.shape
-    h = jnp.moveaxis(holey, 4, 1).reshape(S * d, D, N, T, 1)
+    h = np.moveaxis(holey, 4, 1).reshape(S * d, D, N, T, 1)
     return (
         h,
         truth.transpose(0, 2, 1).reshape(S * d, T, 1),
-        jnp.moveaxis(init, 3, 1).reshape(S * d, D, T, 1),
+        np.moveaxis(init, 3, 1).reshape(S * d, D, T, 1),
     )
 
 
@@ -325,7 +328,7 @@ def _damage(key, demos, gap, fraction, draws):
     n`` of ``split(key, S * draws * N)``. The masks are drawn in chunks of a fixed size;
     they are applied on the host, like the grid's other glue (:func:`run_grid`)."""
     S, N, T = demos.shape[:3]
-    keys = jax.random.split(key, S * draws * N)
+    keys = _random.split(key, S * draws * N)
     mask_of = jax.vmap(lambda k: sd.missing_mask(k, T, gap, fraction))
     mask = chunked_map(mask_of, keys, chunk=_MASK_CHUNK).reshape(S, draws, N, T)
     return np.where(np.asarray(mask)[..., None], np.nan, np.asarray(demos)[:, None])

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hrijax import geometry
+from hrijax import _random, geometry
 from hrijax import gmm as G
 from hrijax.runner.jobs import Hint
 from hrijax.runner.store import indented, pyplot
@@ -46,7 +46,7 @@ class Config(task.Config):
 
 def run_sim(config):
     key = jax.random.PRNGKey(config.seed)
-    k_cal, k_demo, k_bias, k_gmm, k_tab = jax.random.split(key, 5)
+    k_cal, k_demo, k_bias, k_gmm, k_tab = _random.split(key, 5)
     nao = load_nao("v5")
     cal = task.calibrate(k_cal, config, nao)
     subjects = jax.tree.map(

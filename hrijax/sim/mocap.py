@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from hrijax import _random
 from hrijax._checks import check_positive
 from hrijax.series import missing_mask
 
@@ -94,9 +95,9 @@ def capture_plate(key, rotation, position, noise: MocapNoise = DEFAULT_NOISE) ->
         )
     check_positive(noise.position_std, "noise.position_std", allow_zero=True)
     check_positive(noise.angle_std, "noise.angle_std", allow_zero=True)
-    k_pos, k_rot, k_drop = jax.random.split(key, 3)
-    pos = position + noise.position_std * jax.random.normal(k_pos, position.shape, position.dtype)
-    w = noise.angle_std * jax.random.normal(k_rot, (T, 3), rotation.dtype)
+    k_pos, k_rot, k_drop = _random.split(key, 3)
+    pos = position + noise.position_std * _random.normal(k_pos, position.shape, position.dtype)
+    w = noise.angle_std * _random.normal(k_rot, (T, 3), rotation.dtype)
     rot = rotation @ small_rotation(w)
     if noise.dropout_fraction > 0:
         lost = missing_mask(k_drop, T, noise.dropout_length, noise.dropout_fraction)

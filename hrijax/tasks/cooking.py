@@ -28,6 +28,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from hrijax import _random
 from hrijax import intent as I
 from hrijax._parallel import in_chunks
 from hrijax.sim.subjects import SETUPS, default_cook_subjects, random_cook_subjects, transfer
@@ -110,7 +111,7 @@ def drop_point(config: Config, key, bowl):
 
 
 def _drop(key, bowl, spread, height):
-    xy = spread * jax.random.normal(key, (2,))
+    xy = spread * _random.normal(key, (2,))
     return bowl + jnp.concatenate([xy, jnp.reshape(jnp.asarray(height, xy.dtype), (1,))])
 
 
@@ -131,7 +132,7 @@ def sample(
     bowls = jnp.asarray(SETUPS[setup]["bowls"])
     shape = (n_subjects, n_trials)
     M = n_subjects * n_trials
-    keys = jax.random.split(key, M)  # trial (s, n) is row s * n_trials + n
+    keys = _random.split(key, M)  # trial (s, n) is row s * n_trials + n
     trial_subjects = jax.tree.map(lambda a: jnp.repeat(jnp.asarray(a), n_trials, axis=0), subjects)
     settings = (
         config.n_steps, config.dt, config.hold, jnp.asarray(config.drop_spread),

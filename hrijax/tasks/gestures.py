@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hrijax import geometry
+from hrijax import _random, geometry
 from hrijax import soft_dtw as sd
 from hrijax._xla import single_run_jit
 from hrijax.series import _moving_average
@@ -95,7 +95,7 @@ def gesture_key(seed: int, gesture: str):
 
 def _captured_angles(key, rotations, positions, noise):
     """Angles from captured torso / upper / lower plates: ``(3, T, 3, 3)`` -> ``(T, 4)``."""
-    keys = jax.random.split(key, 3)
+    keys = _random.split(key, 3)
     tracks = [capture_plate(keys[i], rotations[i], positions[i], noise) for i in range(3)]
     return geometry.arm_joint_angles(*(t.rotation for t in tracks)).stack()
 

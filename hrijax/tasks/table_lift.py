@@ -24,6 +24,7 @@ import numpy as np
 import optax
 from jax import lax
 
+from hrijax import _random
 from hrijax import kalman as K
 from hrijax._xla import single_run_jit
 from hrijax.control import (
@@ -364,7 +365,7 @@ class Policies(NamedTuple):
 def learn_policy(key, config: Config, n_runs: int, *, epsilon: float = 0.2) -> Policies:
     """Guided Q-learning (Algorithm 1) and the epsilon-greedy baseline, ``n_runs`` seeds."""
     env = TableLiftEnv()
-    keys = jax.random.split(key, n_runs)
+    keys = _random.split(key, n_runs)
     n, a, g = config.q_iterations, config.alpha, config.gamma
     guided = jax.jit(jax.vmap(lambda k: guided_q_learning(k, env, n, a, g)))(keys)
     eps = jax.jit(jax.vmap(lambda k: epsilon_greedy_q_learning(k, env, n, a, g, epsilon)))(keys)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from hrijax import _random
+
 
 def minimum_jerk(s):
     """Minimum-jerk profile ``10 s^3 - 15 s^4 + 6 s^5`` on ``s`` in [0, 1] (Flash & Hogan)."""
@@ -74,7 +76,7 @@ def monotone_warp(key, T: int, strength, n_modes: int = 3, *, length=None):
 
 def smooth_noise(key, T: int, d: int, std, window: int = 9):
     """Band-limited noise ``(T, d)`` (white noise under a moving average), std ``std``."""
-    white = jax.random.normal(key, (T + window - 1, d))
+    white = _random.normal(key, (T + window - 1, d))
     kernel = jnp.ones(window) / jnp.sqrt(window)
     smooth = jax.vmap(lambda c: jnp.convolve(c, kernel, mode="valid"), 1, 1)(white)
     return std * smooth
@@ -82,9 +84,9 @@ def smooth_noise(key, T: int, d: int, std, window: int = 9):
 
 def random_params(key, n: int, ranges: dict) -> dict:
     """``{name: (n,) uniform in [lo, hi]}`` for ``ranges = {name: (lo, hi)}``."""
-    keys = jax.random.split(key, len(ranges))
+    keys = _random.split(key, len(ranges))
     return {
-        name: jax.random.uniform(k, (n,), minval=lo, maxval=hi)
+        name: _random.uniform(k, (n,), minval=lo, maxval=hi)
         for k, (name, (lo, hi)) in zip(keys, ranges.items(), strict=True)
     }
 

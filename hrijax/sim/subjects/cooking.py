@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from hrijax import _random
 from hrijax.sim.subjects._motion import bowed_path, minimum_jerk, random_params, smooth_noise
 
 __all__ = [
@@ -121,7 +122,7 @@ def transfer(
     drop) until ``n_steps`` samples at ``dt`` s are filled.
     """
     start, goal = jnp.asarray(start, float), jnp.asarray(goal, float)
-    k_side, k_time, k_tremor = jax.random.split(key, 3)
+    k_side, k_time, k_tremor = _random.split(key, 3)
     dist = jnp.linalg.norm(goal - start)
     duration = dist / subject.speed * jax.random.uniform(k_time, (), minval=0.85, maxval=1.15)
     t = jnp.arange(n_steps, dtype=jnp.result_type(float)) * dt

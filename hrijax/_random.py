@@ -1,0 +1,74 @@
+"""Eager ``jax.random`` draws at a few bucketed sizes (private).
+
+Called outside ``jit``, ``jax.random.split(key, n)``, ``uniform(key, (n,))`` and
+``normal(key, (n, ...))`` compile a program for every new ``n`` (0.2-0.4 s each on this
+project's 2-core CPU: threefry's rounds are a few hundred ops), and the reproduction
+draws keys and random subjects eagerly at many sizes. With partitionable threefry
+(``jax_threefry_partitionable``, JAX's default) the bits of element ``i`` of a draw
+depend only on the key and ``i``'s row-major index, so the first ``n`` rows of a draw of
+``m >= n`` rows are the draw of ``n`` rows, bit for bit. These functions draw at the
+next bucket (:func:`bucket`: a power of two, at least :data:`SMALLEST_BUCKET`) and keep
+the first ``n`` rows on the host: one compile per bucket instead of one per size, the
+same numbers. Under a trace, for typed key arrays, or without partitionable threefry
+they are the plain ``jax.random`` calls.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from hrijax._checks import is_concrete
+
+__all__ = ["SMALLEST_BUCKET", "bucket", "normal", "split", "uniform"]
+
+#: the smallest bucket of leading sizes (every draw of up to 512 rows in one program)
+SMALLEST_BUCKET = 512
+
+
+def bucket(n: int) -> int:
+    """The padded leading size a draw of ``n >= 1`` rows is made at."""
+    return max(SMALLEST_BUCKET, 1 << (int(n) - 1).bit_length())
+
+
+def _bucketed(key, n) -> bool:
+    """Whether a draw of ``n`` rows with ``key`` may run at :func:`bucket` ``(n)``: an
+    eager raw ``uint32[2]`` key, a concrete ``n >= 1``, partitionable threefry."""
+    return (
+        is_concrete(key)
+        and isinstance(n, int | np.integer)
+        and n >= 1
+        and jax.config.jax_threefry_partitionable
+        and getattr(key, "dtype", None) == np.uint32
+        and getattr(key, "shape", None) == (2,)
+    )
+
+
+def _first_rows(draw, n: int):
+    """The first ``n`` rows of an eager draw, sliced on the host (no compile)."""
+    return jnp.asarray(np.asarray(draw)[:n])
+
+
+def split(key, num: int = 2):
+    """``jax.random.split(key, num)``: ``(num, 2)`` keys, the same bits."""
+    if not _bucketed(key, num):
+        return jax.random.split(key, num)
+    return _first_rows(jax.random.split(key, bucket(num)), num)
+
+
+def uniform(key, shape, dtype=float, minval=0.0, maxval=1.0):
+    """``jax.random.uniform(key, shape, dtype, minval, maxval)``, the same numbers."""
+    shape = tuple(shape)
+    if not shape or not _bucketed(key, shape[0]):
+        return jax.random.uniform(key, shape, dtype, minval, maxval)
+    draw = jax.random.uniform(key, (bucket(shape[0]), *shape[1:]), dtype, minval, maxval)
+    return _first_rows(draw, shape[0])
+
+
+def normal(key, shape, dtype=float):
+    """``jax.random.normal(key, shape, dtype)``, the same numbers."""
+    shape = tuple(shape)
+    if not shape or not _bucketed(key, shape[0]):
+        return jax.random.normal(key, shape, dtype)
+    return _first_rows(jax.random.normal(key, (bucket(shape[0]), *shape[1:]), dtype), shape[0])
