@@ -207,6 +207,35 @@ def _plan_text(order, bowls) -> str:
     return ", ".join(f"{d}->B{b + 1}" for d, b in zip(order, bowls, strict=True))
 
 
+@partial(jax.jit, static_argnums=0)
+def _session_transfer(config, key, n, subject, spot, bowls, b):
+    """The session's ``n``-th human transfer (to ``bowls[b]``) and the line fit's first
+    prediction on it: ``(pick, drop, step, bowl)`` ints (step and bowl -1 without a
+    prediction). One program for every item (op by op, the first item compiled about
+    a hundred small programs)."""
+    goal = task.drop_point(config, jax.random.fold_in(key, 100 + n), bowls[b])
+    tr = transfer(
+        jax.random.fold_in(key, n),
+        subject,
+        spot,
+        goal,
+        n_steps=config.n_steps,
+        dt=config.dt,
+        hold=config.hold,
+    )
+    pick = jnp.argmax(tr.moving)
+    drop = config.n_steps - jnp.argmax(tr.moving[::-1])
+    fp = I.first_prediction(
+        tr.path,
+        bowls,
+        config.session_threshold_mm / 1e3,
+        start=pick,
+        stop=drop,
+        min_motion=config.min_motion,
+    )
+    return pick, drop, fp.step, fp.bowl
+
+
 def cooking_session(config, key, setup=1):
     """A session printed step by step (Figs. 5.4/5.5): plans, prediction, pruning, action."""
     st = SETUPS[setup]
@@ -250,27 +279,9 @@ def cooking_session(config, key, setup=1):
         )
         b = int(true_plan[config.order.index(dish)])
         spot = jnp.asarray(st["ingredients"][ing.index(item) % len(st["ingredients"])])
-        goal = task.drop_point(config, jax.random.fold_in(key, 100 + n), bowls[b])
-        tr = transfer(
-            jax.random.fold_in(key, n),
-            subject,
-            spot,
-            goal,
-            n_steps=config.n_steps,
-            dt=config.dt,
-            hold=config.hold,
+        pick, drop, step, pb = (
+            int(v) for v in _session_transfer(config, key, n, subject, spot, bowls, b)
         )
-        pick = int(np.argmax(np.asarray(tr.moving)))
-        drop = int(config.n_steps - np.argmax(np.asarray(tr.moving)[::-1]))
-        fp = I.first_prediction(
-            tr.path,
-            bowls,
-            config.session_threshold_mm / 1e3,
-            start=pick,
-            stop=drop,
-            min_motion=config.min_motion,
-        )
-        step, pb = int(fp.step), int(fp.bowl)
         lines.append(
             f"   t={t_clock:5.2f} s  human picks {item} "
             f"(drops it in B{b + 1} at t={t_clock + drop * config.dt:.2f} s)"

@@ -7,7 +7,7 @@ draws keys and random subjects eagerly at many sizes. With partitionable threefr
 (``jax_threefry_partitionable``, JAX's default) the bits of element ``i`` of a draw
 depend only on the key and ``i``'s row-major index, so the first ``n`` rows of a draw of
 ``m >= n`` rows are the draw of ``n`` rows, bit for bit. These functions draw at the
-next bucket (:func:`bucket`: a power of two, at least :data:`SMALLEST_BUCKET`) and keep
+next bucket (:func:`bucket`: 512, 4096, 32768, ...) and keep
 the first ``n`` rows on the host: one compile per bucket instead of one per size, the
 same numbers. Under a trace, for typed key arrays, or without partitionable threefry
 they are the plain ``jax.random`` calls.
@@ -28,8 +28,13 @@ SMALLEST_BUCKET = 512
 
 
 def bucket(n: int) -> int:
-    """The padded leading size a draw of ``n >= 1`` rows is made at."""
-    return max(SMALLEST_BUCKET, 1 << (int(n) - 1).bit_length())
+    """The padded leading size a draw of ``n >= 1`` rows is made at: 512, 4096, 32768,
+    ... (x8: a draw of a few thousand keys or numbers takes microseconds, its compile a
+    few hundred milliseconds, so few buckets beat tight ones)."""
+    size = SMALLEST_BUCKET
+    while size < n:
+        size *= 8
+    return size
 
 
 def _bucketed(key, n) -> bool:

@@ -8,7 +8,7 @@ import pytest
 from hrijax import _random as R
 
 
-@pytest.mark.parametrize("n", [1, 2, 3, 37, 512, 513])
+@pytest.mark.parametrize("n", [1, 2, 3, 37, 512, 513, 4097])
 def test_draws_are_jax_randoms_bit_for_bit(n):
     key = jax.random.PRNGKey(11)
     np.testing.assert_array_equal(R.split(key, n), jax.random.split(key, n))
@@ -33,7 +33,7 @@ def test_one_program_per_bucket():
     after = compile_profile()
     splits = {k: after[k][1] - before.get(k, (0, 0))[1] for k in after if "threefry_split" in k}
     assert not any(splits.values()), splits
-    assert R.bucket(1) == R.bucket(512) == 512 and R.bucket(513) == 1024
+    assert R.bucket(1) == R.bucket(512) == 512 and R.bucket(513) == R.bucket(4096) == 4096
 
 
 def test_traced_and_typed_keys_take_the_plain_path():
