@@ -21,7 +21,15 @@ import numpy as np
 
 from hrijax._checks import is_concrete
 
-__all__ = ["SMALLEST_BUCKET", "bucket", "normal", "split", "uniform"]
+__all__ = [
+    "SMALLEST_BUCKET",
+    "bucket",
+    "draws_are_prefixes",
+    "normal",
+    "padded_length",
+    "split",
+    "uniform",
+]
 
 #: the smallest bucket of leading sizes (every draw of up to 512 rows in one program)
 SMALLEST_BUCKET = 512
@@ -37,6 +45,21 @@ def bucket(n: int) -> int:
     return size
 
 
+def draws_are_prefixes() -> bool:
+    """Whether a draw's first ``n`` rows are the draw of ``n`` rows (partitionable
+    threefry, JAX's default): what lets a program drawing at a padded size give the
+    numbers of the unpadded one (these draws, the padded samplers and masks)."""
+    return bool(jax.config.jax_threefry_partitionable)
+
+
+def padded_length(n: int) -> int:
+    """The padded length of a program whose random draws run along ``n >= 1`` samples
+    (the gesture sampler's demos, ``missing_mask``'s placement): the smallest power of
+    two ``>= n``, at least :data:`SMALLEST_BUCKET`. Their work grows with the length,
+    so the buckets are tighter than :func:`bucket`'s."""
+    return max(SMALLEST_BUCKET, 1 << (int(n) - 1).bit_length())
+
+
 def _bucketed(key, n) -> bool:
     """Whether a draw of ``n`` rows with ``key`` may run at :func:`bucket` ``(n)``: an
     eager raw ``uint32[2]`` key, a concrete ``n >= 1``, partitionable threefry."""
@@ -44,7 +67,7 @@ def _bucketed(key, n) -> bool:
         is_concrete(key)
         and isinstance(n, int | np.integer)
         and n >= 1
-        and jax.config.jax_threefry_partitionable
+        and draws_are_prefixes()
         and getattr(key, "dtype", None) == np.uint32
         and getattr(key, "shape", None) == (2,)
     )

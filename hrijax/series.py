@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from hrijax import _random
 from hrijax._checks import as_series, check_int, is_concrete
 
 __all__ = [
@@ -133,7 +134,7 @@ def missing_mask(key, n_samples: int, gap_length: int, fraction: float) -> jax.A
         )
     if n_samples + 1 > _ONE_ROUND:  # jax.random.permutation sorts more than once
         return _mask_static(key, n_samples, n_miss, gap_length)
-    size = max(_SMALLEST_BUCKET, 1 << n_samples.bit_length())  # >= n_samples + 1
+    size = _random.padded_length(n_samples + 1)  # 512 for every length up to 511
     args = (jnp.asarray(n_samples), jnp.asarray(n_miss), jnp.asarray(gap_length))
     return _mask_core(key, size, *args)[:n_samples]
 
@@ -153,10 +154,10 @@ def _mask_static(key, n_samples: int, n_miss: int, gap_length: int):
     return jnp.any((t >= starts[:, None]) & (t < (starts + lens)[:, None]), axis=0)
 
 
-# the smallest bucket of lengths of _mask_core: every length up to 511 (chapter 2's demo
-# lengths and its sensitivity's, 100-500) in one program (its three buckets 128, 256
-# and 512 compiled 3 x 0.7 s on this project's 2-core CPU; a mask takes microseconds)
-_SMALLEST_BUCKET = 512
+# _mask_core's lengths padded to hrijax._random.padded_length: every length up to 511
+# (chapter 2's demo lengths and its sensitivity's, 100-500) in one program (its three
+# buckets 128, 256 and 512 compiled 3 x 0.7 s on this project's 2-core CPU; a mask takes
+# microseconds)
 # jax.random.permutation(key, n) sorts once by 32 random bits per element while
 # 3 log(n) / log(2^32 - 1) <= 1, i.e. n <= 1625 (its shuffle's round count)
 _ONE_ROUND = 1625

@@ -136,21 +136,17 @@ def sample(
     return out if size == n_steps else Trials(*(a[:, :, :n_steps] for a in out))
 
 
-# the smallest bucket of demo lengths of the sampler: every length up to 512 (chapter 2's
-# 100-500 samples) in one program instead of one each (1.6-2.0 s of compiling a length
-# on this project's 2-core CPU; a call takes milliseconds at these sizes)
-_SMALLEST_LENGTH_BUCKET = 512
-
-
 def _length_bucket(n_steps: int, noise: MocapNoise) -> int:
-    """The padded length the sampler runs at: the smallest power of two >= ``n_steps``,
-    at least :data:`_SMALLEST_LENGTH_BUCKET`. Only where the padded demos' first
-    ``n_steps`` samples are the unpadded ones: every random draw is a prefix of the
-    longer one (partitionable threefry, JAX's default) and no plate drops out
+    """The padded length the sampler runs at (:func:`hrijax._random.padded_length`:
+    every length up to 512, chapter 2's 100-500 samples, in one program instead of one
+    each, 1.6-2.0 s of compiling a length on this project's 2-core CPU; a call takes
+    milliseconds). Only where the padded demos' first ``n_steps`` samples are the
+    unpadded ones: every random draw is a prefix of the longer one
+    (:func:`hrijax._random.draws_are_prefixes`) and no plate drops out
     (``missing_mask`` places its gaps over the whole recording); else ``n_steps``."""
-    if noise.dropout_fraction > 0 or not jax.config.jax_threefry_partitionable:
+    if noise.dropout_fraction > 0 or not _random.draws_are_prefixes():
         return n_steps
-    return max(_SMALLEST_LENGTH_BUCKET, 1 << (n_steps - 1).bit_length())
+    return _random.padded_length(n_steps)
 
 
 @single_run_jit(static_argnames=("n_trials", "size", "noise", "window"))
