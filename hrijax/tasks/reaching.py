@@ -389,12 +389,29 @@ def evaluate(
       robot: None, or ``(nao, H, tables)``: the Nao, the calibration H and
         :class:`Tables` to reproduce the path at.
     """
-    demos = geometry.mirror(trials.demos, axis=1)  # y -> -y (table frame)
-    S = demos.shape[0]
+    demos = jnp.asarray(trials.demos)
+    S, T = demos.shape[0], demos.shape[2]
     bias = jnp.zeros(3, demos.dtype) if bias is None else jnp.asarray(bias, demos.dtype)
-    demos = demos - jnp.broadcast_to(bias, (S, 3))[:, None, None]
-    T = demos.shape[2]
-    t = jnp.linspace(0.0, 1.0, T)
+    bias = jnp.broadcast_to(bias, (S, 3))
+    path, spread, ll = _learn_paths(key, config, demos, bias, n_components)
+    if robot is None:
+        nan = jnp.full((S, 1), jnp.nan, demos.dtype)
+        paths = jnp.full((S, 1, T, 3), jnp.nan, demos.dtype)
+        return Outcome(path, spread, ll, paths, paths, nan, nan)
+    nao, H, tables = robot
+    # (S, B, T, 3) each: every subject at every table in one compiled call
+    executed, targets = _execute_plans(config, nao, H, path, tables)
+    final, jerk = _hand_measures(executed, tables.grasp, config.control_dt)
+    return Outcome(path, spread, ll, targets, executed, final, jerk)
+
+
+@partial(jax.jit, static_argnames=("config", "n_components"))
+def _learn_paths(key, config: Config, demos, bias, n_components: int):
+    """:func:`evaluate`'s learning, one program: each subject's demos ``(S, N, T, 3)``
+    mirrored, ``bias (S, 3)`` subtracted, GMM and GMR -> ``(path, spread, ll)`` (eagerly,
+    the glue around EM and GMR compiled a few dozen small programs per shape)."""
+    demos = geometry.mirror(demos, axis=1) - bias[:, None, None]  # y -> -y (table frame)
+    t = jnp.linspace(0.0, 1.0, demos.shape[2])
     g = jnp.asarray(GRASP_POINT, demos.dtype)
 
     def learn(d):
@@ -404,17 +421,16 @@ def evaluate(
         spread = jnp.sqrt(jnp.trace(res.covariance, axis1=1, axis2=2))
         return path, spread, G.log_likelihood(gmm, data)
 
-    path, spread, ll = jax.vmap(learn)(demos)
-    if robot is None:
-        nan = jnp.full((S, 1), jnp.nan, demos.dtype)
-        paths = jnp.full((S, 1, T, 3), jnp.nan, demos.dtype)
-        return Outcome(path, spread, ll, paths, paths, nan, nan)
-    nao, H, tables = robot
-    # (S, B, T, 3) each: every subject at every table in one compiled call
-    executed, targets = _execute_plans(config, nao, H, path, tables)
-    final = jnp.linalg.norm(executed[:, :, -1] - tables.grasp[None], axis=-1)
-    jerk = rms_jerk(executed, config.control_dt)
-    return Outcome(path, spread, ll, targets, executed, final, jerk)
+    return jax.vmap(learn)(demos)
+
+
+@partial(jax.jit, static_argnames=("dt",))
+def _hand_measures(executed, grasp, dt: float):
+    """Executed hands ``(..., B, T, 3)`` -> the final distance to each table's
+    ``grasp (B, 3)`` point (m) and the RMS jerk (m/s^3), each ``(..., B)``."""
+    end = executed[..., -1, :]
+    final = jnp.linalg.norm(end - grasp.reshape((1,) * (end.ndim - 2) + grasp.shape), axis=-1)
+    return final, rms_jerk(executed, dt)
 
 
 class Summary(NamedTuple):
@@ -575,25 +591,47 @@ def compare_starts(
     ``demos_table (N, T, 3)``: one subject's demos (as :class:`Trials`' ``demos[s]``);
     both models have ``n_components`` components. Returns :class:`StartOutcome`.
     """
+    tabs = situations.tables
+    plans = _start_plans(
+        key, config, jnp.asarray(demos_table), n_components,
+        None if bias is None else jnp.asarray(bias), situations.start, tabs.R, tabs.p,
+    )  # fmt: skip
+    # (2, B, T, 3) each, one method at a time: the (1, B) shape of evaluate's call
+    runs = [_execute_plans(config, nao, H, plan[None], tabs, situations.q_start) for plan in plans]
+    executed, targets = (jnp.concatenate(parts) for parts in zip(*runs, strict=True))
+    return StartOutcome(
+        *_start_measures(executed, targets, situations.reference, tabs.grasp, config.control_dt),
+        executed,
+    )
+
+
+@partial(jax.jit, static_argnames=("config", "n_components"))
+def _start_plans(key, config: Config, demos_table, n_components: int, bias, start, R, p):
+    """:func:`compare_starts`' two plans ``(2, B, T, 3)`` (table frame), one program:
+    the table-frame GMR path at every table, and the TP-GMR path from each ``start
+    (B, 3)`` (robot frame; the tables ``R (B, 3, 3)``, ``p (B, 3)``). Eagerly, the
+    TP-GMM's EM and the glue compiled about a hundred small programs."""
     T = demos_table.shape[1]
     gmm, _, _ = fit_task(key, config, retarget(config, demos_table, bias), n_components)
     t = jnp.linspace(0.0, 1.0, T, dtype=demos_table.dtype)
     table_plan = G.gmr(gmm, t, [0], [1, 2, 3], covariance=config.covariance).mean
     tp = fit_tp_task(key, config, demos_table, n_components, bias)
-    tabs = situations.tables
-    start_table = jax.vmap(geometry.to_frame)(situations.start, tabs.R, tabs.p)
+    start_table = jax.vmap(geometry.to_frame)(start, R, p)
     tp_plans = jax.vmap(lambda h: tp_plan(tp, h, T))(start_table)  # (B, T, 3)
-    plans = jnp.stack([jnp.broadcast_to(table_plan, tp_plans.shape), tp_plans])
-    # (2, B, T, 3) each, one method at a time: the (1, B) shape of evaluate's call
-    runs = [_execute_plans(config, nao, H, plan[None], tabs, situations.q_start) for plan in plans]
-    executed, targets = (jnp.concatenate(parts) for parts in zip(*runs, strict=True))
+    return jnp.stack([jnp.broadcast_to(table_plan, tp_plans.shape), tp_plans])
+
+
+@partial(jax.jit, static_argnames=("dt",))
+def _start_measures(executed, targets, reference, grasp, dt: float):
+    """:class:`StartOutcome`'s measures of ``executed`` and ``targets`` ``(2, B, T,
+    3)`` against ``reference (B, T, 3)`` and the ``grasp (B, 3)`` points: reach error,
+    path and plan RMS error (m), jerk (m/s^3), each ``(2, B)``."""
 
     def rms(a):
-        return jnp.sqrt(jnp.mean(jnp.sum((a - situations.reference[None]) ** 2, -1), -1))
+        return jnp.sqrt(jnp.mean(jnp.sum((a - reference[None]) ** 2, -1), -1))
 
-    reach_error = jnp.linalg.norm(executed[:, :, -1] - tabs.grasp[None], axis=-1)
-    jerk = rms_jerk(executed, config.control_dt)
-    return StartOutcome(reach_error, rms(executed), rms(targets), jerk, executed)
+    reach_error, jerk = _hand_measures(executed, grasp, dt)
+    return reach_error, rms(executed), rms(targets), jerk
 
 
 # ---------------------------------------------------------------- real recordings
