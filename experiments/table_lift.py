@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from hrijax import _random
 from hrijax import kalman as K
 from hrijax.runner.jobs import Hint
 from hrijax.runner.store import indented, pyplot
@@ -68,7 +69,8 @@ _PER_TRIAL = ("keys", "intended", "obs_noise")  # the fields of Trials with a tr
 
 def run_all(config):
     key = jax.random.PRNGKey(config.seed)
-    k_q, k_trial, k_irr, k_tune, _ = jax.random.split(key, 5)
+    # host copies: unpacking a JAX array compiles a program per shape
+    k_q, k_trial, k_irr, k_tune, _ = np.asarray(_random.split(key, 5))
     out = {}
     pol = task.learn_policy(k_q, config, config.q_trials, epsilon=config.epsilon)
     out["q_iterations"] = np.asarray(pol.guided_iterations).tolist()
@@ -112,7 +114,7 @@ def run_all(config):
         the Table 4.1 program, ``tr``'s trials repeated to its shape (a program of its
         own for one trial cost 3.7 s of compiling; the same loop, to float rounding)."""
         reps = trials.intended.shape[1] // tr.intended.shape[1]
-        tr = tr._replace(**{f: jnp.repeat(getattr(tr, f), reps, 1) for f in _PER_TRIAL})
+        tr = tr._replace(**{f: np.repeat(getattr(tr, f), reps, 1) for f in _PER_TRIAL})
         return evaluate_with_trace(tr, p, True, 0, False)[1]
 
     human_human = jax.jit(task.human_human)  # the same shapes for both speeds: one compile
@@ -145,9 +147,16 @@ def run_all(config):
     ).tolist()
     # one trial traced for Figs. 4.4/4.5
     trace = trace_one(trials, hand)
-    kf = K.kf_filter(K.constant_acceleration_model(1.0, config.q, config.r), trace.z1_obs)
+    kf_model = K.constant_acceleration_model(1.0, config.q, config.r)
+
+    @jax.jit  # the filter and the confidence at three phi (eq. 4.8): one program
+    def filtered(z, phis):
+        kf = K.kf_filter(kf_model, z)
+        return kf.means, jax.vmap(lambda ph: K.confidence(kf.likelihoods, ph))(phis)
+
+    kf_means, confidence = filtered(trace.z1_obs, jnp.array([0.1, 0.45, 0.9]))
     out["trace"] = {k: np.asarray(v).tolist() for k, v in trace._asdict().items()}
-    out["kf_means"] = np.asarray(kf.means).tolist()
+    out["kf_means"] = np.asarray(kf_means).tolist()
     # the phi sweep (Fig. 4.6): phi by phi through the Table 4.1 program (compiled
     # already): a vmap over phi compiled a program of its own (25 s) to save a fifth of
     # the run; the same RMSEs to 3e-7 relative
@@ -164,8 +173,7 @@ def run_all(config):
         "rmse": sweep_rmse.mean(axis=(1, 2)).tolist(),
         "run_s": time.perf_counter() - t0,
     }
-    conf_phi = jax.vmap(lambda ph: K.confidence(kf.likelihoods, ph))  # eq. 4.8, aligned
-    out["sweep"]["confidence"] = np.asarray(conf_phi(jnp.array([0.1, 0.45, 0.9]))).tolist()
+    out["sweep"]["confidence"] = np.asarray(confidence).tolist()  # eq. 4.8, aligned
     # the irregular case (Fig. 4.7)
     irr_trials = task.sample(
         k_irr, dataclasses.replace(config, irregular=True), 5, 1, subjects="default"

@@ -163,6 +163,7 @@ def epsilon_greedy_q_learning(
     return _learn(key, env, n_steps, alpha, gamma, eps_greedy)
 
 
+@jax.jit  # one program, not a dozen eager ops per shape
 def convergence_iteration(greedy, optimal):
     """First iteration (1-based) from which ``greedy (..., n_steps, S)`` equals
     ``optimal (S,)`` at every later step; ``-1`` where it never settles."""

@@ -14,6 +14,7 @@ Angles in rad, the four thesis angles in the order of :data:`JOINTS`.
 from __future__ import annotations
 
 import dataclasses
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -98,6 +99,19 @@ def _captured_angles(key, rotations, positions, noise):
     keys = _random.split(key, 3)
     tracks = [capture_plate(keys[i], rotations[i], positions[i], noise) for i in range(3)]
     return geometry.arm_joint_angles(*(t.rotation for t in tracks)).stack()
+
+
+@partial(jax.jit, static_argnames=("noise",))
+def _executed_angles(key, site_rot, site_pos, noise):
+    """The robot's arm as captured, one program: sites ``(B, T, 3, 3, 3)`` and ``(B,
+    T, 3, 3)`` -> ``(B, T, 4)`` angles, trajectory ``i`` with key ``fold_in(key, i)``
+    (op by op, the capture compiled a few dozen small programs)."""
+
+    def one(i, rot, pos):  # (T, 3 sites, ...) -> plates first
+        k = jax.random.fold_in(key, i)
+        return _captured_angles(k, jnp.moveaxis(rot, 1, 0), jnp.moveaxis(pos, 1, 0), noise)
+
+    return jax.vmap(one)(jnp.arange(site_rot.shape[0]), site_rot, site_pos)
 
 
 class Trials(NamedTuple):
@@ -248,17 +262,7 @@ def play(key, config: Config, nao, generalized, *, batch_map=None) -> Played:
         q0,
         broadcast=_robot_arrays(nao),
     )
-    executed = jnp.stack(
-        [
-            _captured_angles(
-                jax.random.fold_in(key, i),
-                jnp.moveaxis(res.site_rot[i], 1, 0),  # (3 sites, T, 3, 3)
-                jnp.moveaxis(res.site_pos[i], 1, 0),
-                config.noise,
-            )
-            for i in range(len(gens))
-        ]
-    )
+    executed = _executed_angles(key, res.site_rot, res.site_pos, config.noise)
     clipped = ((commands < nao.lower - 1e-9) | (commands > nao.upper + 1e-9)).mean(axis=1)
     arm = [nao.joint_index("R" + THESIS_TO_NAO[n]) for n in JOINTS]
     return Played(executed, clipped[:, arm])
