@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -43,6 +44,7 @@ from hrijax import soft_dtw as sd
 from hrijax.runner.jobs import Hint
 from hrijax.runner.sharding import chunked_map, device_map
 from hrijax.runner.store import progress, pyplot
+from hrijax.series import _missing_masks_on_host
 
 from ._data import lasa_demos
 from ._demos import DemoSettings, captured_demos
@@ -329,7 +331,7 @@ def _damage(key, demos, gap, fraction, draws):
     they are applied on the host, like the grid's other glue (:func:`run_grid`)."""
     S, N, T = demos.shape[:3]
     keys = _random.split(key, S * draws * N)
-    mask_of = jax.vmap(lambda k: sd.missing_mask(k, T, gap, fraction))
+    mask_of = partial(_missing_masks_on_host, n_samples=T, gap_length=gap, fraction=fraction)
     mask = chunked_map(mask_of, keys, chunk=_MASK_CHUNK).reshape(S, draws, N, T)
     return np.where(np.asarray(mask)[..., None], np.nan, np.asarray(demos)[:, None])
 

@@ -109,6 +109,36 @@ def missing_mask(key, n_samples: int, gap_length: int, fraction: float) -> jax.A
         or if ``0 < round(fraction * n_samples) < gap_length``: then no patch could be
         ``gap_length`` long and the largest gap would not be the one asked for.
     """
+    n_samples, n_miss, gap_length = _mask_counts(n_samples, gap_length, fraction)
+    if n_miss == 0:
+        return jnp.zeros((n_samples,), bool)
+    if n_samples + 1 > _ONE_ROUND:  # jax.random.permutation sorts more than once
+        return _mask_static(key, n_samples, n_miss, gap_length)
+    return _padded_mask(key, n_samples, n_miss, gap_length)[:n_samples]
+
+
+def _missing_masks_on_host(keys, n_samples: int, gap_length: int, fraction: float):
+    """:func:`missing_mask` for each of ``keys (K, 2)``: ``(K, n_samples)`` NumPy bool,
+    the same masks. Eager only: the padded masks are sliced on the host, where a
+    ``vmap`` of :func:`missing_mask` compiles its slice for every ``n_samples``."""
+    n_samples, n_miss, gap_length = _mask_counts(n_samples, gap_length, fraction)
+    if n_miss == 0 or n_samples + 1 > _ONE_ROUND:
+        mask = jax.vmap(lambda k: missing_mask(k, n_samples, gap_length, fraction))(keys)
+        return np.asarray(mask)
+    padded = jax.vmap(lambda k: _padded_mask(k, n_samples, n_miss, gap_length))(keys)
+    return np.asarray(padded)[:, :n_samples]
+
+
+def _padded_mask(key, n_samples: int, n_miss: int, gap_length: int):
+    """:func:`_mask_core` at the padded length of ``n_samples``: its first
+    ``n_samples`` entries are the mask."""
+    size = _random.padded_length(n_samples + 1)  # 512 for every length up to 511
+    args = (jnp.asarray(n_samples), jnp.asarray(n_miss), jnp.asarray(gap_length))
+    return _mask_core(key, size, *args)
+
+
+def _mask_counts(n_samples, gap_length, fraction):
+    """:func:`missing_mask`'s arguments checked: ``(n_samples, n_miss, gap_length)``."""
     n_samples = check_int(n_samples, "n_samples", minimum=1)
     gap_length = check_int(gap_length, "gap_length", minimum=1)
     if gap_length > n_samples:
@@ -117,7 +147,7 @@ def missing_mask(key, n_samples: int, gap_length: int, fraction: float) -> jax.A
         raise ValueError(f"fraction must lie in [0, 1), got {fraction!r}")
     n_miss = int(round(float(fraction) * n_samples))
     if n_miss == 0:
-        return jnp.zeros((n_samples,), bool)
+        return n_samples, 0, gap_length
     if n_miss < gap_length:
         raise ValueError(
             f"fraction={fraction!r} of {n_samples} samples removes {n_miss}, fewer than one "
@@ -132,11 +162,7 @@ def missing_mask(key, n_samples: int, gap_length: int, fraction: float) -> jax.A
             f"cannot remove {n_miss} of {n_samples} samples in separate patches of "
             f"{gap_length}: lower fraction or raise gap_length"
         )
-    if n_samples + 1 > _ONE_ROUND:  # jax.random.permutation sorts more than once
-        return _mask_static(key, n_samples, n_miss, gap_length)
-    size = _random.padded_length(n_samples + 1)  # 512 for every length up to 511
-    args = (jnp.asarray(n_samples), jnp.asarray(n_miss), jnp.asarray(gap_length))
-    return _mask_core(key, size, *args)[:n_samples]
+    return n_samples, n_miss, gap_length
 
 
 def _mask_static(key, n_samples: int, n_miss: int, gap_length: int):

@@ -242,3 +242,20 @@ def test_dp_runs_change_no_value(rng, monkeypatch):
         with pytest.raises(ValueError, match="dp_runs"):
             generalize_missing(holey, dp_runs=bad)
     jax.clear_caches()  # and those traced with the XLA loops, for the tests after
+
+
+@pytest.mark.parametrize(
+    "T,gap,frac", [(250, 50, 0.2), (100, 3, 0.33), (12, 3, 0.0), (1700, 40, 0.1)]
+)
+def test_missing_masks_on_host_are_the_vmapped_masks(T, gap, frac):
+    # the grid's batched masks: sliced on the host, the same as a vmap of missing_mask
+    # (no mask, the padded program, and the static path past its one sorting round)
+    from hrijax.series import _missing_masks_on_host
+
+    keys = jax.random.split(jax.random.PRNGKey(T), 6)
+    ours = _missing_masks_on_host(keys, T, gap, frac)
+    ref = jax.vmap(lambda k: missing_mask(k, T, gap, frac))(keys)
+    assert isinstance(ours, np.ndarray) and ours.shape == (6, T) and ours.dtype == bool
+    np.testing.assert_array_equal(ours, np.asarray(ref))
+    with pytest.raises(ValueError, match="gap_length"):
+        _missing_masks_on_host(keys, 10, 11, 0.2)
