@@ -112,7 +112,7 @@ def missing_mask(key, n_samples: int, gap_length: int, fraction: float) -> jax.A
     n_samples, n_miss, gap_length = _mask_counts(n_samples, gap_length, fraction)
     if n_miss == 0:
         return jnp.zeros((n_samples,), bool)
-    if n_samples + 1 > _ONE_ROUND:  # jax.random.permutation sorts more than once
+    if not _padded_masks_apply(n_samples):
         return _mask_static(key, n_samples, n_miss, gap_length)
     return _padded_mask(key, n_samples, n_miss, gap_length)[:n_samples]
 
@@ -122,11 +122,18 @@ def _missing_masks_on_host(keys, n_samples: int, gap_length: int, fraction: floa
     the same masks. Eager only: the padded masks are sliced on the host, where a
     ``vmap`` of :func:`missing_mask` compiles its slice for every ``n_samples``."""
     n_samples, n_miss, gap_length = _mask_counts(n_samples, gap_length, fraction)
-    if n_miss == 0 or n_samples + 1 > _ONE_ROUND:
+    if n_miss == 0 or not _padded_masks_apply(n_samples):
         mask = jax.vmap(lambda k: missing_mask(k, n_samples, gap_length, fraction))(keys)
         return np.asarray(mask)
     padded = jax.vmap(lambda k: _padded_mask(k, n_samples, n_miss, gap_length))(keys)
     return np.asarray(padded)[:, :n_samples]
+
+
+def _padded_masks_apply(n_samples: int) -> bool:
+    """Whether :func:`_padded_mask` draws :func:`_mask_static`'s numbers: one sorting
+    round of ``jax.random.permutation`` and partitionable threefry (else its draws at
+    the padded length are not the short draws' prefixes)."""
+    return n_samples + 1 <= _ONE_ROUND and _random.draws_are_prefixes()
 
 
 def _padded_mask(key, n_samples: int, n_miss: int, gap_length: int):

@@ -259,3 +259,17 @@ def test_missing_masks_on_host_are_the_vmapped_masks(T, gap, frac):
     np.testing.assert_array_equal(ours, np.asarray(ref))
     with pytest.raises(ValueError, match="gap_length"):
         _missing_masks_on_host(keys, 10, 11, 0.2)
+
+
+def test_missing_mask_without_partitionable_threefry_is_the_static_draw():
+    # the padded program relies on draws being prefixes of longer draws; without
+    # partitionable threefry the mask falls back to jax.random.choice / permutation
+    from hrijax.series import _mask_static, _missing_masks_on_host
+
+    keys = jax.random.split(jax.random.PRNGKey(3), 4)
+    with jax.threefry_partitionable(False):
+        ours = jax.vmap(lambda k: missing_mask(k, 120, 10, 0.3))(keys)
+        ref = jax.vmap(lambda k: _mask_static(k, 120, 36, 10))(keys)
+        host = _missing_masks_on_host(keys, 120, 10, 0.3)
+    np.testing.assert_array_equal(np.asarray(ours), np.asarray(ref))
+    np.testing.assert_array_equal(host, np.asarray(ref))
