@@ -27,6 +27,7 @@ __all__ = [
     "draws_are_prefixes",
     "normal",
     "padded_length",
+    "prefix",
     "split",
     "uniform",
 ]
@@ -73,16 +74,21 @@ def _bucketed(key, n) -> bool:
     )
 
 
-def _first_rows(draw, n: int):
-    """The first ``n`` rows of an eager draw, sliced on the host (no compile)."""
-    return jnp.asarray(np.asarray(draw)[:n])
+def prefix(x, n: int, axis: int = 0):
+    """The first ``n`` entries of a padded result ``x`` along ``axis``: sliced on the
+    host when ``x`` holds values (an eager slice compiles a program for every ``n``),
+    a traced slice under a trace."""
+    index = (slice(None),) * axis + (slice(0, n),)
+    if not is_concrete(x):
+        return x[index]
+    return jnp.asarray(np.asarray(x)[index])
 
 
 def split(key, num: int = 2):
     """``jax.random.split(key, num)``: ``(num, 2)`` keys, the same bits."""
     if not _bucketed(key, num):
         return jax.random.split(key, num)
-    return _first_rows(jax.random.split(key, bucket(num)), num)
+    return prefix(jax.random.split(key, bucket(num)), num)
 
 
 def uniform(key, shape, dtype=float, minval=0.0, maxval=1.0):
@@ -91,7 +97,7 @@ def uniform(key, shape, dtype=float, minval=0.0, maxval=1.0):
     if not shape or not _bucketed(key, shape[0]):
         return jax.random.uniform(key, shape, dtype, minval, maxval)
     draw = jax.random.uniform(key, (bucket(shape[0]), *shape[1:]), dtype, minval, maxval)
-    return _first_rows(draw, shape[0])
+    return prefix(draw, shape[0])
 
 
 def normal(key, shape, dtype=float):
@@ -99,4 +105,4 @@ def normal(key, shape, dtype=float):
     shape = tuple(shape)
     if not shape or not _bucketed(key, shape[0]):
         return jax.random.normal(key, shape, dtype)
-    return _first_rows(jax.random.normal(key, (bucket(shape[0]), *shape[1:]), dtype), shape[0])
+    return prefix(jax.random.normal(key, (bucket(shape[0]), *shape[1:]), dtype), shape[0])

@@ -23,7 +23,6 @@ import numpy as np
 
 from hrijax import _random, geometry
 from hrijax import soft_dtw as sd
-from hrijax._checks import is_concrete
 from hrijax._xla import single_run_jit
 from hrijax.series import _moving_average
 from hrijax.sim import THESIS_TO_NAO, rollout
@@ -148,12 +147,7 @@ def sample(
     out = _sample_core(
         key, subjects, keys, n_keys, n_steps, n_trials, size, config.noise, config.prefilter_window
     )
-    if size == n_steps:
-        return out
-    if not is_concrete(out.raw):  # under a trace
-        return Trials(*(a[:, :, :n_steps] for a in out))
-    # sliced on the host: an eager slice compiles a program for every demo length
-    return Trials(*(jnp.asarray(np.asarray(a)[:, :, :n_steps]) for a in out))
+    return out if size == n_steps else Trials(*(_random.prefix(a, n_steps, 2) for a in out))
 
 
 def _length_bucket(n_steps: int, noise: MocapNoise) -> int:
