@@ -17,6 +17,13 @@ def is_concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
+def is_concrete_tree(tree) -> bool:
+    """True when no leaf of the pytree ``tree`` is a tracer: a call on values, not
+    under a trace (a jitted function then runs compiled, where under a trace it would
+    nest a program of its own)."""
+    return all(map(is_concrete, jax.tree.leaves(tree)))
+
+
 def real_float(x, name: str):
     """``x`` as a real floating JAX array: integers and half precision become the
     default float; complex, bool and non-numeric input is a ``TypeError`` naming ``name``."""

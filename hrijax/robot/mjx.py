@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -15,13 +17,43 @@ __all__ = ["RIGHT_ARM", "MjxBackend"]
 RIGHT_ARM = ("RShoulderPitch", "RShoulderRoll", "RElbowYaw", "RElbowRoll", "RWristYaw")
 
 
+@partial(jax.jit, static_argnums=2)
+def _rest_data(model, q0, batch: int):
+    """``batch`` copies of MJX data at rest at ``q0 (nq,)``: one small program per model
+    structure and batch, its arrays committed to the device as :class:`MjxBackend`'s
+    step returns them (uncommitted start data compiled the step a second time, 5 s on
+    2 cores). No ``mjx.forward``: every ``mjx.step`` begins with one (it reads only
+    qpos, qvel, act, ctrl and time), as :func:`hrijax.sim.rollout` starts; op by op
+    the forward pass took 21 s."""
+    with mjx_promotion():
+        d = mjx.make_data(model).replace(qpos=q0, ctrl=q0)
+    return jax.tree.map(lambda a: jnp.broadcast_to(a, (batch, *a.shape)), d)
+
+
+@partial(jax.jit, static_argnums=(0, 1, 2))
+def _advance(nao, substeps: int, idx: tuple, data, target, fraction):
+    """One control period of every robot: ``(data, q (B, n), dq (B, n))`` at the joints
+    ``idx``. One program per Nao, period and driven joints, shared by every backend of
+    them (a new backend on the same Nao compiles nothing)."""
+
+    def one(d, q):
+        u = servo_setpoints(nao, q[None], d.ctrl, substeps, fraction)
+        with mjx_promotion():
+            return step_period(nao, d, u)
+
+    data = jax.vmap(one)(data, target)
+    idx = jnp.asarray(idx)
+    return data, data.qpos[:, idx], data.qvel[:, idx]
+
+
 class MjxBackend:
     """``B`` simulated Nao robots in MJX behind the :class:`~hrijax.robot.Backend` protocol.
 
     ``command`` advances the physics by one period: the servo setpoints move towards
     the targets no faster than ``max_speed_fraction`` x the joint speed limits (as
     NAOqi's ``setAngles`` does), the joints not in ``joint_names`` hold their start
-    angles. One jitted call per period, compiled once.
+    angles. One compiled call per period: one program per Nao, period and driven joints,
+    shared by every backend of them.
 
     Args:
       nao: a loaded :class:`~hrijax.sim.Nao` (default ``load_nao()``, v5).
@@ -45,25 +77,10 @@ class MjxBackend:
         if q0.shape != (self.nao.mj.nq,):
             raise ValueError(f"q0 must have shape ({self.nao.mj.nq},), got {q0.shape}")
         B = 1 if batch is None else int(batch)
-        with mjx_promotion():
-            d = mjx.make_data(self.nao.mjx).replace(qpos=jnp.asarray(q0, dtype))
-            d = d.replace(ctrl=d.qpos)
-            d = mjx.forward(self.nao.mjx, d)
-        self._data = jax.tree.map(lambda a: jnp.broadcast_to(a, (B, *a.shape)), d)
+        self._data = _rest_data(self.nao.mjx, jnp.asarray(q0, dtype), B)
         self._target = np.tile(q0, (B, 1))
         self._steps = 0
-        nao_, substeps, idx = self.nao, self._substeps, jnp.asarray(self._idx)
-
-        def advance(data, target, fraction):
-            def one(d, q):
-                u = servo_setpoints(nao_, q[None], d.ctrl, substeps, fraction)
-                with mjx_promotion():
-                    return step_period(nao_, d, u)
-
-            data = jax.vmap(one)(data, target)
-            return data, data.qpos[:, idx], data.qvel[:, idx]
-
-        self._advance = jax.jit(advance)
+        self._advance = partial(_advance, self.nao, self._substeps, tuple(int(i) for i in self._idx))
         self._q = np.asarray(self._data.qpos)[:, self._idx]
         self._dq = np.asarray(self._data.qvel)[:, self._idx]
 

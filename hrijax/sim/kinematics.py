@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 from jax import lax
 
+from hrijax._checks import is_concrete_tree
 from hrijax.sim._mjx import mjx, mjx_promotion
 
 __all__ = ["IKResult", "forward_kinematics", "inverse_kinematics", "site_jacobian", "site_pose"]
@@ -173,6 +174,10 @@ def inverse_kinematics(
       site: the end-effector site. joints: qpos indices allowed to move (default: the
         right arm's five joints for ``"RHand"``, the left arm's for ``"LHand"``).
       damping, tol (metres), max_iter, max_step (rad): solver settings.
+
+    Called on values (Python numbers for the settings) it runs compiled, one program
+    per Nao, site, joints and settings; under ``jit``/``vmap`` it is traced into the
+    enclosing program.
     """
     target = jnp.asarray(target)
     if target.shape != (3,):
@@ -180,6 +185,15 @@ def inverse_kinematics(
     q0 = _check_q(nao, q0)
     if joints is None:
         joints = nao.arm_indices("L" if site.startswith("L") else "R")
+    settings = (site, tuple(int(j) for j in np.asarray(joints)), damping, tol, max_iter, max_step)
+    numbers = all(isinstance(v, int | float) for v in (damping, tol, max_iter, max_step))
+    if numbers and is_concrete_tree((target, q0)):
+        return _compiled_ik(nao, target, q0, *settings)
+    return _ik(nao, target, q0, *settings)
+
+
+def _ik(nao, target, q0, site, joints, damping, tol, max_iter, max_step) -> IKResult:
+    """:func:`inverse_kinematics` after its checks (``joints`` a tuple)."""
     joints = np.asarray(joints)
     lo, hi = jnp.asarray(nao.lower[joints]), jnp.asarray(nao.upper[joints])
 
@@ -204,3 +218,9 @@ def inverse_kinematics(
     q, err, it = lax.while_loop(cond, body, (q_start, error(q_start), jnp.asarray(0)))
     res = jnp.linalg.norm(err)
     return IKResult(q, res, res < tol, it)
+
+
+# a call on values runs as one program compiled once per Nao, site, joints and settings
+# (op by op, its while loop compiled anew on every call: 1.2-1.7 s each on 2 cores);
+# under a trace :func:`_ik` is traced inline, so the programs that call it are unchanged
+_compiled_ik = jax.jit(_ik, static_argnums=(0, *range(3, 9)))

@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from hrijax._checks import is_concrete_tree
 from hrijax.sim._mjx import mjx, mjx_promotion
 
 __all__ = ["RolloutResult", "default_substeps", "rollout", "servo_setpoints", "step_period"]
@@ -107,6 +108,10 @@ def rollout(
     trace (vmap of a scan re-batches its body until the carry's batching settles, and
     MJX's step is large).
 
+    Called on values it runs compiled, one program per Nao, shapes, substeps and
+    sites (a second call of the same shapes compiles nothing); under ``jit``/``vmap``
+    it is traced into the enclosing program.
+
     Args:
       nao: :class:`~hrijax.sim.nao.Nao`.
       q_targets: ``(..., T, nu)`` commanded joint angles, rad (actuators are in qpos
@@ -131,10 +136,20 @@ def rollout(
     dtype = jnp.result_type(float)
     q_targets = q_targets.astype(dtype)
     q0 = jnp.asarray(nao.home if q0 is None else q0, dtype)
-    batch, T = q_targets.shape[:-2], q_targets.shape[-2]
+    batch = q_targets.shape[:-2]
     if q0.shape not in ((nq,), (*batch, nq)):
         raise ValueError(f"q0 must have shape ({nq},) or {(*batch, nq)}, got {q0.shape}")
-    site_ids = np.array([nao.site_id(s) for s in sites])
+    site_ids = tuple(nao.site_id(s) for s in sites)
+    if is_concrete_tree((q_targets, q0, nao.mjx)):
+        return _compiled_rollout(nao, q_targets, q0, substeps, site_ids)
+    return _rollout(nao, q_targets, q0, substeps, site_ids)
+
+
+def _rollout(nao, q_targets, q0, substeps: int, site_ids: tuple) -> RolloutResult:
+    """:func:`rollout` after its checks (``q_targets`` and ``q0`` in the default float)."""
+    nu, nq = nao.mj.nu, nao.mj.nq
+    batch, T = q_targets.shape[:-2], q_targets.shape[-2]
+    site_ids = np.array(site_ids)
     B = int(np.prod(batch))
     targets = q_targets.reshape(B, T, nu)
     starts = jnp.broadcast_to(q0, (*batch, nq)).reshape(B, nq)
@@ -161,3 +176,10 @@ def rollout(
             _, out = lax.scan(period, data.replace(qpos=starts[0], ctrl=starts[0]), u[0])
     qpos, qvel, pos, rot = (x.reshape(*batch, *x.shape[1 if batch else 0 :]) for x in out)
     return RolloutResult(qpos, qvel, pos, rot)
+
+
+# a call on values (not under a trace) runs as one program, compiled once per Nao, shapes,
+# substeps and sites: op by op, its scan of MJX steps compiled anew on every call (7.7-8.9
+# s each on 2 cores, the Nao's 12 joints); under a trace :func:`_rollout` is traced
+# inline, so the programs that call it are unchanged
+_compiled_rollout = jax.jit(_rollout, static_argnums=(0, 3, 4))

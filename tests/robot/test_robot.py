@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from hrijax import robot
+from hrijax.robot import mjx as mjx_module
 from hrijax.sim import load_nao, rollout
 
 
@@ -90,6 +91,12 @@ def test_mjx_backend_equals_a_rollout_of_the_same_commands(nao):
         np.stack(got), np.asarray(ref.qpos)[:, nao.arm_indices("R")], atol=1e-5
     )
     assert backend.read()[0] == pytest.approx(0.8)
+    # a second backend of the same Nao reuses the first one's compiled period
+    programs = mjx_module._advance._cache_size()
+    again = robot.MjxBackend(nao)
+    again.command(targets[0])
+    np.testing.assert_array_equal(again.read()[1], got[0])
+    assert mjx_module._advance._cache_size() == programs
 
 
 def test_naoqi_backend_sends_what_the_mjx_backend_executes(nao, mjx_backend):

@@ -8,7 +8,7 @@ import pytest
 
 from hrijax.sim import kinematics as kin
 from hrijax.sim.nao import load_nao
-from hrijax.sim.rollout import rollout, servo_setpoints
+from hrijax.sim.rollout import _compiled_rollout, rollout, servo_setpoints
 
 from .urdf_reference import URDF, urdf_path
 
@@ -171,18 +171,20 @@ def test_rollout_vmaps_over_trials(nao):
         .at[:, :, nao.joint_index("RShoulderPitch")]
         .set(jnp.linspace(0.0, 0.5, 3)[:, None])
     )
-    out = jax.jit(jax.vmap(lambda t: rollout(nao, t, q0=jnp.zeros(nao.mj.nq)).site_pos))(targets)
+    q0 = jnp.zeros((3, nao.mj.nq)).at[:, 0].set(jnp.array([0.0, 0.1, -0.1]))
+    one_by_one = jax.jit(jax.vmap(lambda t, q: rollout(nao, t, q0=q)))(targets, q0)
+    out = one_by_one.site_pos
     assert out.shape == (3, 4, 1, 3)
     assert float(out[2, -1, 0, 2]) < float(out[0, -1, 0, 2])  # pitching down lowers the hand
     # a batch in one call (one batched simulation): the same numbers, any leading axes
-    q0 = jnp.zeros((3, nao.mj.nq)).at[:, 0].set(jnp.array([0.0, 0.1, -0.1]))
-    one_by_one = jax.vmap(lambda t, q: rollout(nao, t, q0=q))(targets, q0)
-    batched = jax.jit(lambda t, q: rollout(nao, t, q0=q))(targets[None], q0[None])
+    batched = rollout(nao, targets[None], q0=q0[None])
     for a, b in zip(one_by_one, batched, strict=True):
         assert b.shape == (1, *a.shape)
         np.testing.assert_allclose(np.asarray(b[0]), np.asarray(a), atol=1e-6)
-    shared = rollout(nao, targets, q0=jnp.zeros(nao.mj.nq)).site_pos  # one q0 for all
-    np.testing.assert_allclose(np.asarray(shared), np.asarray(out), atol=1e-6)
+    shared = rollout(nao, targets, q0=jnp.zeros(nao.mj.nq))  # one q0 for all
+    for a, b in zip(one_by_one, shared, strict=True):  # trial 0 starts at zeros in both
+        np.testing.assert_allclose(np.asarray(b[0]), np.asarray(a[0]), atol=1e-6)
+    assert float(jnp.abs(shared.qpos[2, 0, 0] - one_by_one.qpos[2, 0, 0])) > 1e-3  # not trial 2
     with pytest.raises(ValueError, match="q0 must have shape"):
         rollout(nao, targets, q0=jnp.zeros((2, nao.mj.nq)))
 
@@ -208,11 +210,15 @@ def test_joints_stay_in_range_under_in_range_commands(nao):
     T = 12
     targets = rng.uniform(nao.lower, nao.upper, size=(T, nao.mj.nu)).astype(np.float32)
     targets[::2] = np.where(rng.random((T // 2, nao.mj.nu)) < 0.5, nao.lower, nao.upper)
+    programs = _compiled_rollout._cache_size()
     q = np.asarray(rollout(nao, jnp.asarray(targets)).qpos)
     tol = 0.01  # rad: the (near critically damped) servo's overshoot at a range end
     assert np.all(q >= nao.lower - tol) and np.all(q <= nao.upper + tol)
     out_of_range = rollout(nao, jnp.asarray(targets) + 5.0).qpos  # commands are clipped
     assert np.all(np.asarray(out_of_range) <= nao.upper + tol)
+    # called on values, both calls ran one compiled program (op by op, each call
+    # compiled its scan of MJX steps anew)
+    assert _compiled_rollout._cache_size() == programs + 1
 
 
 def test_single_chain_model_matches_the_full_one():
