@@ -80,7 +80,8 @@ class MjxBackend:
         self._data = _rest_data(self.nao.mjx, jnp.asarray(q0, dtype), B)
         self._target = np.tile(q0, (B, 1))
         self._steps = 0
-        self._advance = partial(_advance, self.nao, self._substeps, tuple(int(i) for i in self._idx))
+        idx = tuple(int(i) for i in self._idx)
+        self._advance = partial(_advance, self.nao, self._substeps, idx)
         self._q = np.asarray(self._data.qpos)[:, self._idx]
         self._dq = np.asarray(self._data.qvel)[:, self._idx]
 
