@@ -113,7 +113,7 @@ def test_property_self_distance_is_zero(x):
         assert float(dtw_distance(x, x)) == 0.0
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=20, deadline=None)  # each new pair of lengths compiles its programs
 @given(series, st.data())
 def test_property_symmetric_and_repeat_invariant(x, data):
     y = data.draw(

@@ -127,8 +127,16 @@ def test_dtw_distance_without_lengths_is_the_padded_kernel(x64, rng):
             np.testing.assert_allclose(fast, padded, rtol=1e-12)
 
 
+@pytest.mark.parametrize(
+    ("bands", "run_counts"),  # each (band, run count) compiles programs of its own
+    [
+        ((0, 2, 20), (1, 9)),
+        pytest.param((1, 7), (1, 4, 9), marks=pytest.mark.slow),
+        pytest.param((0, 2, 20), (4,), marks=pytest.mark.slow),
+    ],
+)
 @pytest.mark.parametrize(("n", "m"), [(60, 60), (45, 70), (70, 45), (6, 9)])
-def test_banded_rows_give_the_full_sweep_bit_for_bit(rng, n, m):
+def test_banded_rows_give_the_full_sweep_bit_for_bit(rng, n, m, bands, run_counts):
     """A band known when tracing (``band_rows``) sweeps only the rows inside it, with one
     row to spare on either side of each run: the same values, the same paths and the
     same moves as the sweep over every row, at every band and run count; the runs are
@@ -136,9 +144,9 @@ def test_banded_rows_give_the_full_sweep_bit_for_bit(rng, n, m):
     loops (the C kernel takes no runs and masks the band)."""
     zs = jnp.asarray(np.cumsum(rng.normal(size=(5, n, 2)), 1), jnp.float32)
     ys = jnp.asarray(np.cumsum(rng.normal(size=(5, m, 2)), 1), jnp.float32)
-    for band in (0, 1, 2, 7, 20):
+    for band in bands:
         b = jnp.asarray(band)
-        for n_blocks in (1, 4, 9):
+        for n_blocks in run_counts:
             full = _windowed.dtw_to_data(zs, ys, b, "euclidean", n_blocks, native=False)
             narrow = _windowed.dtw_to_data(
                 zs, ys, b, "euclidean", n_blocks, band_rows=band, native=False
