@@ -14,6 +14,7 @@ from hrijax.sim.rollout import (
     RolloutResult,
     default_substeps,
     rollout,
+    rollout_mujoco,
     servo_setpoints,
     step_period,
 )
@@ -31,6 +32,7 @@ __all__ = [
     "load_nao",
     "mjx_jit",
     "rollout",
+    "rollout_mujoco",
     "servo_setpoints",
     "site_jacobian",
     "site_pose",

@@ -18,7 +18,14 @@ from jax import lax
 from hrijax._checks import is_concrete_tree
 from hrijax.sim._mjx import mjx, mjx_promotion
 
-__all__ = ["RolloutResult", "default_substeps", "rollout", "servo_setpoints", "step_period"]
+__all__ = [
+    "RolloutResult",
+    "default_substeps",
+    "rollout",
+    "rollout_mujoco",
+    "servo_setpoints",
+    "step_period",
+]
 
 
 class RolloutResult(NamedTuple):
@@ -183,3 +190,58 @@ def _rollout(nao, q_targets, q0, substeps: int, site_ids: tuple) -> RolloutResul
 # s each on 2 cores, the Nao's 12 joints); under a trace :func:`_rollout` is traced
 # inline, so the programs that call it are unchanged
 _compiled_rollout = jax.jit(_rollout, static_argnums=(0, 3, 4))
+
+
+def rollout_mujoco(
+    nao,
+    q_targets,
+    *,
+    q0=None,
+    control_dt: float = 0.1,
+    substeps: int | None = None,
+    sites=("RHand",),
+) -> RolloutResult:
+    """:func:`rollout` of one trial in C MuJoCo on the host, in float64 (NumPy out).
+
+    The same servo (commands clipped to the ranges, the setpoint rate-limited at the
+    joints' speed limits, as :func:`servo_setpoints`) and the same samples: the state
+    after each period's last ``mj_step``, the sites as that step's forward pass left
+    them (MJX's step does the same). Nothing to compile: for a single trial or a short
+    one (the reaching task's bias, 20 periods: 6 ms, where the MJX program took 9.5 s to
+    trace and compile on 2 cores); MJX for batches and gradients. Under float64 the two
+    agree to 1e-9 rad (tested); MJX in float32 to float32 rounding.
+
+    Args:
+      nao: :class:`~hrijax.sim.nao.Nao`. q_targets: ``(T, nu)`` commands, rad.
+      q0: ``(nq,)`` start at rest (default ``nao.home``). control_dt, substeps, sites:
+        as :func:`rollout`.
+    """
+    import mujoco
+
+    q_targets = np.asarray(q_targets, np.float64)
+    m = nao.mj
+    if q_targets.ndim != 2 or q_targets.shape[-1] != m.nu:
+        raise ValueError(f"q_targets must have shape (T, {m.nu}), got {q_targets.shape}")
+    if not np.isfinite(q_targets).all():
+        raise ValueError("q_targets must be finite")
+    substeps = default_substeps(nao, control_dt) if substeps is None else int(substeps)
+    if substeps < 1:
+        raise ValueError(f"substeps must be >= 1, got {substeps}")
+    q0 = np.asarray(nao.home if q0 is None else q0, np.float64)
+    if q0.shape != (m.nq,):
+        raise ValueError(f"q0 must have shape ({m.nq},), got {q0.shape}")
+    site_ids = [nao.site_id(s) for s in sites]
+    d = mujoco.MjData(m)
+    d.qpos[:], d.ctrl[:] = q0, q0
+    vmax = nao.velocity_limit * m.opt.timestep
+    commands = np.clip(q_targets, nao.lower, nao.upper)
+    out = {"qpos": [], "qvel": [], "pos": [], "rot": []}
+    for command in commands:
+        for _ in range(substeps):
+            d.ctrl[:] = d.ctrl + np.clip(command - d.ctrl, -vmax, vmax)
+            mujoco.mj_step(m, d)
+        out["qpos"].append(d.qpos.copy())
+        out["qvel"].append(d.qvel.copy())
+        out["pos"].append(d.site_xpos[site_ids].copy())
+        out["rot"].append(d.site_xmat[site_ids].reshape(-1, 3, 3).copy())
+    return RolloutResult(*(np.stack(v) for v in out.values()))

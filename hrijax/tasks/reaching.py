@@ -37,7 +37,7 @@ from hrijax import geometry
 from hrijax import gmm as G
 from hrijax._xla import single_run_jit
 from hrijax.series import pchip_fill
-from hrijax.sim import forward_kinematics, inverse_kinematics, rollout
+from hrijax.sim import forward_kinematics, inverse_kinematics, rollout, rollout_mujoco
 from hrijax.sim.subjects import (
     GRASP_POINT,
     default_reach_subjects,
@@ -211,13 +211,27 @@ def _sample_core(key, subjects, config: Config, n_trials: int) -> Trials:
     return Trials(*per_subject(subjects))
 
 
-@partial(jax.jit, static_argnames=("config", "nao"))  # one program, not ~300 eager ops
 def estimate_bias(key, config: Config, nao, H, subject):
     """Bias (3.3): human marker minus robot hand, both captured grasping one object.
 
     ``subject``: one ``ReachSubject``. Returns ``(3,)`` the bias in the (mirrored)
     table frame of the object, metres.
+
+    The object's pose, the human's grasp and the robot's IK are one program; the
+    robot's grasp (held 20 control periods from rest at ``nao.home``) runs in C MuJoCo
+    (:func:`hrijax.sim.rollout_mujoco`: 6 ms, where its MJX program took 9.5 s of the
+    bias' 12.5 s to trace and compile on 2 cores; the hand the same to 4e-8 m, float32
+    rounding). A call on values, not traceable (the rollout runs on the host).
     """
+    human, q_grasp, R_w, p_w = _bias_grasps(key, config, nao, subject)
+    grasp = rollout_mujoco(nao, np.tile(np.asarray(q_grasp), (20, 1)), control_dt=config.control_dt)
+    return _bias_from(human, jnp.asarray(grasp.site_pos[-1, 0], human.dtype), H, R_w, p_w)
+
+
+@partial(jax.jit, static_argnames=("config", "nao"))  # one program, not ~300 eager ops
+def _bias_grasps(key, config: Config, nao, subject):
+    """:func:`estimate_bias` before the robot moves: the human's mirrored marker ``(3,)``
+    (table frame), the robot's IK grasp ``q (nq,)`` and the table's captured pose."""
     # the object at the grasp point of a table the robot can reach
     q_obj = _random_arm(nao, jax.random.fold_in(key, 1), 1, 0.45, 0.55)[0]
     g_int = forward_kinematics(nao, q_obj, "RHand")
@@ -228,12 +242,16 @@ def estimate_bias(key, config: Config, nao, H, subject):
     trial = reach(jax.random.fold_in(key, 2), subject, R_w, p_w, n_steps=config.n_steps)
     human = geometry.to_frame(trial.world[-10:] + jnp.asarray(config.marker_offset)[None], R_w, p_w)
     human = geometry.mirror(human.mean(0), axis=1)
-    # the robot grasps it with its right hand: IK, rollout, its hand as seen through H^-1
+    # the robot grasps it with its right hand: IK from home
     ik = inverse_kinematics(nao, g_int, jnp.asarray(nao.home))
-    res = rollout(nao, jnp.tile(ik.q, (20, 1)), control_dt=config.control_dt)
-    robot_world = geometry.apply_homogeneous(jnp.linalg.inv(H), res.site_pos[-1, 0])
-    robot = geometry.to_frame(robot_world, R_w, p_w)
-    return human - robot
+    return human, ik.q, R_w, p_w
+
+
+@jax.jit
+def _bias_from(human, robot_hand, H, R_w, p_w):
+    """The bias: ``human`` minus the robot's hand (robot frame) as seen through H^-1."""
+    robot_world = geometry.apply_homogeneous(jnp.linalg.inv(H), robot_hand)
+    return human - geometry.to_frame(robot_world, R_w, p_w)
 
 
 def fit_task(key, config: Config, demos_table, n_components: int | None = None):

@@ -8,7 +8,12 @@ import pytest
 
 from hrijax.sim import kinematics as kin
 from hrijax.sim.nao import load_nao
-from hrijax.sim.rollout import _compiled_rollout, rollout, servo_setpoints
+from hrijax.sim.rollout import (
+    RolloutResult,
+    _compiled_rollout,
+    rollout,
+    rollout_mujoco,
+)
 
 from .urdf_reference import URDF, urdf_path
 
@@ -108,21 +113,6 @@ def test_ik_reaches_reachable_targets_and_flags_unreachable(nao, x64):
     assert not bool(far.converged) and float(far.residual) > 0.5
 
 
-def c_rollout(nao, setpoints, q0, substeps):
-    m = nao.mj
-    d = mujoco.MjData(m)
-    d.qpos[:] = q0
-    d.ctrl[:] = q0
-    mujoco.mj_forward(m, d)
-    out = []
-    for k, u in enumerate(np.asarray(setpoints)):
-        d.ctrl[:] = u
-        mujoco.mj_step(m, d)
-        if (k + 1) % substeps == 0:
-            out.append(d.qpos.copy())
-    return np.stack(out)
-
-
 def test_mjx_rollout_matches_c_mujoco(x64):
     nao = load_nao("v5")  # model arrays in float64 under x64
     rng = np.random.default_rng(3)
@@ -131,10 +121,18 @@ def test_mjx_rollout_matches_c_mujoco(x64):
     q0 = np.zeros(nao.mj.nq)
     targets = np.zeros((T, nao.mj.nu))
     targets[:, arm] = rng.uniform(nao.lower[arm] * 0.5, nao.upper[arm] * 0.5, size=(T, 5))
-    res = rollout(nao, jnp.asarray(targets), q0=jnp.asarray(q0), substeps=substeps)
-    u = servo_setpoints(nao, jnp.asarray(targets), jnp.asarray(q0), substeps)
-    ref = c_rollout(nao, u, q0, substeps)
-    np.testing.assert_allclose(np.asarray(res.qpos), ref, atol=1e-9)
+    targets[3, arm[0]] = nao.upper[arm[0]] + 1.0  # clipped to the range by both
+    sites = ("RHand", "RWrist_plate")
+    res = rollout(nao, jnp.asarray(targets), q0=jnp.asarray(q0), substeps=substeps, sites=sites)
+    ref = rollout_mujoco(nao, targets, q0=q0, substeps=substeps, sites=sites)
+    for name in RolloutResult._fields:
+        got, want = np.asarray(getattr(res, name)), getattr(ref, name)
+        assert got.shape == want.shape, name
+        np.testing.assert_allclose(got, want, atol=1e-9, err_msg=name)
+    with pytest.raises(ValueError, match="q_targets must have shape"):
+        rollout_mujoco(nao, targets[None])
+    with pytest.raises(ValueError, match="finite"):
+        rollout_mujoco(nao, np.full_like(targets, np.nan))
 
 
 def test_servo_respects_velocity_limits_and_settles_a_2cm_step(nao):
