@@ -519,7 +519,7 @@ def new_situations(
     reference it cannot follow.
     """
     calm = subject._replace(tremor=jnp.zeros_like(jnp.asarray(subject.tremor)))
-    draw = jax.jit(lambda k: _candidates(k, config, nao, calm, n))
+    draw = single_run_jit(lambda k: _candidates(k, config, nao, calm, n))
     kept, found = [], 0
     for r in range(max_rounds):
         # (tables, q_start, start, reference), kept in NumPy: a JAX gather per round
