@@ -367,8 +367,10 @@ def learn_policy(key, config: Config, n_runs: int, *, epsilon: float = 0.2) -> P
     env = TableLiftEnv()
     keys = _random.split(key, n_runs)
     n, a, g = config.q_iterations, config.alpha, config.gamma
-    guided = jax.jit(jax.vmap(lambda k: guided_q_learning(k, env, n, a, g)))(keys)
-    eps = jax.jit(jax.vmap(lambda k: epsilon_greedy_q_learning(k, env, n, a, g, epsilon)))(keys)
+    guided = single_run_jit(jax.vmap(lambda k: guided_q_learning(k, env, n, a, g)))(keys)
+    eps = single_run_jit(
+        jax.vmap(lambda k: epsilon_greedy_q_learning(k, env, n, a, g, epsilon))
+    )(keys)
     opt = env.optimal_policy()
     return Policies(
         guided,
