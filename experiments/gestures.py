@@ -15,7 +15,6 @@ import jax
 import numpy as np
 
 from hrijax.runner.jobs import Hint
-from hrijax.runner.sharding import sharded_map
 from hrijax.runner.store import indented, pyplot
 from hrijax.sim import load_nao
 from hrijax.sim.subjects import GESTURES
@@ -62,7 +61,8 @@ def robot_part(config, version: str, generalized: dict):
     nao = load_nao(version)
     gens = np.stack([np.asarray(generalized[g]) for g in config.gestures])  # (G, T, 4)
     key = jax.random.fold_in(jax.random.PRNGKey(config.seed), 1000 + len(version))
-    played = task.play(key, config, nao, gens, batch_map=sharded_map)  # trials over devices
+    # 4 gestures: C MuJoCo, nothing to compile (MJX's program: 10 s to trace and compile)
+    played = task.play(key, config, nao, gens, engine="mujoco")
     executed = np.asarray(played.executed)
     return {
         "executed": executed.tolist(),

@@ -368,9 +368,9 @@ def learn_policy(key, config: Config, n_runs: int, *, epsilon: float = 0.2) -> P
     keys = _random.split(key, n_runs)
     n, a, g = config.q_iterations, config.alpha, config.gamma
     guided = single_run_jit(jax.vmap(lambda k: guided_q_learning(k, env, n, a, g)))(keys)
-    eps = single_run_jit(
-        jax.vmap(lambda k: epsilon_greedy_q_learning(k, env, n, a, g, epsilon))
-    )(keys)
+    eps = single_run_jit(jax.vmap(lambda k: epsilon_greedy_q_learning(k, env, n, a, g, epsilon)))(
+        keys
+    )
     opt = env.optimal_policy()
     return Policies(
         guided,

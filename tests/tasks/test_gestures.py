@@ -106,6 +106,12 @@ def test_play_runs_v5_and_v32_through_one_program(trials):
         jnp.moveaxis(ref.site_pos[0], 1, 0), config.noise,
     ), atol=1e-5)  # fmt: skip
     assert np.abs(np.asarray(a.executed) - np.asarray(b.executed)).max() > 1e-3  # its own arm
+    # the same playback in C MuJoCo (float64): MJX's angles to float32 rounding
+    c = T.play(key, config, v32, gens, engine="mujoco")
+    np.testing.assert_allclose(c.executed, b.executed, atol=1e-5)
+    np.testing.assert_array_equal(c.clipped, b.clipped)
+    with pytest.raises(ValueError, match="engine"):
+        T.play(key, config, v32, gens, engine="warp")
 
 
 def test_errors():
