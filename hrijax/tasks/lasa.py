@@ -60,7 +60,7 @@ __all__ = [
 
 METHODS = ("gmr", "tpgmm", "dmp", "promp")
 # select_components' candidate K per compiled program (see there)
-K_GROUP = 3
+K_GROUP = 5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -192,7 +192,11 @@ def select_components(key, f: Folds, method: str = "gmr", config: Config = Confi
     (:func:`reproduce_gmm`'s ``n_active``: the same fits up to float rounding). On
     the 30 LASA shapes at K = 2..10 (GMR, then TP-GMM; each call's run overlaps the
     next compile): one program per K took 20.0 and 35.0 s, one program for all
-    (every fit at K = 10) 19.9 and 36.9 s, groups of 3 took 16.3 and 32.3 s."""
+    (every fit at K = 10) 19.9 and 36.9 s, groups of 3 took 16.3 and 32.3 s. Groups of
+    5 (2 programs a method instead of 3) took as long as groups of 3 in one sitting
+    (21.5 and 33.3 s against 21.6 and 33.7) with 7.8 s less compiling (8.8 + 12.7
+    against 11.8 + 17.5 s); every shape kept its K, and EM stopped at another iterate
+    for a few (Line's GMR RMSE 4.6318 -> 4.6244 mm, Leaf_1's Frechet 0.75 %)."""
     if method not in ("gmr", "tpgmm"):
         raise ValueError(f"method must be 'gmr' or 'tpgmm', got {method!r}")
     config.validate()
