@@ -41,6 +41,7 @@ import numpy as np
 
 from hrijax import _random
 from hrijax import soft_dtw as sd
+from hrijax._xla import single_run_options
 from hrijax.runner.jobs import Hint
 from hrijax.runner.sharding import chunked_map, device_map
 from hrijax.runner.store import progress, pyplot
@@ -240,10 +241,16 @@ class Evaluator:
     treats each dimension on its own, so its program runs each dimension as a problem
     of its own (:func:`_per_dimension`). ``dp_runs``: the hard DTWs' runs (None: the
     kernels' default; :data:`FEW_CALLS_DP_RUNS` for a program called a few times).
+    ``single_run``: compile at LLVM's lowest level (:func:`hrijax._xla.single_run_jit`),
+    for the sensitivity's grids (one program per demo length, called once per cell:
+    its DTWs run in C, which the level does not touch; at T = 500 the hard program
+    compiled in 1.7 instead of 3.2 s and ran 0.45 instead of 0.30 s a call, the errors
+    the same to 6e-7 relative).
     """
 
-    def __init__(self, config, dp_runs=None):
+    def __init__(self, config, dp_runs=None, single_run: bool = False):
         fns = method_fns(config, dp_runs)
+        options = sd.kernel_compiler_options() | (single_run_options() if single_run else {})
 
         def mapped(f, batch):
             """``run(holey (S, D, N, T, d), truth (S, T, d), *extra (S, D, ...))`` ->
@@ -263,7 +270,7 @@ class Evaluator:
                 out = device_map(one, flat[0], truths, *flat[1:], batch_size=batch)
                 return jax.tree.map(lambda x: x.reshape(S, D, *x.shape[1:]), out)
 
-            return jax.jit(run, compiler_options=sd.kernel_compiler_options())
+            return jax.jit(run, compiler_options=options)
 
         self.methods = config.methods
         # every method but the soft barycenter in one program, the thesis' two first
@@ -479,7 +486,7 @@ def sensitivity(config, store):
         series = {g: captured_demos(DemoSettings(**base), g)[1] for g in config.gestures}
         results = run_grid(
             at, store, f"sensitivity_T{T}", series, config.sensitivity_draws,
-            Evaluator(at, FEW_CALLS_DP_RUNS),
+            Evaluator(at, FEW_CALLS_DP_RUNS, single_run=True),
             methods=THESIS_METHODS, ignore=SENSITIVITY_IGNORE,
         ).results  # fmt: skip
         wins = sum(int(e["interpolation"].mean() < e["mdtw"].mean()) for e in results.values())
