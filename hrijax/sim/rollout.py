@@ -55,6 +55,14 @@ def default_substeps(nao, control_dt: float) -> int:
     return n
 
 
+def _check_substeps(nao, control_dt: float, substeps) -> int:
+    """``substeps`` as an int >= 1 (None: ``control_dt / timestep``)."""
+    substeps = default_substeps(nao, control_dt) if substeps is None else int(substeps)
+    if substeps < 1:
+        raise ValueError(f"substeps must be >= 1, got {substeps}")
+    return substeps
+
+
 def servo_setpoints(nao, q_targets, ctrl0, substeps: int, speed_fraction=1.0):
     """Rate-limited servo setpoints for every physics step, ``(T * substeps, nu)``.
 
@@ -137,9 +145,7 @@ def rollout(
     nu, nq = nao.mj.nu, nao.mj.nq
     if q_targets.ndim < 2 or q_targets.shape[-1] != nu:
         raise ValueError(f"q_targets must have shape (..., T, {nu}), got {q_targets.shape}")
-    substeps = default_substeps(nao, control_dt) if substeps is None else int(substeps)
-    if substeps < 1:
-        raise ValueError(f"substeps must be >= 1, got {substeps}")
+    substeps = _check_substeps(nao, control_dt, substeps)
     dtype = jnp.result_type(float)
     q_targets = q_targets.astype(dtype)
     q0 = jnp.asarray(nao.home if q0 is None else q0, dtype)
@@ -224,9 +230,7 @@ def rollout_mujoco(
         raise ValueError(f"q_targets must have shape (T, {m.nu}), got {q_targets.shape}")
     if not np.isfinite(q_targets).all():
         raise ValueError("q_targets must be finite")
-    substeps = default_substeps(nao, control_dt) if substeps is None else int(substeps)
-    if substeps < 1:
-        raise ValueError(f"substeps must be >= 1, got {substeps}")
+    substeps = _check_substeps(nao, control_dt, substeps)
     q0 = np.asarray(nao.home if q0 is None else q0, np.float64)
     if q0.shape != (m.nq,):
         raise ValueError(f"q0 must have shape ({m.nq},), got {q0.shape}")
