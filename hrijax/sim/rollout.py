@@ -224,6 +224,8 @@ def rollout_mujoco(
     """
     import mujoco
 
+    if np.iscomplexobj(q_targets) or np.asarray(q_targets).dtype.kind not in "fiu":
+        raise TypeError(f"q_targets must be a real array, got {np.asarray(q_targets).dtype}")
     q_targets = np.asarray(q_targets, np.float64)
     m = nao.mj
     if q_targets.ndim != 2 or q_targets.shape[-1] != m.nu:
@@ -232,8 +234,8 @@ def rollout_mujoco(
         raise ValueError("q_targets must be finite")
     substeps = _check_substeps(nao, control_dt, substeps)
     q0 = np.asarray(nao.home if q0 is None else q0, np.float64)
-    if q0.shape != (m.nq,):
-        raise ValueError(f"q0 must have shape ({m.nq},), got {q0.shape}")
+    if q0.shape != (m.nq,) or not np.isfinite(q0).all():
+        raise ValueError(f"q0 must be finite of shape ({m.nq},), got {q0.shape}")
     site_ids = [nao.site_id(s) for s in sites]
     d = mujoco.MjData(m)
     d.qpos[:], d.ctrl[:] = q0, q0

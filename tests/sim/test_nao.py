@@ -133,6 +133,10 @@ def test_mjx_rollout_matches_c_mujoco(x64):
         rollout_mujoco(nao, targets[None])
     with pytest.raises(ValueError, match="finite"):
         rollout_mujoco(nao, np.full_like(targets, np.nan))
+    with pytest.raises(ValueError, match="q0 must be finite"):
+        rollout_mujoco(nao, targets, q0=np.zeros(3))
+    with pytest.raises(TypeError, match="real"):
+        rollout_mujoco(nao, targets.astype(complex))
 
 
 def test_servo_respects_velocity_limits_and_settles_a_2cm_step(nao):
