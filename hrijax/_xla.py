@@ -131,6 +131,8 @@ def _jit_with(options_fn, fun, jit_kwargs):
     what XLA made of it)."""
     import jax
 
+    from hrijax._checks import is_concrete_tree
+
     plain = jax.jit(fun, **jit_kwargs)
     chosen = []
 
@@ -144,7 +146,7 @@ def _jit_with(options_fn, fun, jit_kwargs):
 
     @functools.wraps(fun)
     def call(*args, **kwargs):
-        if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((args, kwargs))):
+        if not is_concrete_tree((args, kwargs)):
             return plain(*args, **kwargs)
         return own()(*args, **kwargs)
 

@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hrijax._checks import as_batch, as_series
+from hrijax._checks import as_batch, as_series, is_concrete
 from hrijax._parallel import check_devices, padded_map, split_over
 from hrijax._xla import wide_jit
 from hrijax.soft_dtw import _engine, _windowed
@@ -214,7 +214,7 @@ def pairwise_dtw(xs, *, band=None, lengths=None, metric: str = "euclidean", devi
         lengths = jnp.asarray(lengths)
         if lengths.shape != (N,) or not jnp.issubdtype(lengths.dtype, jnp.integer):
             raise ValueError(f"lengths must be an int array of shape ({N},), got {lengths!r}")
-        if not isinstance(lengths, jax.core.Tracer):
+        if is_concrete(lengths):
             if int(lengths.min()) < 1 or int(lengths.max()) > T:
                 raise ValueError(f"lengths must lie in [1, {T}]")
     b = _engine.band_value(band, T, T)
