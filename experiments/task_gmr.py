@@ -27,6 +27,10 @@ DESCRIPTION = "Chapter 3: GMM/GMR reaching in the table frame, calibration, mirr
 # how `hrijax reproduce` schedules it beside the others: seconds alone on the 2-core
 # reference machine (README, Speed)
 SCHEDULE = Hint(seconds=55.0)
+# the reproductions' physics: C MuJoCo on the host (3 calls of 100 tables x 100 periods,
+# about 1 s each on 2 cores), where the MJX program took 8-10 s to trace and compile;
+# equal up to float32 rounding (docs/thesis.md)
+ENGINE = "mujoco"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,8 +65,9 @@ def run_sim(config):
     tables = task.new_tables(k_tab, config, nao, config.n_tables)
     t0 = time.perf_counter()
     out = task.evaluate(
-        trials, k_gmm, gmm.n_components, config=config, bias=bias, robot=(nao, cal.H, tables)
-    )
+        trials, k_gmm, gmm.n_components, config=config, bias=bias,
+        robot=(nao, cal.H, tables), engine=ENGINE,
+    )  # fmt: skip
     out = jax.block_until_ready(out)
     elapsed = time.perf_counter() - t0
     executed, targets = out.executed[0], out.targets[0]
@@ -72,8 +77,9 @@ def run_sim(config):
         jax.random.fold_in(k_tab, 1), config, nao, subject, config.n_tables
     )
     starts = task.compare_starts(
-        k_gmm, config, trials.demos[0], gmm.n_components, bias, nao, cal.H, situations
-    )
+        k_gmm, config, trials.demos[0], gmm.n_components, bias, nao, cal.H, situations,
+        engine=ENGINE,
+    )  # fmt: skip
     starts = jax.block_until_ready(starts)
     starts_s = time.perf_counter() - t0
     final = 1e3 * out.final_distance[0]

@@ -8,6 +8,7 @@ Nao's motion controller does), so commanded jumps respect the limits.
 
 from __future__ import annotations
 
+import os
 from typing import NamedTuple
 
 import jax
@@ -206,48 +207,130 @@ def rollout_mujoco(
     control_dt: float = 0.1,
     substeps: int | None = None,
     sites=("RHand",),
+    n_threads: int | None = None,
 ) -> RolloutResult:
-    """:func:`rollout` of one trial in C MuJoCo on the host, in float64 (NumPy out).
+    """:func:`rollout` in C MuJoCo on the host, in float64 (NumPy out).
 
     The same servo (commands clipped to the ranges, the setpoint rate-limited at the
     joints' speed limits, as :func:`servo_setpoints`) and the same samples: the state
     after each period's last ``mj_step``, the sites as that step's forward pass left
-    them (MJX's step does the same). Nothing to compile: for a single trial or a short
-    one (the reaching task's bias, 20 periods: 6 ms, where the MJX program took 9.5 s to
-    trace and compile on 2 cores); MJX for batches and gradients. Under float64 the two
-    agree to 1e-9 rad (tested); MJX in float32 to float32 rounding.
+    them (MJX's step does the same). A batch ``q_targets (..., T, nu)`` runs in
+    ``mujoco.rollout`` on ``n_threads`` threads, each trial from rest with a zero
+    solver warm start, so its numbers do not depend on the threads or on the rest of
+    the batch (tested). Nothing to compile: the reaching task's 100 tables x 100
+    periods x 20 steps run in 0.8 s on 2 cores, where their MJX program took 8-10 s to
+    trace and compile. MJX for gradients, accelerators and use inside ``jit``. Under
+    float64 the two agree to 1e-9 rad (tested); MJX in float32 to float32 rounding.
 
     Args:
-      nao: :class:`~hrijax.sim.nao.Nao`. q_targets: ``(T, nu)`` commands, rad.
-      q0: ``(nq,)`` start at rest (default ``nao.home``). control_dt, substeps, sites:
-        as :func:`rollout`.
-    """
-    import mujoco
+      nao: :class:`~hrijax.sim.nao.Nao`.
+      q_targets: ``(..., T, nu)`` commands, rad.
+      q0: ``(..., nq)`` or ``(nq,)`` start at rest (default ``nao.home``).
+      control_dt, substeps, sites: as :func:`rollout`.
+      n_threads: threads for the batch (default: the cores this process may use).
 
+    Returns:
+      :class:`RolloutResult` of NumPy arrays, each with the batch's leading axes.
+    """
     if np.iscomplexobj(q_targets) or np.asarray(q_targets).dtype.kind not in "fiu":
         raise TypeError(f"q_targets must be a real array, got {np.asarray(q_targets).dtype}")
     q_targets = np.asarray(q_targets, np.float64)
     m = nao.mj
-    if q_targets.ndim != 2 or q_targets.shape[-1] != m.nu:
-        raise ValueError(f"q_targets must have shape (T, {m.nu}), got {q_targets.shape}")
+    if q_targets.ndim < 2 or q_targets.shape[-1] != m.nu:
+        raise ValueError(f"q_targets must have shape (..., T, {m.nu}), got {q_targets.shape}")
     if not np.isfinite(q_targets).all():
         raise ValueError("q_targets must be finite")
     substeps = _check_substeps(nao, control_dt, substeps)
+    batch, T = q_targets.shape[:-2], q_targets.shape[-2]
     q0 = np.asarray(nao.home if q0 is None else q0, np.float64)
-    if q0.shape != (m.nq,) or not np.isfinite(q0).all():
-        raise ValueError(f"q0 must be finite of shape ({m.nq},), got {q0.shape}")
+    if q0.shape not in ((m.nq,), (*batch, m.nq)) or not np.isfinite(q0).all():
+        raise ValueError(
+            f"q0 must be finite of shape ({m.nq},) or {(*batch, m.nq)}, got {q0.shape}"
+        )
+    n_threads = _check_threads(n_threads)
+    B = int(np.prod(batch))
+    commands = np.clip(q_targets.reshape(B, T, m.nu), nao.lower, nao.upper)
+    starts = np.broadcast_to(q0, (*batch, m.nq)).reshape(B, m.nq)
     site_ids = [nao.site_id(s) for s in sites]
-    d = mujoco.MjData(m)
-    d.qpos[:], d.ctrl[:] = q0, q0
-    vmax = nao.velocity_limit * m.opt.timestep
-    commands = np.clip(q_targets, nao.lower, nao.upper)
-    out = {"qpos": [], "qvel": [], "pos": [], "rot": []}
-    for command in commands:
-        for _ in range(substeps):
-            d.ctrl[:] = d.ctrl + np.clip(command - d.ctrl, -vmax, vmax)
-            mujoco.mj_step(m, d)
-        out["qpos"].append(d.qpos.copy())
-        out["qvel"].append(d.qvel.copy())
-        out["pos"].append(d.site_xpos[site_ids].copy())
-        out["rot"].append(d.site_xmat[site_ids].reshape(-1, 3, 3).copy())
-    return RolloutResult(*(np.stack(v) for v in out.values()))
+    run = _MujocoRun(nao, substeps, site_ids, n_threads)
+    # trials per call: the states of every physics step stay under _STATE_DOUBLES
+    chunk = max(1, _STATE_DOUBLES // (T * substeps * run.n_state))
+    parts = [run(commands[i : i + chunk], starts[i : i + chunk]) for i in range(0, B, chunk)]
+    fields = (np.concatenate(f).reshape(*batch, *f[0].shape[1:]) for f in zip(*parts, strict=True))
+    return RolloutResult(*fields)
+
+
+_STATE_DOUBLES = 1 << 23  # 64 MB of float64 states per mujoco.rollout call
+
+
+def _check_threads(n_threads) -> int:
+    """``n_threads`` as an int >= 1 (None: the cores this process may use)."""
+    if n_threads is None:
+        affinity = getattr(os, "sched_getaffinity", None)
+        return len(affinity(0)) if affinity else os.cpu_count() or 1
+    if isinstance(n_threads, bool) or not isinstance(n_threads, (int, np.integer)) or n_threads < 1:
+        raise ValueError(f"n_threads must be an int >= 1, got {n_threads!r}")
+    return int(n_threads)
+
+
+class _MujocoRun:
+    """:func:`rollout_mujoco`'s trials in ``mujoco.rollout``: ``(commands (B, T, nu)
+    clipped, starts (B, nq))`` -> the :class:`RolloutResult` fields, NumPy."""
+
+    def __init__(self, nao, substeps: int, site_ids, n_threads: int):
+        import mujoco
+
+        self.nao, self.substeps, self.site_ids = nao, substeps, site_ids
+        m = nao.mj
+        self.datas = [mujoco.MjData(m) for _ in range(n_threads)]
+        full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        self.n_state = mujoco.mj_stateSize(m, full)
+        self.rest = np.empty(self.n_state)
+        mujoco.mj_getState(m, self.datas[0], self.rest, full)  # time 0, at rest
+        # the full physics state is time, qpos, qvel, ... (mjtState's order)
+        self.qpos = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_TIME)
+        self.qvel = self.qpos + m.nq
+
+    def __call__(self, commands, starts):
+        import mujoco
+        from mujoco import rollout as mj_rollout
+
+        m, n = self.nao.mj, self.substeps
+        B, T = commands.shape[:2]
+        initial = np.tile(self.rest, (B, 1))
+        initial[:, self.qpos : self.qvel] = starts
+        state, _ = mj_rollout.rollout(
+            m,
+            self.datas,
+            initial,
+            _host_setpoints(self.nao, commands, starts, n),
+            initial_warmstart=np.zeros((1, m.nv)),
+        )
+        # every state: [0] the start, [k] after k steps; period t ends after step (t + 1) n
+        states = np.concatenate([initial[:, None], state], axis=1)
+        after, before = states[:, n::n], states[:, n - 1 : -1 : n]
+        qpos, qvel = after[..., self.qpos : self.qvel], after[..., self.qvel : self.qvel + m.nv]
+        # the sites as the last step's forward pass left them: the kinematics of the
+        # configuration before that step
+        d = self.datas[0]
+        pos = np.empty((B, T, len(self.site_ids), 3))
+        rot = np.empty((B, T, len(self.site_ids), 3, 3))
+        for b, t in np.ndindex(B, T):
+            d.qpos[:] = before[b, t, self.qpos : self.qvel]
+            mujoco.mj_kinematics(m, d)
+            pos[b, t] = d.site_xpos[self.site_ids]
+            rot[b, t] = d.site_xmat[self.site_ids].reshape(-1, 3, 3)
+        return qpos, qvel, pos, rot
+
+
+def _host_setpoints(nao, commands, ctrl0, substeps: int):
+    """:func:`servo_setpoints` in NumPy float64 for a batch: ``commands (B, T, nu)``
+    (clipped), ``ctrl0 (B, nu)`` -> ``(B, T substeps, nu)``."""
+    vmax = nao.velocity_limit * nao.mj.opt.timestep
+    B, T, nu = commands.shape
+    u = np.empty((B, T * substeps, nu))
+    ctrl = np.array(ctrl0, np.float64)
+    for k in range(T * substeps):
+        ctrl = ctrl + np.clip(commands[:, k // substeps] - ctrl, -vmax, vmax)
+        u[:, k] = ctrl
+    return u

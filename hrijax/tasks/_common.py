@@ -5,6 +5,17 @@ from __future__ import annotations
 import jax
 import numpy as np
 
+# the rollout engines of the tasks that execute on the Nao: MJX (jitted, traceable) or
+# C MuJoCo on the host (:func:`hrijax.sim.rollout_mujoco`)
+ENGINES = ("mjx", "mujoco")
+
+
+def check_engine(engine: str) -> str:
+    """``engine`` if it is one of :data:`ENGINES`, else a ValueError naming it."""
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+    return engine
+
 
 def pick_subjects(key, config, n_subjects, n_trials, subjects, generators):
     """Validate a ``sample`` call; the first ``n_subjects`` of ``subjects``

@@ -25,13 +25,20 @@ from hrijax import _random, geometry
 from hrijax import soft_dtw as sd
 from hrijax._xla import single_run_jit
 from hrijax.series import _moving_average
-from hrijax.sim import THESIS_TO_NAO, RolloutResult, rollout, rollout_mujoco
+from hrijax.sim import THESIS_TO_NAO, rollout, rollout_mujoco
 from hrijax.sim.mocap import MocapNoise, capture_plate
 from hrijax.sim.subjects import GESTURES, default_gesture_subjects, random_gesture_subjects
 from hrijax.sim.subjects.gestures import padded_keyframes, perform_keyframes
-from hrijax.tasks._common import check_recordings, pick_subjects, resample_with_gaps
+from hrijax.tasks._common import (
+    ENGINES,
+    check_engine,
+    check_recordings,
+    pick_subjects,
+    resample_with_gaps,
+)
 
 __all__ = [
+    "ENGINES",
     "JOINTS",
     "PLATES",
     "arm_targets",
@@ -241,9 +248,6 @@ def _playback(nao, control_dt: float):
     return _PLAYBACKS[key]
 
 
-ENGINES = ("mjx", "mujoco")
-
-
 def play(key, config: Config, nao, generalized, *, batch_map=None, engine: str = "mjx") -> Played:
     """Play ``generalized (B, T, 4)`` trajectories on the Nao's right arm and capture
     them as the demonstrations were (row ``i`` with ``fold_in(key, i)``).
@@ -254,22 +258,19 @@ def play(key, config: Config, nao, generalized, *, batch_map=None, engine: str =
     and joint ranges) whole (default ``jax.jit(fn)(*args, *broadcast)``;
     :func:`hrijax.runner.sharding.sharded_map` spreads the batch over devices). The
     program is shared by every Nao version of the same structure (:func:`_playback`).
-    ``"mujoco"`` plays each trajectory in C MuJoCo on the host
-    (:func:`hrijax.sim.rollout_mujoco`, float64; ``batch_map`` unused): nothing to
+    ``"mujoco"`` plays the batch in C MuJoCo on the host
+    (:func:`hrijax.sim.rollout_mujoco`, float64, threaded; ``batch_map`` unused): nothing to
     compile, for a few trajectories (Table 2.1's 4 gestures x 100 periods: 0.3 s,
     where the MJX program took 10 s to trace and compile on 2 cores); the same
     physics, equal to MJX up to float32 rounding.
     """
-    if engine not in ENGINES:
-        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+    check_engine(engine)
     gens = np.asarray(generalized)
     commands = np.stack([robot_commands(nao, g) for g in gens])
     if engine == "mujoco":
-        runs = [
-            rollout_mujoco(nao, c, q0=c[0], control_dt=config.control_dt, sites=_SITES)
-            for c in commands
-        ]
-        res = RolloutResult(*(np.stack(field) for field in zip(*runs, strict=True)))
+        res = rollout_mujoco(
+            nao, commands, q0=commands[:, 0], control_dt=config.control_dt, sites=_SITES
+        )
     else:
         batch_map = batch_map or (lambda fn, *a, broadcast=(): jax.jit(fn)(*a, *broadcast))
         res = batch_map(

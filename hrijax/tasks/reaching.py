@@ -45,9 +45,16 @@ from hrijax.sim.subjects import (
     reach,
     table_pose,
 )
-from hrijax.tasks._common import check_recordings, pick_subjects, resample_with_gaps
+from hrijax.tasks._common import (
+    ENGINES,
+    check_engine,
+    check_recordings,
+    pick_subjects,
+    resample_with_gaps,
+)
 
 __all__ = [
+    "ENGINES",
     "learn",
     "recorded_reach",
     "HUMAN_TABLE",
@@ -304,18 +311,20 @@ def new_tables(key, config: Config, nao, n_tables: int) -> Tables:
 _EXECUTORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def _executor(nao, control_dt: float):
-    """The jitted execution of plans on ``nao``, one per (Nao, control period), so
+def _executor(nao, control_dt: float, engine: str = "mjx"):
+    """The execution of plans on ``nao``, one per (Nao, control period, engine), so
     every call with the same shapes reuses one compile:
 
     ``f(paths (S, B, T, 3), R (B, 3, 3), p (B, 3), q_start (B, nq), from_start, H)
     -> (executed, target)``, each ``(S, B, T, 3)`` in the robot frame: eqs.
-    3.10-3.12, then H, IK per step (warm-started), MJX. The robot starts at rest on
-    the path's first IK solution, or (``from_start``, a traced bool) at ``q_start``
-    with the IK warm-started there."""
+    3.10-3.12, then H, IK per step (warm-started), the rollout. The robot starts at
+    rest on the path's first IK solution, or (``from_start``, a traced bool) at
+    ``q_start`` with the IK warm-started there. ``"mjx"``: one jitted program, MJX
+    included; ``"mujoco"``: the jitted IK, then :func:`hrijax.sim.rollout_mujoco` on
+    the host (executed in float32, as MJX's)."""
     per_nao = _EXECUTORS.setdefault(nao, {})
-    if control_dt in per_nao:
-        return per_nao[control_dt]
+    if (control_dt, engine) in per_nao:
+        return per_nao[control_dt, engine]
     R_m, p_m = mocap_transform()
     arm = nao.arm_indices("R")
     home = jnp.asarray(nao.home)
@@ -336,16 +345,27 @@ def _executor(nao, control_dt: float):
     per_table = jax.vmap(plan, in_axes=(0, 0, 0, 0, None, None))
     per_path = jax.vmap(per_table, in_axes=(0, None, None, None, None, None))
 
-    def run(paths, R, p, q_start, from_start, H):
-        target, qs, q0 = per_path(paths, R, p, q_start, from_start, H)
-        # every (path, table) in one batched MJX simulation
-        return rollout(nao, qs, q0=q0, control_dt=control_dt).site_pos[..., 0, :], target
+    if engine == "mjx":
 
-    per_nao[control_dt] = jax.jit(run)
-    return per_nao[control_dt]
+        def run(paths, R, p, q_start, from_start, H):
+            target, qs, q0 = per_path(paths, R, p, q_start, from_start, H)
+            # every (path, table) in one batched MJX simulation
+            return rollout(nao, qs, q0=q0, control_dt=control_dt).site_pos[..., 0, :], target
+
+        per_nao[control_dt, engine] = jax.jit(run)
+    else:
+        planned = jax.jit(per_path)
+
+        def run(paths, R, p, q_start, from_start, H):
+            target, qs, q0 = planned(paths, R, p, q_start, from_start, H)
+            res = rollout_mujoco(nao, np.asarray(qs), q0=np.asarray(q0), control_dt=control_dt)
+            return jnp.asarray(res.site_pos[..., 0, :], target.dtype), target
+
+        per_nao[control_dt, engine] = run
+    return per_nao[control_dt, engine]
 
 
-def _execute_plans(config: Config, nao, H, paths, tables: Tables, q_start=None):
+def _execute_plans(config: Config, nao, H, paths, tables: Tables, q_start=None, engine="mjx"):
     """:func:`_executor` on ``paths (S, B, T, 3)`` (or ``(S, T, 3)``: each path at every
     table), from rest (``q_start`` None) or from ``q_start (B, nq)``."""
     B = tables.R.shape[0]
@@ -353,15 +373,18 @@ def _execute_plans(config: Config, nao, H, paths, tables: Tables, q_start=None):
         paths = jnp.broadcast_to(paths[:, None], (paths.shape[0], B, *paths.shape[1:]))
     start = jnp.broadcast_to(jnp.asarray(nao.home, paths.dtype), (B, nao.mj.nq))
     q = start if q_start is None else q_start
-    run = _executor(nao, config.control_dt)
+    run = _executor(nao, config.control_dt, check_engine(engine))
     return run(paths, tables.R, tables.p, q, jnp.asarray(q_start is not None), jnp.asarray(H))
 
 
-def reproduce(config: Config, nao, H, path_table, tables: Tables):
+def reproduce(config: Config, nao, H, path_table, tables: Tables, *, engine: str = "mjx"):
     """Executed right-hand paths ``(B, T, 3)`` and the targets ``(B, T, 3)`` (robot
     frame) of ``path_table (T, 3)`` at every table of ``tables``: eqs. 3.10-3.12,
-    then H, IK per step (warm-started) and an MJX rollout. One compiled call."""
-    executed, targets = _execute_plans(config, nao, H, jnp.asarray(path_table)[None], tables)
+    then H, IK per step (warm-started) and the rollout: ``engine`` ``"mjx"`` (one
+    compiled call) or ``"mujoco"`` (C MuJoCo on the host, see :func:`evaluate`)."""
+    executed, targets = _execute_plans(
+        config, nao, H, jnp.asarray(path_table)[None], tables, engine=engine
+    )
     return executed[0], targets[0]
 
 
@@ -396,6 +419,7 @@ def evaluate(
     config: Config = Config(),
     bias=None,
     robot=None,
+    engine: str = "mjx",
 ) -> Outcome:
     """Learn each subject's task from its demos and, given ``robot``, execute it.
 
@@ -406,7 +430,13 @@ def evaluate(
       bias: ``(3,)`` or ``(S, 3)`` bias to subtract (3.3), default none.
       robot: None, or ``(nao, H, tables)``: the Nao, the calibration H and
         :class:`Tables` to reproduce the path at.
+      engine: the rollout's: ``"mjx"`` (default; the whole execution is one jitted
+        program) or ``"mujoco"``: the IK jitted, the physics in C MuJoCo on the host
+        (:func:`hrijax.sim.rollout_mujoco`, float64, then float32): nothing of MJX to
+        compile (100 tables: 8-10 s less of tracing and compiling on 2 cores), equal
+        to MJX up to float32 rounding (tested); not traceable.
     """
+    check_engine(engine)
     demos = jnp.asarray(trials.demos)
     S, T = demos.shape[0], demos.shape[2]
     bias = jnp.zeros(3, demos.dtype) if bias is None else jnp.asarray(bias, demos.dtype)
@@ -418,7 +448,7 @@ def evaluate(
         return Outcome(path, spread, ll, paths, paths, nan, nan)
     nao, H, tables = robot
     # (S, B, T, 3) each: every subject at every table in one compiled call
-    executed, targets = _execute_plans(config, nao, H, path, tables)
+    executed, targets = _execute_plans(config, nao, H, path, tables, engine=engine)
     final, jerk = _hand_measures(executed, tables.grasp, config.control_dt)
     return Outcome(path, spread, ll, targets, executed, final, jerk)
 
@@ -601,13 +631,23 @@ class StartOutcome(NamedTuple):
 
 
 def compare_starts(
-    key, config: Config, demos_table, n_components: int, bias, nao, H, situations: Situations
+    key,
+    config: Config,
+    demos_table,
+    n_components: int,
+    bias,
+    nao,
+    H,
+    situations: Situations,
+    *,
+    engine: str = "mjx",
 ) -> StartOutcome:
     """The thesis' table-frame GMM (with bias) against the TP-GMM at new tables AND
     new hand starts, both executed on the Nao from ``situations.q_start``.
 
     ``demos_table (N, T, 3)``: one subject's demos (as :class:`Trials`' ``demos[s]``);
-    both models have ``n_components`` components. Returns :class:`StartOutcome`.
+    both models have ``n_components`` components; ``engine``: the rollout's, as
+    :func:`evaluate`'s. Returns :class:`StartOutcome`.
     """
     tabs = situations.tables
     plans = _start_plans(
@@ -615,7 +655,10 @@ def compare_starts(
         None if bias is None else jnp.asarray(bias), situations.start, tabs.R, tabs.p,
     )  # fmt: skip
     # (2, B, T, 3) each, one method at a time: the (1, B) shape of evaluate's call
-    runs = [_execute_plans(config, nao, H, plan[None], tabs, situations.q_start) for plan in plans]
+    runs = [
+        _execute_plans(config, nao, H, plan[None], tabs, situations.q_start, engine)
+        for plan in plans
+    ]
     executed, targets = (jnp.concatenate(parts) for parts in zip(*runs, strict=True))
     return StartOutcome(
         *_start_measures(executed, targets, situations.reference, tabs.grasp, config.control_dt),

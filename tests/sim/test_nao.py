@@ -130,13 +130,39 @@ def test_mjx_rollout_matches_c_mujoco(x64):
         assert got.shape == want.shape, name
         np.testing.assert_allclose(got, want, atol=1e-9, err_msg=name)
     with pytest.raises(ValueError, match="q_targets must have shape"):
-        rollout_mujoco(nao, targets[None])
+        rollout_mujoco(nao, targets[:, :3])
     with pytest.raises(ValueError, match="finite"):
         rollout_mujoco(nao, np.full_like(targets, np.nan))
     with pytest.raises(ValueError, match="q0 must be finite"):
         rollout_mujoco(nao, targets, q0=np.zeros(3))
     with pytest.raises(TypeError, match="real"):
         rollout_mujoco(nao, targets.astype(complex))
+
+
+def test_rollout_mujoco_batch_is_each_trial_on_any_threads(nao):
+    rng = np.random.default_rng(4)
+    batch, T = (2, 3), 5
+    targets = nao.home + 0.05 * rng.standard_normal((*batch, T, nao.mj.nu)).cumsum(-2)
+    q0 = nao.home + 0.1 * rng.standard_normal((*batch, nao.mj.nq))
+    sites = ("RHand", "RWrist_plate")
+    one = rollout_mujoco(nao, targets, q0=q0, substeps=3, sites=sites, n_threads=1)
+    assert one.qpos.shape == (*batch, T, nao.mj.nq)
+    assert one.site_rot.shape == (*batch, T, 2, 3, 3)
+    two = rollout_mujoco(nao, targets, q0=q0, substeps=3, sites=sites, n_threads=2)
+    for i, j in np.ndindex(*batch):
+        alone = rollout_mujoco(nao, targets[i, j], q0=q0[i, j], substeps=3, sites=sites)
+        for name in RolloutResult._fields:
+            # the same numbers bit for bit: each trial from rest, zero warm start
+            np.testing.assert_array_equal(getattr(one, name)[i, j], getattr(alone, name))
+            np.testing.assert_array_equal(getattr(two, name)[i, j], getattr(alone, name))
+    shared = rollout_mujoco(nao, targets, substeps=3)  # one q0 (home) for the batch
+    np.testing.assert_array_equal(
+        shared.qpos[1, 2], rollout_mujoco(nao, targets[1, 2], substeps=3).qpos
+    )
+    with pytest.raises(ValueError, match="n_threads"):
+        rollout_mujoco(nao, targets, n_threads=0)
+    with pytest.raises(ValueError, match="q0 must be finite"):
+        rollout_mujoco(nao, targets, q0=q0[0])
 
 
 def test_servo_respects_velocity_limits_and_settles_a_2cm_step(nao):

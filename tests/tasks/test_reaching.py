@@ -71,6 +71,17 @@ def test_reproduction_reaches_new_tables(setup):
     assert float(summary.spread_mm[0, 2]) < float(summary.spread_mm[0, 0])
     # the executed path is the planned one reproduced by IK + MJX
     np.testing.assert_allclose(out.executed[..., -1, :], out.targets[..., -1, :], atol=0.01)
+    # the same execution with the physics in C MuJoCo (float64): MJX's up to float32
+    # rounding (the hand within 20 um over 30 periods), the plan the same program's
+    c = tg.evaluate(
+        trials, jax.random.PRNGKey(0), 3, config=config, bias=jnp.asarray(config.marker_offset),
+        robot=(nao, H, tables), engine="mujoco",
+    )  # fmt: skip
+    assert c.executed.dtype == out.executed.dtype
+    np.testing.assert_array_equal(c.targets, out.targets)
+    np.testing.assert_allclose(c.executed, out.executed, atol=2e-5)
+    with pytest.raises(ValueError, match="engine must be one of"):
+        tg.evaluate(trials, jax.random.PRNGKey(0), 3, config=config, engine="warp")
 
 
 def test_tp_plan_starts_at_the_hand_and_ends_at_the_grasp_point(setup):
@@ -120,6 +131,12 @@ def test_new_starts_on_the_nao(setup):
     gap = np.linalg.norm(np.asarray(out.executed[:, :, 0] - sit.start[None]), axis=-1)
     assert np.all(gap[1] < 0.01) and np.all(gap[0] > gap[1])
     assert np.all(np.asarray(out.path_error[1]) < np.asarray(out.path_error[0]))
+    c = tg.compare_starts(
+        jax.random.PRNGKey(0), config, trials.demos[0], 3, jnp.asarray(config.marker_offset),
+        nao, H, sit, engine="mujoco",
+    )  # fmt: skip
+    np.testing.assert_allclose(c.executed, out.executed, atol=2e-5)  # MJX's, float32 rounding
+    np.testing.assert_allclose(c.reach_error, out.reach_error, atol=2e-5)
     with pytest.raises(ValueError, match="reachable by the Nao"):
         tg.new_situations(jax.random.PRNGKey(6), config, nao, s0, 2, start_tol=0.0)
 
