@@ -2,10 +2,10 @@
 
 Wiring only: the protocol, the closed loop and the measures are
 :mod:`hrijax.tasks.table_lift`. Heights in mm. The human subjects are the five default
-subjects of Table 4.1; the robot is the Nao's right arm in MJX moving its hand up and
-down with the shoulder pitch (100 ms periods, 2 cm steps). The Kalman filter uses
-dt = 1 step, R = 70 mm^2 (the thesis' 0.7 read as cm^2) and a process noise ``q`` of
-our choice (the thesis gives none).
+subjects of Table 4.1; the robot is the Nao's right arm (C MuJoCo; MJX when the tuning
+differentiates through it) moving its hand up and down with the shoulder pitch (100 ms
+periods, 2 cm steps). The Kalman filter uses dt = 1 step, R = 70 mm^2 (the thesis' 0.7
+read as cm^2) and a process noise ``q`` of our choice (the thesis gives none).
 """
 
 from __future__ import annotations
@@ -29,6 +29,10 @@ DESCRIPTION = "Chapter 4: table lift with Kalman prediction, confidence and guid
 # how `hrijax reproduce` schedules it beside the others: seconds alone on the 2-core
 # reference machine (README, Speed)
 SCHEDULE = Hint(seconds=84.0)
+# the closed loop's arm: C MuJoCo on the host, each period one call for the batch of
+# trials (Table 4.1's program: 15.7 -> 2.0 s to compile and run first, 1.04 -> 0.34 s
+# a call after; equal to the MJX arm up to float32 rounding, docs/thesis.md)
+ENGINE = "mujoco"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,7 +81,8 @@ def run_all(config):
     out["eps_iterations"] = np.asarray(pol.epsilon_iterations).tolist()
     q_table = pol.guided.q[0]
     out["q_table"] = np.asarray(q_table).tolist()
-    arm = task.lift_arm(load_nao("v5", chains=("right",)))  # the lift moves one arm only
+    nao = load_nao("v5", chains=("right",))  # the lift moves one arm only
+    arm = task.lift_arm(nao, engine=ENGINE)
     uncalibrated = config
     if config.calibrate:
         speed, level = task.calibrate_speed(
@@ -196,7 +201,7 @@ def run_all(config):
         steps=config.tune_steps,
         lr=config.tune_lr,
         relax=config.relax,
-        arm=arm if config.tune_arm == "mjx" else None,
+        arm=task.lift_arm(nao) if config.tune_arm == "mjx" else None,  # MJX: gradients
     )
     out["tuned"] = [float(v) for v in tuned]
     out["tune_history"] = history
@@ -389,7 +394,7 @@ def run(config: Config, store) -> str:
         f"({'the MJX arm' if config.tune_arm == 'mjx' else 'an ideal arm'}, soft state "
         f"memberships, relax {config.relax} mm, no rounding) on "
         f"{config.tune_subjects} random training subjects x {config.tune_trials} trials; "
-        "evaluated on the five default subjects with the MJX arm and 2 cm rounding. "
+        "evaluated on the five default subjects with the Nao arm and 2 cm rounding. "
         "Target: 20% lower RMSE than phi 0.45. For scale: rounding every move to 2 cm alone "
         f"leaves an error of about step/sqrt(12) = {20 / np.sqrt(12):.1f} mm RMS.",
     )
@@ -420,7 +425,7 @@ def _claims(config, store, out, t41, rr, rp, rt, ro, closed):
         (f"lift speed x{cal['speed']:.2f} calibrated to the 6.531 mm human-human RMSE; "
          if cal else "uncalibrated subjects; ")
         + f"actuation delay {config.actuation_delay}; q = {config.q} (ours), R = {config.r} "
-        "mm^2 (the thesis' 0.7 read as cm^2); simulated subjects and Nao arm (MJX)"
+        "mm^2 (the thesis' 0.7 read as cm^2); simulated subjects and Nao arm (C MuJoCo)"
     )  # fmt: skip
     store.claim(
         "prediction lowers the RMSE for every subject (Table 4.1)",

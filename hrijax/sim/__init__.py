@@ -17,6 +17,7 @@ from hrijax.sim.rollout import (
     rollout_mujoco,
     servo_setpoints,
     step_period,
+    step_period_mujoco,
 )
 
 __all__ = [
@@ -37,4 +38,5 @@ __all__ = [
     "site_jacobian",
     "site_pose",
     "step_period",
+    "step_period_mujoco",
 ]

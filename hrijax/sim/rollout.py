@@ -9,6 +9,8 @@ Nao's motion controller does), so commanded jumps respect the limits.
 from __future__ import annotations
 
 import os
+import threading
+import weakref
 from typing import NamedTuple
 
 import jax
@@ -26,6 +28,7 @@ __all__ = [
     "rollout_mujoco",
     "servo_setpoints",
     "step_period",
+    "step_period_mujoco",
 ]
 
 
@@ -252,10 +255,13 @@ def rollout_mujoco(
     commands = np.clip(q_targets.reshape(B, T, m.nu), nao.lower, nao.upper)
     starts = np.broadcast_to(q0, (*batch, m.nq)).reshape(B, m.nq)
     site_ids = [nao.site_id(s) for s in sites]
-    run = _MujocoRun(nao, substeps, site_ids, n_threads)
+    sim = _host_sim(nao, n_threads)
     # trials per call: the states of every physics step stay under _STATE_DOUBLES
-    chunk = max(1, _STATE_DOUBLES // (T * substeps * run.n_state))
-    parts = [run(commands[i : i + chunk], starts[i : i + chunk]) for i in range(0, B, chunk)]
+    chunk = max(1, _STATE_DOUBLES // ((T * substeps + 1) * sim.n_state))
+    parts = [
+        _rollout_chunk(sim, commands[i : i + chunk], starts[i : i + chunk], substeps, site_ids)
+        for i in range(0, B, chunk)
+    ]
     fields = (np.concatenate(f).reshape(*batch, *f[0].shape[1:]) for f in zip(*parts, strict=True))
     return RolloutResult(*fields)
 
@@ -273,14 +279,14 @@ def _check_threads(n_threads) -> int:
     return int(n_threads)
 
 
-class _MujocoRun:
-    """:func:`rollout_mujoco`'s trials in ``mujoco.rollout``: ``(commands (B, T, nu)
-    clipped, starts (B, nq))`` -> the :class:`RolloutResult` fields, NumPy."""
+class _HostSim:
+    """C MuJoCo trials on the host for ``nao``: :meth:`states` runs a batch in
+    ``mujoco.rollout`` on ``n_threads`` threads; :meth:`sites` gives site poses."""
 
-    def __init__(self, nao, substeps: int, site_ids, n_threads: int):
+    def __init__(self, nao, n_threads: int):
         import mujoco
 
-        self.nao, self.substeps, self.site_ids = nao, substeps, site_ids
+        self.nao = nao
         m = nao.mj
         self.datas = [mujoco.MjData(m) for _ in range(n_threads)]
         full = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -288,39 +294,110 @@ class _MujocoRun:
         self.rest = np.empty(self.n_state)
         mujoco.mj_getState(m, self.datas[0], self.rest, full)  # time 0, at rest
         # the full physics state is time, qpos, qvel, ... (mjtState's order)
-        self.qpos = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_TIME)
-        self.qvel = self.qpos + m.nq
+        start = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_TIME)
+        self.qpos = slice(start, start + m.nq)
+        self.qvel = slice(self.qpos.stop, self.qpos.stop + m.nv)
 
-    def __call__(self, commands, starts):
-        import mujoco
+    def states(self, qpos, qvel, controls):
+        """From ``qpos (B, nq)``, ``qvel (B, nv)`` (None: at rest), time 0 and a zero
+        solver warm start, the ``controls (B, K, nu)``: every state ``(B, 1 + K,
+        n_state)``, ``[:, 0]`` the start and ``[:, k]`` after ``k`` steps."""
         from mujoco import rollout as mj_rollout
 
-        m, n = self.nao.mj, self.substeps
-        B, T = commands.shape[:2]
-        initial = np.tile(self.rest, (B, 1))
-        initial[:, self.qpos : self.qvel] = starts
+        initial = np.tile(self.rest, (qpos.shape[0], 1))
+        initial[:, self.qpos] = qpos
+        if qvel is not None:
+            initial[:, self.qvel] = qvel
         state, _ = mj_rollout.rollout(
-            m,
+            self.nao.mj,
             self.datas,
             initial,
-            _host_setpoints(self.nao, commands, starts, n),
-            initial_warmstart=np.zeros((1, m.nv)),
+            np.asarray(controls, np.float64),
+            initial_warmstart=np.zeros((1, self.nao.mj.nv)),
         )
-        # every state: [0] the start, [k] after k steps; period t ends after step (t + 1) n
-        states = np.concatenate([initial[:, None], state], axis=1)
-        after, before = states[:, n::n], states[:, n - 1 : -1 : n]
-        qpos, qvel = after[..., self.qpos : self.qvel], after[..., self.qvel : self.qvel + m.nv]
-        # the sites as the last step's forward pass left them: the kinematics of the
-        # configuration before that step
-        d = self.datas[0]
-        pos = np.empty((B, T, len(self.site_ids), 3))
-        rot = np.empty((B, T, len(self.site_ids), 3, 3))
-        for b, t in np.ndindex(B, T):
-            d.qpos[:] = before[b, t, self.qpos : self.qvel]
+        return np.concatenate([initial[:, None], state], axis=1)
+
+    def sites(self, qpos, site_ids):
+        """Poses of ``site_ids`` at configurations ``qpos (..., nq)``: ``(..., n, 3)``
+        positions and ``(..., n, 3, 3)`` rotations (``mj_kinematics``)."""
+        import mujoco
+
+        m, d = self.nao.mj, self.datas[0]
+        batch = qpos.shape[:-1]
+        pos = np.empty((*batch, len(site_ids), 3))
+        rot = np.empty((*batch, len(site_ids), 3, 3))
+        for i in np.ndindex(*batch):
+            d.qpos[:] = qpos[i]
             mujoco.mj_kinematics(m, d)
-            pos[b, t] = d.site_xpos[self.site_ids]
-            rot[b, t] = d.site_xmat[self.site_ids].reshape(-1, 3, 3)
-        return qpos, qvel, pos, rot
+            pos[i] = d.site_xpos[site_ids]
+            rot[i] = d.site_xmat[site_ids].reshape(-1, 3, 3)
+        return pos, rot
+
+
+def _rollout_chunk(sim: _HostSim, commands, starts, substeps: int, site_ids):
+    """:func:`rollout_mujoco` of ``commands (B, T, nu)`` (clipped) from ``starts (B,
+    nq)`` at rest: the :class:`RolloutResult` fields, NumPy."""
+    n = substeps
+    states = sim.states(starts, None, _host_setpoints(sim.nao, commands, starts, n))
+    # period t ends after step (t + 1) n
+    after, before = states[:, n::n], states[:, n - 1 : -1 : n]
+    # the sites as the last step's forward pass left them: the kinematics of the
+    # configuration before that step
+    pos, rot = sim.sites(before[..., sim.qpos], site_ids)
+    return after[..., sim.qpos], after[..., sim.qvel], pos, rot
+
+
+_HOST_SIMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _host_sim(nao, n_threads: int) -> _HostSim:
+    """One :class:`_HostSim` per Nao, thread count and calling thread (its MjData
+    reused; callbacks on two devices may run at once)."""
+    per_nao = _HOST_SIMS.setdefault(nao, {})
+    key = (n_threads, threading.get_ident())
+    if key not in per_nao:
+        per_nao[key] = _HostSim(nao, n_threads)
+    return per_nao[key]
+
+
+def step_period_mujoco(nao, qpos, qvel, setpoints, sites=("RHand",)):
+    """:func:`step_period` in C MuJoCo (float64) on the host, traceable: under
+    ``jit`` it is a ``jax.pure_callback``, and under ``vmap`` one host call steps the
+    whole batch (``mujoco.rollout`` on the cores this process may use).
+
+    Args:
+      nao: :class:`~hrijax.sim.nao.Nao`.
+      qpos: ``(nq,)`` and qvel ``(nv,)``: the state at the period's start.
+      setpoints: ``(substeps, nu)`` servo setpoints (:func:`servo_setpoints`).
+      sites: names of the sites to report.
+
+    Returns:
+      ``(qpos, qvel, site_pos (n_sites, 3))`` at the period's end, in ``qpos``'s
+      dtype; the sites as the last step's forward pass left them (as MJX's
+      ``site_xpos`` after :func:`step_period`). Not differentiable (a callback): MJX's
+      :func:`step_period` for gradients.
+    """
+    site_ids = [nao.site_id(s) for s in sites]
+    m = nao.mj
+    if setpoints.ndim != 2 or setpoints.shape[-1] != m.nu:
+        raise ValueError(f"setpoints must have shape (substeps, {m.nu}), got {setpoints.shape}")
+    dtype = jnp.result_type(qpos)
+
+    def host(qp, qv, u):
+        qp, qv, u = (np.asarray(a, np.float64) for a in (qp, qv, u))
+        batch = qp.shape[:-1]
+        sim = _host_sim(nao, _check_threads(None))
+        flat = sim.states(qp.reshape(-1, m.nq), qv.reshape(-1, m.nv), u.reshape(-1, *u.shape[-2:]))
+        pos, _ = sim.sites(flat[:, -2, sim.qpos], site_ids)
+        out = (flat[:, -1, sim.qpos], flat[:, -1, sim.qvel], pos)
+        return tuple(np.asarray(a, dtype).reshape(*batch, *a.shape[1:]) for a in out)
+
+    shapes = (
+        jax.ShapeDtypeStruct(qpos.shape, dtype),
+        jax.ShapeDtypeStruct(qvel.shape, dtype),
+        jax.ShapeDtypeStruct((len(site_ids), 3), dtype),
+    )
+    return jax.pure_callback(host, shapes, qpos, qvel, setpoints, vmap_method="broadcast_all")
 
 
 def _host_setpoints(nao, commands, ctrl0, substeps: int):

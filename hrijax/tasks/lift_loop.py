@@ -36,9 +36,16 @@ from jax import lax
 from hrijax import kalman as K
 from hrijax._checks import is_concrete
 from hrijax.control import TableLiftEnv, mix_actions
-from hrijax.sim import default_substeps, forward_kinematics, servo_setpoints, step_period
+from hrijax.sim import (
+    default_substeps,
+    forward_kinematics,
+    servo_setpoints,
+    step_period,
+    step_period_mujoco,
+)
 from hrijax.sim._mjx import mjx, mjx_promotion
 from hrijax.sim.subjects import human_hand_step
+from hrijax.tasks._common import check_engine
 
 __all__ = [
     "LiftArm",
@@ -80,7 +87,9 @@ class LiftArm(NamedTuple):
 
     ``height_grid`` (mm above the rest height, increasing) and ``pitch_grid`` (the
     right shoulder pitch, rad, giving each height) tabulate the hand's height;
-    ``q_rest`` is the arm's configuration at the table's rest height.
+    ``q_rest`` is the arm's configuration at the table's rest height. ``engine``:
+    its physics, ``"mjx"`` (MJX, differentiable) or ``"mujoco"`` (C MuJoCo on the
+    host, :func:`hrijax.sim.step_period_mujoco`).
     """
 
     nao: object
@@ -90,13 +99,20 @@ class LiftArm(NamedTuple):
     hand_site: int
     rest_height: float
     q_rest: np.ndarray
+    engine: str = "mjx"
 
 
-def lift_arm(nao, *, pitch_range=(1.5, -1.2), n_grid: int = 200) -> LiftArm:
+def lift_arm(nao, *, pitch_range=(1.5, -1.2), n_grid: int = 200, engine: str = "mjx") -> LiftArm:
     """Tabulate hand height vs right shoulder pitch (other joints at rest, elbow straight).
 
-    ``pitch_range[0]`` is the rest (table down); heights are mm above it.
+    ``pitch_range[0]`` is the rest (table down); heights are mm above it. ``engine``:
+    the arm's physics in :func:`lift_trial`: ``"mjx"`` (default; traced into the
+    loop, differentiable) or ``"mujoco"``: each period one host call for the whole
+    batch of trials (:func:`hrijax.sim.step_period_mujoco`, float64): no MJX step to
+    trace and compile (Table 4.1's program: 4-5 s less of tracing and 6-7 s less of
+    compiling on 2 cores), equal to MJX up to float32 rounding; not differentiable.
     """
+    check_engine(engine)
     j = nao.joint_index("RShoulderPitch")
     q0 = np.array(nao.home)
     q0[nao.joint_index("RShoulderRoll")] = 0.0
@@ -108,17 +124,28 @@ def lift_arm(nao, *, pitch_range=(1.5, -1.2), n_grid: int = 200) -> LiftArm:
     z = np.asarray(jax.vmap(lambda q: forward_kinematics(nao, q, "RHand"))(jnp.asarray(qs)))[:, 2]
     if np.any(np.diff(z) <= 0):
         raise ValueError("pitch_range must make the hand rise monotonically")
-    return LiftArm(nao, 1e3 * (z - z[0]), pitch, j, nao.site_id("RHand"), float(z[0]), qs[0])
+    return LiftArm(
+        nao, 1e3 * (z - z[0]), pitch, j, nao.site_id("RHand"), float(z[0]), qs[0], engine
+    )
+
+
+_HAND = ("RHand",)  # the site whose height is the robot's end of the table (lift_arm's)
 
 
 def _arm_period(arm: LiftArm, d, ctrl, target_mm, substeps):
-    """One control period of the MJX arm towards the height ``target_mm``: the servo
-    setpoints of :func:`hrijax.sim.servo_setpoints` (rate limit, joint ranges)."""
+    """One control period of the arm towards the height ``target_mm``: the servo
+    setpoints of :func:`hrijax.sim.servo_setpoints` (rate limit, joint ranges), the
+    physics in MJX (``d`` its data) or C MuJoCo (``d`` the ``(qpos, qvel)``)."""
     cmd = ctrl.at[arm.pitch_index].set(height_pitch(arm, target_mm))
     setpoints = servo_setpoints(arm.nao, cmd[None], ctrl, substeps)  # (substeps, nu)
-    d = step_period(arm.nao, d, setpoints)
-    z2 = 1e3 * (d.site_xpos[arm.hand_site, 2] - arm.rest_height)
-    return d, setpoints[-1], z2
+    if arm.engine == "mujoco":  # d: (qpos, qvel)
+        qpos, qvel, hand = step_period_mujoco(arm.nao, *d, setpoints, _HAND)
+        d, z_hand = (qpos, qvel), hand[0, 2]
+    else:
+        with mjx_promotion():
+            d = step_period(arm.nao, d, setpoints)
+        z_hand = d.site_xpos[arm.hand_site, 2]
+    return d, setpoints[-1], 1e3 * (z_hand - arm.rest_height)
 
 
 def height_pitch(arm: LiftArm, height_mm):
@@ -328,8 +355,11 @@ def lift_trial(
     if arm is not None:
         substeps = default_substeps(arm.nao, control_dt)
         q0 = jnp.asarray(arm.q_rest, dtype)
-        with mjx_promotion():  # at rest: each mjx.step begins with its own mjx.forward
-            d0 = mjx.make_data(arm.nao.mjx).replace(qpos=q0, ctrl=q0)
+        if arm.engine == "mujoco":
+            d0 = (q0, jnp.zeros(arm.nao.mj.nv, dtype))
+        else:
+            with mjx_promotion():  # at rest: each mjx.step begins with its own mjx.forward
+                d0 = mjx.make_data(arm.nao.mjx).replace(qpos=q0, ctrl=q0)
         robot0 = (d0, q0)
     else:
         robot0 = ()
@@ -353,8 +383,7 @@ def lift_trial(
             acting = c.target
         if arm is not None:
             d, ctrl = robot
-            with mjx_promotion():
-                d, ctrl, z2_new = _arm_period(arm, d, ctrl, acting, substeps)
+            d, ctrl, z2_new = _arm_period(arm, d, ctrl, acting, substeps)
             robot = (d, ctrl)
         else:
             z2_new = acting

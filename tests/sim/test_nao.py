@@ -165,6 +165,33 @@ def test_rollout_mujoco_batch_is_each_trial_on_any_threads(nao):
         rollout_mujoco(nao, targets, q0=q0[0])
 
 
+def test_step_period_mujoco_matches_mjx(x64):
+    from hrijax.sim import servo_setpoints, step_period, step_period_mujoco
+    from hrijax.sim._mjx import mjx, mjx_promotion
+
+    nao = load_nao("v5")
+    rng = np.random.default_rng(5)
+    q0 = nao.home + 0.2 * rng.standard_normal(nao.mj.nq)
+    cmd = jnp.asarray(q0 + 0.3 * rng.standard_normal(nao.mj.nq))
+    u = servo_setpoints(nao, cmd[None], jnp.asarray(q0), 4)  # (4, nu)
+    with mjx_promotion():
+        d = mjx.make_data(nao.mjx).replace(qpos=jnp.asarray(q0), ctrl=jnp.asarray(q0))
+        d1 = step_period(nao, d, u)
+    step = jax.jit(lambda qp, qv, uu: step_period_mujoco(nao, qp, qv, uu, ("RHand", "LHand")))
+    qpos, qvel, sites = step(jnp.asarray(q0), jnp.zeros(nao.mj.nv), u)
+    np.testing.assert_allclose(qpos, d1.qpos, atol=1e-9)
+    np.testing.assert_allclose(qvel, d1.qvel, atol=1e-9)
+    ids = [nao.site_id("RHand"), nao.site_id("LHand")]
+    np.testing.assert_allclose(sites, d1.site_xpos[np.array(ids)], atol=1e-9)
+    # a vmap is one host call for the batch, each row its own period
+    both = jax.vmap(step, (0, None, 0))(
+        jnp.stack([jnp.asarray(q0), qpos]), jnp.zeros(nao.mj.nv), jnp.stack([u, u])
+    )
+    np.testing.assert_array_equal(both[0][0], qpos)
+    with pytest.raises(ValueError, match="setpoints must have shape"):
+        step_period_mujoco(nao, jnp.asarray(q0), jnp.zeros(nao.mj.nv), u[:, :3])
+
+
 def test_servo_respects_velocity_limits_and_settles_a_2cm_step(nao):
     arm = nao.arm_indices("R")
     q0 = np.zeros(nao.mj.nq, np.float32)

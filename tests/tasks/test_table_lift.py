@@ -73,6 +73,19 @@ def test_mjx_arm_tracks_commands():
     )
     err = np.abs(np.asarray(tr.z1) - np.asarray(tr.z2))
     assert np.isfinite(err).all() and np.sqrt(np.mean(err**2)) < 30.0
+    # the same loop with the arm in C MuJoCo (one host call a period): MJX's trace up to
+    # float32 rounding, alone or as a batch (the vmapped callback steps every trial)
+    c_arm = T.lift_arm(load_nao("v5"), engine="mujoco")
+    c_run = jax.jit(
+        jax.vmap(lambda k: T.lift_trial(k, zi, s, q, T.LiftParams(0.45, 1.0, 70.0), arm=c_arm))
+    )
+    c = c_run(jnp.stack([jax.random.PRNGKey(6), jax.random.PRNGKey(7)]))
+    np.testing.assert_allclose(c.z2[0], tr.z2, atol=1e-3)  # mm
+    np.testing.assert_allclose(c.z1[0], tr.z1, atol=1e-3)
+    np.testing.assert_array_equal(c.action[0], tr.action)
+    assert np.abs(np.asarray(c.z1[1] - c.z1[0])).max() > 0.1  # the second key's own trial
+    with pytest.raises(ValueError, match="engine must be one of"):
+        T.lift_arm(load_nao("v5"), engine="warp")
 
 
 def test_sample_evaluate_summarize_match_the_loop(lift_setup):
