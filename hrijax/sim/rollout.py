@@ -285,10 +285,13 @@ class _HostSim:
 
     def __init__(self, nao, n_threads: int):
         import mujoco
+        from mujoco import rollout as mj_rollout
 
         self.nao = nao
         m = nao.mj
         self.datas = [mujoco.MjData(m) for _ in range(n_threads)]
+        # its thread pool, kept for every call (one thread: the calling one)
+        self.pool = mj_rollout.Rollout(nthread=n_threads if n_threads > 1 else 0)
         full = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self.n_state = mujoco.mj_stateSize(m, full)
         self.rest = np.empty(self.n_state)
@@ -302,13 +305,11 @@ class _HostSim:
         """From ``qpos (B, nq)``, ``qvel (B, nv)`` (None: at rest), time 0 and a zero
         solver warm start, the ``controls (B, K, nu)``: every state ``(B, 1 + K,
         n_state)``, ``[:, 0]`` the start and ``[:, k]`` after ``k`` steps."""
-        from mujoco import rollout as mj_rollout
-
         initial = np.tile(self.rest, (qpos.shape[0], 1))
         initial[:, self.qpos] = qpos
         if qvel is not None:
             initial[:, self.qvel] = qvel
-        state, _ = mj_rollout.rollout(
+        state, _ = self.pool.rollout(
             self.nao.mj,
             self.datas,
             initial,
@@ -317,21 +318,25 @@ class _HostSim:
         )
         return np.concatenate([initial[:, None], state], axis=1)
 
-    def sites(self, qpos, site_ids):
+    def sites(self, qpos, site_ids, rotations: bool = True):
         """Poses of ``site_ids`` at configurations ``qpos (..., nq)``: ``(..., n, 3)``
-        positions and ``(..., n, 3, 3)`` rotations (``mj_kinematics``)."""
+        positions and ``(..., n, 3, 3)`` rotations (None unless ``rotations``), by
+        ``mj_kinematics`` row by row (a lean loop: 5 us a row for the lift's arm)."""
         import mujoco
 
         m, d = self.nao.mj, self.datas[0]
-        batch = qpos.shape[:-1]
-        pos = np.empty((*batch, len(site_ids), 3))
-        rot = np.empty((*batch, len(site_ids), 3, 3))
-        for i in np.ndindex(*batch):
-            d.qpos[:] = qpos[i]
+        batch, ids = qpos.shape[:-1], np.asarray(site_ids)
+        rows = qpos.reshape(-1, m.nq)
+        pos = np.empty((len(rows), len(ids), 3))
+        rot = np.empty((len(rows), len(ids), 9)) if rotations else None
+        for r in range(len(rows)):
+            d.qpos[:] = rows[r]
             mujoco.mj_kinematics(m, d)
-            pos[i] = d.site_xpos[site_ids]
-            rot[i] = d.site_xmat[site_ids].reshape(-1, 3, 3)
-        return pos, rot
+            pos[r] = d.site_xpos[ids]
+            if rotations:
+                rot[r] = d.site_xmat[ids]
+        pos = pos.reshape(*batch, len(ids), 3)
+        return pos, None if rot is None else rot.reshape(*batch, len(ids), 3, 3)
 
 
 def _rollout_chunk(sim: _HostSim, commands, starts, substeps: int, site_ids):
@@ -383,21 +388,23 @@ def step_period_mujoco(nao, qpos, qvel, setpoints, sites=("RHand",)):
         raise ValueError(f"setpoints must have shape (substeps, {m.nu}), got {setpoints.shape}")
     dtype = jnp.result_type(qpos)
 
+    n_site = len(site_ids)
+
     def host(qp, qv, u):
         qp, qv, u = (np.asarray(a, np.float64) for a in (qp, qv, u))
         batch = qp.shape[:-1]
         sim = _host_sim(nao, _check_threads(None))
         flat = sim.states(qp.reshape(-1, m.nq), qv.reshape(-1, m.nv), u.reshape(-1, *u.shape[-2:]))
-        pos, _ = sim.sites(flat[:, -2, sim.qpos], site_ids)
-        out = (flat[:, -1, sim.qpos], flat[:, -1, sim.qvel], pos)
-        return tuple(np.asarray(a, dtype).reshape(*batch, *a.shape[1:]) for a in out)
+        pos, _ = sim.sites(flat[:, -2, sim.qpos], site_ids, rotations=False)
+        # one array back (each output of a callback costs a transfer)
+        out = np.concatenate(
+            [flat[:, -1, sim.qpos], flat[:, -1, sim.qvel], pos.reshape(-1, 3 * n_site)], 1
+        )
+        return out.astype(dtype).reshape(*batch, -1)
 
-    shapes = (
-        jax.ShapeDtypeStruct(qpos.shape, dtype),
-        jax.ShapeDtypeStruct(qvel.shape, dtype),
-        jax.ShapeDtypeStruct((len(site_ids), 3), dtype),
-    )
-    return jax.pure_callback(host, shapes, qpos, qvel, setpoints, vmap_method="broadcast_all")
+    shape = jax.ShapeDtypeStruct((m.nq + m.nv + 3 * n_site,), dtype)
+    out = jax.pure_callback(host, shape, qpos, qvel, setpoints, vmap_method="broadcast_all")
+    return out[: m.nq], out[m.nq : m.nq + m.nv], out[m.nq + m.nv :].reshape(n_site, 3)
 
 
 def _host_setpoints(nao, commands, ctrl0, substeps: int):
