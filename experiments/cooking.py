@@ -26,7 +26,7 @@ from hrijax.tasks import cooking as task
 DESCRIPTION = "Chapter 5: cooperative cooking: bowl prediction from hand motion, plan inference"
 # how `hrijax reproduce` schedules it beside the others: seconds alone on the 2-core
 # reference machine (README, Speed)
-SCHEDULE = Hint(seconds=35.0)
+SCHEDULE = Hint(seconds=30.0)
 OUTCOMES = ("correct", "none", "wrong")
 
 

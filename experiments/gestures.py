@@ -25,7 +25,7 @@ from ._demos import DemoSettings, captured_demos
 DESCRIPTION = "Table 2.1: gesture imitation on the simulated Nao (v5 and v3.2)"
 # how `hrijax reproduce` schedules it beside the others: seconds alone on the 2-core
 # reference machine (README, Speed)
-SCHEDULE = Hint(seconds=27.0)
+SCHEDULE = Hint(seconds=7.0)
 JOINTS = task.JOINTS
 
 

@@ -32,7 +32,7 @@ DESCRIPTION = "Beyond ch. 3: LASA benchmark, GMR and TP-GMM vs DMP and ProMP (4 
 # how `hrijax reproduce` schedules it beside the others: seconds alone on the 2-core
 # reference machine (README, Speed); both cores: the EM fits are split across one host
 # device per core
-SCHEDULE = Hint(seconds=40.0, both_cores=True)
+SCHEDULE = Hint(seconds=50.0, both_cores=True)
 MEASURES = ("rmse", "sea", "dtw", "frechet")
 LABELS = {
     "gmr": "GMR (thesis)",

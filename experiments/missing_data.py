@@ -54,7 +54,7 @@ DESCRIPTION = "Tables 2.2/2.3: learning with missing data (gestures and LASA han
 # how `hrijax reproduce` schedules it beside the others: seconds alone on the 2-core
 # reference machine (README, Speed); both cores: the grid's DTWs run on one host device
 # per core
-SCHEDULE = Hint(seconds=250.0, both_cores=True)
+SCHEDULE = Hint(seconds=130.0, both_cores=True)
 ALL_METHODS = ("interpolation", "mdtw", "soft_barycenter", "dba", "banded")
 THESIS_METHODS = ("interpolation", "mdtw")
 

@@ -28,7 +28,7 @@ from hrijax.tasks import table_lift as task
 DESCRIPTION = "Chapter 4: table lift with Kalman prediction, confidence and guided Q-learning"
 # how `hrijax reproduce` schedules it beside the others: seconds alone on the 2-core
 # reference machine (README, Speed)
-SCHEDULE = Hint(seconds=84.0)
+SCHEDULE = Hint(seconds=50.0)
 # the closed loop's arm: C MuJoCo on the host, each period one call for the batch of
 # trials (Table 4.1's program: 15.7 -> 2.0 s to compile and run first, 1.04 -> 0.34 s
 # a call after; equal to the MJX arm up to float32 rounding, docs/thesis.md)

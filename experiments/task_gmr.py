@@ -26,7 +26,7 @@ from hrijax.tasks import reaching as task
 DESCRIPTION = "Chapter 3: GMM/GMR reaching in the table frame, calibration, mirroring (+ LASA)"
 # how `hrijax reproduce` schedules it beside the others: seconds alone on the 2-core
 # reference machine (README, Speed)
-SCHEDULE = Hint(seconds=55.0)
+SCHEDULE = Hint(seconds=36.0)
 # the reproductions' physics: C MuJoCo on the host (3 calls of 100 tables x 100 periods,
 # about 1 s each on 2 cores), where the MJX program took 8-10 s to trace and compile;
 # equal up to float32 rounding (docs/thesis.md)
