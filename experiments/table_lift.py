@@ -30,8 +30,8 @@ DESCRIPTION = "Chapter 4: table lift with Kalman prediction, confidence and guid
 # reference machine (README, Speed)
 SCHEDULE = Hint(seconds=50.0)
 # the closed loop's arm: C MuJoCo on the host, each period one call for the batch of
-# trials (Table 4.1's program: 15.7 -> 2.0 s to compile and run first, 1.04 -> 0.34 s
-# a call after; equal to the MJX arm up to float32 rounding, docs/thesis.md)
+# trials (the loop of 5 x 10 trials of 60 periods: 15.7 -> 2.0 s to compile and run
+# first, 1.04 -> 0.34 s a call after; equal to the MJX arm up to float32 rounding, docs/thesis.md)
 ENGINE = "mujoco"
 
 

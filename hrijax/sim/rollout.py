@@ -221,7 +221,7 @@ def rollout_mujoco(
     ``mujoco.rollout`` on ``n_threads`` threads, each trial from rest with a zero
     solver warm start, so its numbers do not depend on the threads or on the rest of
     the batch (tested). Nothing to compile: the reaching task's 100 tables x 100
-    periods x 20 steps run in 0.8 s on 2 cores, where their MJX program took 8-10 s to
+    periods x 20 steps run in about 1 s on 2 cores, where their MJX program took 8-10 s to
     trace and compile. MJX for gradients, accelerators and use inside ``jit``. Under
     float64 the two agree to 1e-9 rad (tested); MJX in float32 to float32 rounding.
 
