@@ -262,7 +262,12 @@ def rollout_mujoco(
         _rollout_chunk(sim, commands[i : i + chunk], starts[i : i + chunk], substeps, site_ids)
         for i in range(0, B, chunk)
     ]
-    fields = (np.concatenate(f).reshape(*batch, *f[0].shape[1:]) for f in zip(*parts, strict=True))
+    n = len(site_ids)
+    shapes = ((m.nq,), (m.nv,), (n, 3), (n, 3, 3))  # per sample
+    fields = (
+        np.concatenate(f).reshape(*batch, T, *shape) if B else np.empty((*batch, T, *shape))
+        for f, shape in zip(zip(*parts, strict=True) if B else [()] * 4, shapes, strict=True)
+    )
     return RolloutResult(*fields)
 
 

@@ -159,6 +159,8 @@ def test_rollout_mujoco_batch_is_each_trial_on_any_threads(nao):
     np.testing.assert_array_equal(
         shared.qpos[1, 2], rollout_mujoco(nao, targets[1, 2], substeps=3).qpos
     )
+    empty = rollout_mujoco(nao, targets[:0], substeps=3, sites=sites)  # no trials: empty fields
+    assert empty.qpos.shape == (0, 3, T, nao.mj.nq) and empty.site_rot.shape == (0, 3, T, 2, 3, 3)
     with pytest.raises(ValueError, match="n_threads"):
         rollout_mujoco(nao, targets, n_threads=0)
     with pytest.raises(ValueError, match="q0 must be finite"):
