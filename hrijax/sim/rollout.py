@@ -255,6 +255,10 @@ def rollout_mujoco(
     commands = np.clip(q_targets.reshape(B, T, m.nu), nao.lower, nao.upper)
     starts = np.broadcast_to(q0, (*batch, m.nq)).reshape(B, m.nq)
     site_ids = [nao.site_id(s) for s in sites]
+    if B == 0:  # no trials: empty fields
+        n = len(site_ids)
+        shapes = ((m.nq,), (m.nv,), (n, 3), (n, 3, 3))
+        return RolloutResult(*(np.empty((*batch, T, *shape)) for shape in shapes))
     sim = _host_sim(nao, n_threads)
     # trials per call: the states of every physics step stay under _STATE_DOUBLES
     chunk = max(1, _STATE_DOUBLES // ((T * substeps + 1) * sim.n_state))
@@ -262,12 +266,7 @@ def rollout_mujoco(
         _rollout_chunk(sim, commands[i : i + chunk], starts[i : i + chunk], substeps, site_ids)
         for i in range(0, B, chunk)
     ]
-    n = len(site_ids)
-    shapes = ((m.nq,), (m.nv,), (n, 3), (n, 3, 3))  # per sample
-    fields = (
-        np.concatenate(f).reshape(*batch, T, *shape) if B else np.empty((*batch, T, *shape))
-        for f, shape in zip(zip(*parts, strict=True) if B else [()] * 4, shapes, strict=True)
-    )
+    fields = (np.concatenate(f).reshape(*batch, *f[0].shape[1:]) for f in zip(*parts, strict=True))
     return RolloutResult(*fields)
 
 
@@ -392,7 +391,6 @@ def step_period_mujoco(nao, qpos, qvel, setpoints, sites=("RHand",)):
     if setpoints.ndim != 2 or setpoints.shape[-1] != m.nu:
         raise ValueError(f"setpoints must have shape (substeps, {m.nu}), got {setpoints.shape}")
     dtype = jnp.result_type(qpos)
-
     n_site = len(site_ids)
 
     def host(qp, qv, u):

@@ -102,6 +102,9 @@ class LiftArm(NamedTuple):
     engine: str = "mjx"
 
 
+_HAND = ("RHand",)  # the site whose height is the robot's end of the table
+
+
 def lift_arm(nao, *, pitch_range=(1.5, -1.2), n_grid: int = 200, engine: str = "mjx") -> LiftArm:
     """Tabulate hand height vs right shoulder pitch (other joints at rest, elbow straight).
 
@@ -121,15 +124,12 @@ def lift_arm(nao, *, pitch_range=(1.5, -1.2), n_grid: int = 200, engine: str = "
     pitch = np.linspace(*pitch_range, n_grid)
     qs = np.tile(q0, (n_grid, 1))
     qs[:, j] = pitch
-    z = np.asarray(jax.vmap(lambda q: forward_kinematics(nao, q, "RHand"))(jnp.asarray(qs)))[:, 2]
+    z = np.asarray(jax.vmap(lambda q: forward_kinematics(nao, q, _HAND[0]))(jnp.asarray(qs)))[:, 2]
     if np.any(np.diff(z) <= 0):
         raise ValueError("pitch_range must make the hand rise monotonically")
     return LiftArm(
-        nao, 1e3 * (z - z[0]), pitch, j, nao.site_id("RHand"), float(z[0]), qs[0], engine
+        nao, 1e3 * (z - z[0]), pitch, j, nao.site_id(_HAND[0]), float(z[0]), qs[0], engine
     )
-
-
-_HAND = ("RHand",)  # the site whose height is the robot's end of the table (lift_arm's)
 
 
 def _arm_period(arm: LiftArm, d, ctrl, target_mm, substeps):
