@@ -59,8 +59,9 @@ __all__ = [
 ]
 
 METHODS = ("gmr", "tpgmm", "dmp", "promp")
-# select_components' candidate K per compiled program (see there)
-K_GROUP = 5
+# select_components' candidate K per compiled program (see there): the default
+# 2..10 in one
+K_GROUP = 9
 
 
 @dataclasses.dataclass(frozen=True)
@@ -190,13 +191,13 @@ def select_components(key, f: Folds, method: str = "gmr", config: Config = Confi
     The candidates run in groups of :data:`K_GROUP` consecutive K, each group through
     one program compiled at its largest K with the unused components switched off
     (:func:`reproduce_gmm`'s ``n_active``: the same fits up to float rounding). On
-    the 30 LASA shapes at K = 2..10 (GMR, then TP-GMM; each call's run overlaps the
-    next compile): one program per K took 20.0 and 35.0 s, one program for all
-    (every fit at K = 10) 19.9 and 36.9 s, groups of 3 took 16.3 and 32.3 s. Groups of
-    5 (2 programs a method instead of 3) took as long as groups of 3 in one sitting
-    (21.5 and 33.3 s against 21.6 and 33.7) with 7.8 s less compiling (8.8 + 12.7
-    against 11.8 + 17.5 s); every shape kept its K, and EM stopped at another iterate
-    for a few (Line's GMR RMSE 4.6318 -> 4.6244 mm, Leaf_1's Frechet 0.75 %)."""
+    the 30 LASA shapes at K = 2..10 (GMR, then TP-GMM): one program per K took 20.0
+    and 35.0 s, groups of 3 16.3 and 32.3 s, groups of 5 21.5 and 33.3 s (7.8 s less
+    compiling than groups of 3). One group of 9 (the default: one program a method)
+    took 18.4 and 29.6 s against groups of 5's 19.3 and 31.4 s in one sitting, with
+    2.2 + 3.0 s of compiling against 5.7 + 11.3 (a group's compile no longer runs
+    beside the previous group's fits): every shape kept its K, the summary moved in
+    its 4th-5th digit (GMR's mean RMSE 5.4152 -> 5.4155 mm)."""
     if method not in ("gmr", "tpgmm"):
         raise ValueError(f"method must be 'gmr' or 'tpgmm', got {method!r}")
     config.validate()
