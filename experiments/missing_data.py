@@ -89,6 +89,10 @@ class Config(DemoSettings):
     lasa_draws: int = 20
     sensitivity_steps: tuple[int, ...] = (100, 200, 300, 500)
     sensitivity_draws: int = 5
+    # the sensitivity's demos padded to the next of these lengths (one compiled program
+    # a bucket: 100, 200, 300 share one at 300), the numbers those of the unpadded demos
+    # up to float rounding; a length above every bucket runs unpadded
+    sensitivity_buckets: tuple[int, ...] = (300, 500)
     # problems per step of the sequential map over (data set x draw): small batches
     # keep each DP's working set in cache (4: 2.6x faster than all 80 at once for the
     # hard DTWs at T = 250; the soft barycenter, 20 pairs per problem, runs 1 at a time)
@@ -109,6 +113,11 @@ class Config(DemoSettings):
             raise ValueError(
                 f"config key 'methods' must include {list(THESIS_METHODS)} and name only "
                 f"{list(ALL_METHODS)}; got {list(self.methods)}"
+            )
+        if any(not isinstance(b, int) or b < 2 for b in self.sensitivity_buckets):
+            raise ValueError(
+                "config key 'sensitivity_buckets' must hold integer demo lengths >= 2, got "
+                f"{list(self.sensitivity_buckets)}"
             )
         if self.batch_size < 1 or self.sdtw_batch_size < 1 or self.sensitivity_draws < 2:
             raise ValueError(
@@ -185,9 +194,10 @@ def method_fns(config, dp_runs=None):
         ]
         return sd.moving_average(bary, config.smooth_window)
 
-    def thesis(h):
-        """Both of the thesis' methods from one template and one set of DTW paths."""
-        both = sd.generalize_missing(h, **kw)
+    def thesis(h, length=None):
+        """Both of the thesis' methods from one template and one set of DTW paths
+        (``length``: demos padded from there on, :func:`hrijax.soft_dtw.generalize`)."""
+        both = sd.generalize_missing(h, length=length, **kw)
         return {"interpolation": both.interpolation.trajectory, "mdtw": both.mdtw.trajectory}
 
     return {
@@ -200,12 +210,15 @@ def method_fns(config, dp_runs=None):
     }
 
 
-def _error(gen, truth, dp_runs=None):
-    """Sum over dimensions of the DTW distance with squared local cost (units^2)."""
-    per = jax.vmap(
-        lambda a, b: sd.dtw_distance(a, b, metric="sqeuclidean", dp_runs=dp_runs), (1, 1)
-    )(gen, truth)
-    return per.sum()
+def _error(gen, truth, dp_runs=None, length=None):
+    """Sum over dimensions of the DTW distance with squared local cost (units^2), of
+    the first ``length`` samples where given (padded series)."""
+    lengths = None if length is None else (length, length)
+
+    def one(a, b):
+        return sd.dtw_distance(a, b, metric="sqeuclidean", dp_runs=dp_runs, lengths=lengths)
+
+    return jax.vmap(one, (1, 1))(gen, truth).sum()
 
 
 def grid_cells(config, names):
@@ -245,22 +258,30 @@ class Evaluator:
     for the sensitivity's grids (one program per demo length, called once per cell:
     its DTWs run in C, which the level does not touch; at T = 500 the hard program
     compiled in 1.7 instead of 3.2 s and ran 0.45 instead of 0.30 s a call, the errors
-    the same to 6e-7 relative).
+    the same to 6e-7 relative). ``padded``: the thesis' two methods only, on demos
+    padded past their length (``__call__``'s ``length``), so one program serves every
+    demo length up to the padded one (the sensitivity's buckets).
     """
 
-    def __init__(self, config, dp_runs=None, single_run: bool = False):
+    def __init__(self, config, dp_runs=None, single_run: bool = False, padded: bool = False):
         fns = method_fns(config, dp_runs)
         options = sd.kernel_compiler_options() | (single_run_options() if single_run else {})
+        if padded and set(config.methods) != set(THESIS_METHODS):
+            raise ValueError(f"a padded Evaluator runs the methods {list(THESIS_METHODS)} only")
 
-        def mapped(f, batch):
+        def mapped(f, batch, padded=False):
             """``run(holey (S, D, N, T, d), truth (S, T, d), *extra (S, D, ...))`` ->
             ``({method: errors (S, D)}, {method: generalizations (S, D, T, d)})`` of
-            ``f(demos, *extra) -> {method: (T, d)}``."""
+            ``f(demos, *extra) -> {method: (T, d)}``; ``padded``: the last extra is each
+            problem's demo length, which the errors take too."""
 
             def one(a, t, *extra):
                 gens = f(a, *extra)
+                length = extra[-1] if padded else None
                 # the methods' errors in one batch of DTWs: one loop each, not one per method
-                errs = jax.vmap(_error, (0, None, None))(jnp.stack(list(gens.values())), t, dp_runs)
+                errs = jax.vmap(_error, (0, None, None, None))(
+                    jnp.stack(list(gens.values())), t, dp_runs, length
+                )
                 return dict(zip(gens, errs, strict=True)), gens
 
             def run(holey, truth, *extra):
@@ -273,11 +294,15 @@ class Evaluator:
             return jax.jit(run, compiler_options=options)
 
         self.methods = config.methods
+        self.padded = padded
         # every method but the soft barycenter in one program, the thesis' two first
         hard = [m for m in config.methods if m not in THESIS_METHODS + ("soft_barycenter",)]
         self.hard = mapped(
-            lambda h: fns["thesis"](h) | {m: fns[m](h) for m in hard},
+            (lambda h, length: fns["thesis"](h, length))
+            if padded
+            else (lambda h: fns["thesis"](h) | {m: fns[m](h) for m in hard}),
             config.batch_size,
+            padded,
         )
         self.soft = None
         if "soft_barycenter" in config.methods:
@@ -286,9 +311,13 @@ class Evaluator:
                 lambda h, init: {"soft_barycenter": soft(h, init)}, config.sdtw_batch_size
             )
 
-    def __call__(self, holey, truth):
-        """``({method: errors (S, D) numpy}, {method: generalizations (S, D, T, d)})``."""
-        errors, gens = self.hard(holey, truth)
+    def __call__(self, holey, truth, length=None):
+        """``({method: errors (S, D) numpy}, {method: generalizations (S, D, T, d)})``;
+        ``length``: the demos' length before their padding (a padded Evaluator only)."""
+        if self.padded != (length is not None):
+            raise ValueError("give length to a padded Evaluator, and only to one")
+        extra = () if length is None else (np.full(holey.shape[:2], length, np.int32),)
+        errors, gens = self.hard(holey, truth, *extra)
         if self.soft is not None:
             soft = _per_dimension(self.soft, holey, truth, gens["interpolation"])
             errors, gens = errors | soft[0], gens | soft[1]
@@ -353,24 +382,36 @@ OTHER_DATA = {
         "lasa_draws",
         "sensitivity_steps",
         "sensitivity_draws",
+        "sensitivity_buckets",
     ),
-    "lasa": ("draws", "sensitivity_steps", "sensitivity_draws"),
+    "lasa": ("draws", "sensitivity_steps", "sensitivity_draws", "sensitivity_buckets"),
 }
 # a sensitivity cell (interpolation and M-DTW at one demo length) ignores the rest
 SENSITIVITY_IGNORE = GRID_KEYS + (
     "n_steps", "methods", "draws", "band", "gamma", "sdtw_iters", "sdtw_lr", "dba_iters",
-    "lasa_shapes", "lasa_steps", "lasa_draws", "sensitivity_steps",
+    "lasa_shapes", "lasa_steps", "lasa_draws", "sensitivity_steps", "sensitivity_buckets",
 )  # fmt: skip
 
 
-def _truth(config, demos):
-    """The ground truth of complete demos ``(N, T, d)``: their generalization ``(T, d)``."""
-    kw = {"smooth_window": config.smooth_window, "eps": config.eps}
-    return sd.generalize(demos, dp_runs=FEW_CALLS_DP_RUNS, **kw).trajectory
+def _truth(config, demos, pad_to=None):
+    """The ground truth of complete demos ``(N, T, d)``: their generalization ``(T, d)``
+    (``(pad_to, d)``, NaN past T, from the demos padded to ``pad_to``)."""
+    kw = {"smooth_window": config.smooth_window, "eps": config.eps, "dp_runs": FEW_CALLS_DP_RUNS}
+    if pad_to is None:
+        return sd.generalize(demos, **kw).trajectory
+    return sd.generalize(_pad(demos, pad_to), length=demos.shape[1], **kw).trajectory
 
 
-def _truths(config, series, names):
-    return np.stack([np.asarray(_truth(config, series[n])) for n in names])
+def _truths(config, series, names, pad_to=None):
+    return np.stack([np.asarray(_truth(config, series[n], pad_to)) for n in names])
+
+
+def _pad(demos, pad_to):
+    """``(..., T, d)`` NumPy padded with NaN to ``(..., pad_to, d)``."""
+    demos = np.asarray(demos)
+    width = [(0, 0)] * demos.ndim
+    width[-2] = (0, pad_to - demos.shape[-2])
+    return np.pad(demos, width, constant_values=np.nan)
 
 
 def _cell_damage(config, label, demos, gap, fraction, draws):
@@ -430,19 +471,21 @@ def _call_name(label, call):
 
 def run_grid(
     config, store, label, series: dict, draws: int, evaluator, *, methods=None, ignore=None,
-    example=None,
+    example=None, pad_to=None,
 ) -> Grid:  # fmt: skip
     """All cells of one data set that exist at its length (``round(fraction T) >= gap``),
     in the calls of :func:`grid_calls`. ``example``: a ``(gap, fraction)`` whose first
     generalizations are kept (with the call's stored result: a rerun draws the same
-    figure without computing them)."""
+    figure without computing them). ``pad_to``: the damaged demos and the truths
+    padded to that length for a padded ``evaluator`` (the same draws: the damage is
+    drawn at the demos' own length)."""
     # the glue between the compiled programs (stacking, picking rows) runs in NumPy:
     # exact copies, where each eager JAX op compiled a small program per shape
     methods = methods or config.methods
     names = list(series)
     demos = np.stack([np.asarray(series[n]) for n in names])  # (S, N, T, d)
     S, T = demos.shape[0], demos.shape[2]
-    truth = _truths(config, series, names)
+    truth = _truths(config, series, names, pad_to)
     results, times, kept = {}, [], None
     calls = grid_calls(config, names, T)
     for i, call in enumerate(calls):
@@ -456,7 +499,11 @@ def run_grid(
             t0 = time.perf_counter()
             damaged = {(g, f): _cell_damage(config, label, demos, g, f, draws) for g, f, _ in call}
             holey = np.stack([damaged[g, f][s] for g, f, s in padded])
-            errs, gens = evaluator(holey, truth[[s for *_, s in padded]])
+            rows = truth[[s for *_, s in padded]]
+            if pad_to is None:
+                errs, gens = evaluator(holey, rows)
+            else:
+                errs, gens = evaluator(_pad(holey, pad_to), rows, length=T)
             times.append(time.perf_counter() - t0)
             out = {m: e[: len(picks)].tolist() for m, e in errs.items()}  # (rows, draws)
             if shown is not None:
@@ -479,15 +526,18 @@ def sensitivity(config, store):
     """Interpolation vs M-DTW at each demo length of ``config.sensitivity_steps``:
     ``[(T, wins, paired_wins, cells)]`` over the grid's cells that exist at T."""
     out = []
+    thesis_only = dataclasses.replace(config, methods=THESIS_METHODS)
+    # one evaluator (its programs compiled per bucket) for every length
+    evaluator = Evaluator(thesis_only, FEW_CALLS_DP_RUNS, single_run=True, padded=True)
     for T in config.sensitivity_steps:
-        at = dataclasses.replace(config, n_steps=T, methods=THESIS_METHODS)
+        at = dataclasses.replace(thesis_only, n_steps=T)
         # the demos at length T (a DemoSettings: the full grid need not exist at T)
         base = {f.name: getattr(at, f.name) for f in dataclasses.fields(DemoSettings)}
         series = {g: captured_demos(DemoSettings(**base), g)[1] for g in config.gestures}
         results = run_grid(
-            at, store, f"sensitivity_T{T}", series, config.sensitivity_draws,
-            Evaluator(at, FEW_CALLS_DP_RUNS, single_run=True),
+            at, store, f"sensitivity_T{T}", series, config.sensitivity_draws, evaluator,
             methods=THESIS_METHODS, ignore=SENSITIVITY_IGNORE,
+            pad_to=min((b for b in config.sensitivity_buckets if b >= T), default=T),
         ).results  # fmt: skip
         wins = sum(int(e["interpolation"].mean() < e["mdtw"].mean()) for e in results.values())
         paired = sum(paired_win(e["interpolation"], e["mdtw"]) for e in results.values())

@@ -111,6 +111,36 @@ def test_missing_data_grid_compiles_each_method_once_per_data_shape():
         )
 
 
+def test_missing_data_padded_evaluator_gives_the_unpadded_errors():
+    """The sensitivity's buckets: one program for two demo lengths padded to one, the
+    errors those of the unpadded demos (float32 rounding), a length required."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    import pytest
+
+    from experiments import missing_data as md
+
+    config = md.Config(
+        n_steps=40, gestures=("letter_N",), gap_lengths=(5,), fractions=(0.2,), draws=2,
+        lasa_shapes=(), sensitivity_steps=(40,), methods=md.THESIS_METHODS,
+    )  # fmt: skip
+    plain, padded = md.Evaluator(config), md.Evaluator(config, padded=True)
+    for T in (30, 40):
+        demos = jnp.cumsum(0.05 * jax.random.normal(jax.random.PRNGKey(T), (1, 4, T, 2)), axis=2)
+        holey = md._damage(jax.random.PRNGKey(1), demos, 5, 0.2, config.draws)
+        ref, _ = plain(holey, np.asarray(md._truth(config, demos[0]))[None])
+        truth = np.asarray(md._truth(config, demos[0], 48))[None]
+        got, _ = padded(md._pad(holey, 48), truth, length=T)
+        for m in md.THESIS_METHODS:
+            np.testing.assert_allclose(got[m], ref[m], rtol=1e-5)
+    assert padded.hard._cache_size() == 1
+    with pytest.raises(ValueError, match="length"):
+        padded(md._pad(holey, 48), truth)
+    with pytest.raises(ValueError, match="thesis' two|methods"):
+        md.Evaluator(md.Config(), padded=True)
+
+
 def test_lasa_peers_in_a_child_process_give_the_inline_numbers(tmp_path):
     """DMP and ProMP run in a spawned child beside our fits: the same paths as inline."""
     pytest.importorskip("movement_primitives")

@@ -302,6 +302,56 @@ def cast_lengths(x, y, lengths):
     return ne, me
 
 
+def check_length(length, T: int, name: str = "length"):
+    """``None`` or an integer scalar (may be traced) in ``[1, T]`` (checked when
+    concrete): the valid length of series padded to ``T`` samples."""
+    from hrijax._checks import is_concrete
+
+    if length is None:
+        return None
+    v = jnp.asarray(length)
+    if v.ndim != 0 or not jnp.issubdtype(v.dtype, jnp.integer):
+        raise ValueError(f"{name} must be None or an integer scalar, got {length!r}")
+    if is_concrete(v) and not 1 <= int(v) <= T:
+        raise ValueError(f"{name} must lie in [1, {T}] (the padded length), got {int(v)}")
+    return v
+
+
+def past(T: int, length):
+    """``(T,)`` bool: the samples from ``length`` on (a padded series' padding)."""
+    return jnp.arange(T) >= length
+
+
+def pad_level(magnitude, n_plus_m: int, d: int):
+    """The value P that :func:`pad_past` writes: ``4 (M + 1)(n + m) d + 1`` for data of
+    largest magnitude ``M``. Every cost between a sample and the padding then exceeds
+    the cost of any warping path through the samples (``(n + m)`` cells of at most
+    ``d (2M)^2``, squared, or ``sqrt(d) 2M``, Euclidean), while two padding samples cost
+    exactly 0. Its square stays finite in float32 up to ``M`` of about 1e12."""
+    return lax.stop_gradient(4.0 * (magnitude + 1.0) * n_plus_m * d + 1.0)
+
+
+def pad_past(xs, length, level):
+    """``xs (..., T, d)`` with the samples from ``length`` on set to ``level``
+    (:func:`pad_level`; NaN there is allowed). Two series padded from their own
+    lengths ``n_e``, ``m_e`` with the same level, both with at least one padding
+    sample (or both with none), have the DTW distance of their first ``n_e``, ``m_e``
+    samples, exactly: the optimal path runs through the samples to ``(n_e - 1, m_e -
+    1)``, then to the last cell through padding alone, at cost 0, and leaves the
+    first block only there (every other way crosses a sample-padding cell, dearer than
+    any path through the samples); its rows up to ``(n_e - 1, m_e - 1)`` are those of
+    the unpadded pair, ties broken alike. So the fast full-length kernels serve padded
+    series of traced lengths."""
+    T = xs.shape[-2]
+    return jnp.where(past(T, length)[:, None], jnp.asarray(level, xs.dtype), xs)
+
+
+def padding_magnitude(xs, length):
+    """The largest ``|x|`` of ``xs (..., T, d)`` before ``length`` (0 past it)."""
+    T = xs.shape[-2]
+    return jnp.max(jnp.where(past(T, length)[:, None], 0.0, jnp.abs(xs)))
+
+
 def band_value(band, n, m):
     """``None`` -> no constraint; else a non-negative int (may be traced)."""
     from hrijax._checks import is_concrete

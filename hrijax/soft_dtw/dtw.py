@@ -109,18 +109,35 @@ def dtw_distance(
 ):
     """DTW distance only (:func:`dtw` without the path; faster, less memory).
 
-    Without ``lengths`` the local costs are computed inside the DP (no cost matrix;
-    about 3x faster under ``vmap``), with them the padded cost-matrix kernel runs.
-    A ``band`` known when tracing (a Python int) restricts that DP to the rows inside
-    the band, so its cost shrinks with the band (one compile per band value).
-    ``dp_runs``: as :func:`~hrijax.soft_dtw.generalize` (without ``lengths`` only).
+    The local costs are computed inside the DP (no cost matrix; about 3x faster under
+    ``vmap``). A ``band`` known when tracing (a Python int) restricts that DP to the
+    rows inside the band, so its cost shrinks with the band (one compile per band
+    value). ``lengths`` (may be traced: one compile serves every length): without a
+    band, both series get one more sample and everything from their lengths on is
+    set to one padding value (:func:`~hrijax.soft_dtw._engine.pad_past`), the same
+    distance exactly; with a band, the cost-matrix kernel runs. ``dp_runs``: as
+    :func:`~hrijax.soft_dtw.generalize`.
     """
     x, y, b, ne, me = prepare_pair(x, y, band, lengths, metric)
     runs = _windowed.check_dp_runs(dp_runs)
     if lengths is None:
         rows = _engine.static_band(band, x.shape[0], y.shape[0])
         return _full_distance_core(x, y, b, metric, rows, runs)
+    if band is None:
+        return _padded_distance_core(x, y, ne, me, metric, runs)
     return _distance_core(x, y, b, ne, me, metric)
+
+
+@wide_jit(static_argnames=("metric", "dp_runs"))
+def _padded_distance_core(x, y, ne, me, metric, dp_runs=_windowed._HARD_BLOCKS):
+    """:func:`dtw_distance` of ``x[:ne]``, ``y[:me]`` by the full-length kernel: one
+    padding sample more on each, so both have padding (:func:`_engine.pad_past`)."""
+    x, y = (jnp.pad(a, ((0, 1), (0, 0))) for a in (x, y))
+    n_plus_m = x.shape[0] + y.shape[0]
+    top = jnp.maximum(_engine.padding_magnitude(x, ne), _engine.padding_magnitude(y, me))
+    level = _engine.pad_level(top, n_plus_m, x.shape[1])
+    x, y = _engine.pad_past(x, ne, level), _engine.pad_past(y, me, level)
+    return _windowed.dtw_to_data(x[None], y[None], jnp.asarray(n_plus_m), metric, dp_runs)[0]
 
 
 @wide_jit

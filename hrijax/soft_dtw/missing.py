@@ -23,6 +23,7 @@ from hrijax.soft_dtw.pipeline import (
     _generalize_core,
     _weighted_average,
     align_blocks,
+    nan_past,
     template_paths,
     warp_to,
 )
@@ -37,18 +38,23 @@ def _check_demos(demos):
     return demos
 
 
-def _prepare(demos, band, eps, smooth_window, dp_runs):
+def _prepare(demos, band, eps, smooth_window, dp_runs, length):
     """The public functions' arguments, validated: ``(demos, band, eps, smooth_window,
-    band_rows, dp_runs)`` as their jitted cores take them (``band_rows``: the band as a
-    static int where it is concrete, :func:`~hrijax.soft_dtw._engine.static_band`;
-    ``dp_runs`` an int, :func:`~hrijax.soft_dtw._windowed.check_dp_runs`)."""
-    demos = _check_demos(demos)
+    band_rows, dp_runs, length)`` as their jitted cores take them (``band_rows``: the
+    band as a static int where it is concrete,
+    :func:`~hrijax.soft_dtw._engine.static_band`; ``dp_runs`` an int,
+    :func:`~hrijax.soft_dtw._windowed.check_dp_runs`; the samples from ``length`` on
+    NaN, so they count as missing)."""
+    demos = as_batch(demos, "demos", allow_nan=True, min_series=2)
+    length = _engine.check_length(length, demos.shape[1])
+    demos = nan_past(demos, length, 1)
+    _check_demos(demos)
     check_positive(eps, "eps")
     smooth_window = check_window(smooth_window, "smooth_window")
     T = demos.shape[1]
     b, rows = _engine.band_args(band, T, T)
     runs = _windowed.check_dp_runs(dp_runs)
-    return demos, b, jnp.asarray(eps, demos.dtype), smooth_window, rows, runs
+    return demos, b, jnp.asarray(eps, demos.dtype), smooth_window, rows, runs, length
 
 
 def generalize_interpolated(
@@ -59,14 +65,19 @@ def generalize_interpolated(
     eps: float = DEFAULT_EPS,
     smooth_window: int = 5,
     dp_runs: int | None = None,
+    length=None,
 ) -> GeneralizeResult:
     """Interpolation approach (2.5.1, Fig. 2.9): PCHIP-fill each demo, then generalize.
 
     Args as :func:`hrijax.soft_dtw.generalize`; ``demos`` ``(N, T, d)`` may hold NaN.
+    ``length``: as there (the samples from it on are not missing, only padding: the
+    PCHIP fill before it is that of the unpadded demos).
     """
-    demos, b, eps, smooth_window, rows, runs = _prepare(demos, band, eps, smooth_window, dp_runs)
+    demos, b, eps, smooth_window, rows, runs, length = _prepare(
+        demos, band, eps, smooth_window, dp_runs, length
+    )
     filled = jax.vmap(_pchip_fill)(demos)
-    return _generalize_core(filled, b, eps, per_dim, smooth_window, rows, runs)
+    return _generalize_core(filled, b, eps, per_dim, smooth_window, rows, runs, length)
 
 
 def _mdtw_warp(raw, filled, template, paths):
@@ -95,27 +106,34 @@ def _mdtw_warp(raw, filled, template, paths):
     return jax.vmap(warp_one)(paths, missing, raw)
 
 
-def _mdtw_block(raw, band, band_rows=None, dp_runs=_windowed._HARD_BLOCKS):
-    """M-DTW for one block of dims ``(N, T, k)`` (NaN = missing) -> aligned ``(N, T, k)``."""
+def _mdtw_block(raw, band, band_rows=None, dp_runs=_windowed._HARD_BLOCKS, length=None):
+    """M-DTW for one block of dims ``(N, T, k)`` (NaN = missing) -> aligned ``(N, T, k)``
+    (``raw`` NaN from ``length`` on: the PCHIP fills and the warp's re-interpolation
+    before it are those of the unpadded demos)."""
     filled = jax.vmap(_pchip_fill)(raw)
-    template, paths = template_paths(filled, band, band_rows, dp_runs)
+    template, paths = template_paths(filled, band, band_rows, dp_runs, length)
     return _mdtw_warp(raw, filled, template, paths), template
 
 
-def _both_block(raw, band, band_rows=None, dp_runs=_windowed._HARD_BLOCKS):
+def _both_block(raw, band, band_rows=None, dp_runs=_windowed._HARD_BLOCKS, length=None):
     """Both approaches for one block of dims from one template and one set of paths:
-    ``((interpolation's aligned, M-DTW's aligned), template)``."""
+    ``((interpolation's aligned, M-DTW's aligned), template)`` (``length`` as
+    :func:`_mdtw_block`)."""
     filled = jax.vmap(_pchip_fill)(raw)
-    template, paths = template_paths(filled, band, band_rows, dp_runs)
+    template, paths = template_paths(filled, band, band_rows, dp_runs, length)
     interpolated = jax.vmap(warp_to, (None, 0, 0))(filled[template], filled, paths)
     return (interpolated, _mdtw_warp(raw, filled, template, paths)), template
 
 
-def _mdtw_result(aligned, template, eps, smooth_window):
-    mean = _weighted_average(aligned, eps)  # NaN where no demo has data
+def _mdtw_result(aligned, template, eps, smooth_window, length=None):
+    # NaN where no demo has data, and from length on (the fill before it as unpadded)
+    mean = nan_past(_weighted_average(aligned, eps), length)
     mean = jnp.where(jnp.isnan(mean).all(axis=0, keepdims=True), 0.0, mean)
     mean = _pchip_fill(mean)
-    return GeneralizeResult(_moving_average(mean, smooth_window), mean, aligned, template)
+    smooth = _moving_average(mean, smooth_window, length)
+    return GeneralizeResult(
+        nan_past(smooth, length), nan_past(mean, length), nan_past(aligned, length, 1), template
+    )
 
 
 _STATIC = ("per_dim", "smooth_window", "band_rows", "dp_runs")
@@ -123,22 +141,24 @@ _STATIC = ("per_dim", "smooth_window", "band_rows", "dp_runs")
 
 @wide_jit(static_argnames=_STATIC)
 def _mdtw_core(
-    raw, band, eps, per_dim, smooth_window, band_rows=None, dp_runs=_windowed._HARD_BLOCKS
-):
-    aligned, template = align_blocks(_mdtw_block, raw, band, per_dim, band_rows, dp_runs)
-    return _mdtw_result(aligned, template, eps, smooth_window)
+    raw, band, eps, per_dim, smooth_window, band_rows=None, dp_runs=_windowed._HARD_BLOCKS,
+    length=None,
+):  # fmt: skip
+    aligned, template = align_blocks(_mdtw_block, raw, band, per_dim, band_rows, dp_runs, length)
+    return _mdtw_result(aligned, template, eps, smooth_window, length)
 
 
 @wide_jit(static_argnames=_STATIC)
 def _both_core(
-    raw, band, eps, per_dim, smooth_window, band_rows=None, dp_runs=_windowed._HARD_BLOCKS
-):
+    raw, band, eps, per_dim, smooth_window, band_rows=None, dp_runs=_windowed._HARD_BLOCKS,
+    length=None,
+):  # fmt: skip
     (interpolated, mdtw), template = align_blocks(
-        _both_block, raw, band, per_dim, band_rows, dp_runs
+        _both_block, raw, band, per_dim, band_rows, dp_runs, length
     )
     return MissingResults(
-        _average_result(interpolated, template, eps, smooth_window),
-        _mdtw_result(mdtw, template, eps, smooth_window),
+        _average_result(interpolated, template, eps, smooth_window, length),
+        _mdtw_result(mdtw, template, eps, smooth_window, length),
     )
 
 
@@ -150,6 +170,7 @@ def generalize_mdtw(
     eps: float = DEFAULT_EPS,
     smooth_window: int = 5,
     dp_runs: int | None = None,
+    length=None,
 ) -> GeneralizeResult:
     """Modified DTW approach (2.5.2, Figs. 2.10-2.12).
 
@@ -162,11 +183,13 @@ def generalize_mdtw(
     weighted-average the available samples (eq. 2.8); PCHIP-fill what no demo
     covers; low-pass filter.
 
-    Args as :func:`generalize_interpolated`. ``aligned`` in the result holds NaN
-    where a warped demo had no data.
+    Args as :func:`generalize_interpolated` (``length`` too). ``aligned`` in the result
+    holds NaN where a warped demo had no data.
     """
-    demos, b, eps, smooth_window, rows, runs = _prepare(demos, band, eps, smooth_window, dp_runs)
-    return _mdtw_core(demos, b, eps, per_dim, smooth_window, rows, runs)
+    demos, b, eps, smooth_window, rows, runs, length = _prepare(
+        demos, band, eps, smooth_window, dp_runs, length
+    )
+    return _mdtw_core(demos, b, eps, per_dim, smooth_window, rows, runs, length)
 
 
 class MissingResults(NamedTuple):
@@ -184,13 +207,17 @@ def generalize_missing(
     eps: float = DEFAULT_EPS,
     smooth_window: int = 5,
     dp_runs: int | None = None,
+    length=None,
 ) -> MissingResults:
     """The thesis' two approaches to missing data at once: :func:`generalize_interpolated`
     (2.5.1) and :func:`generalize_mdtw` (2.5.2) of the same demos.
 
     Both pick the template and align to it by DTW on the PCHIP-filled demos, so that
     part (most of the work) runs once here; the results are theirs up to float
-    rounding. Args as :func:`generalize_interpolated`.
+    rounding. Args as :func:`generalize_interpolated` (``length`` too: one compile
+    serves every demo length up to ``T``).
     """
-    demos, b, eps, smooth_window, rows, runs = _prepare(demos, band, eps, smooth_window, dp_runs)
-    return _both_core(demos, b, eps, per_dim, smooth_window, rows, runs)
+    demos, b, eps, smooth_window, rows, runs, length = _prepare(
+        demos, band, eps, smooth_window, dp_runs, length
+    )
+    return _both_core(demos, b, eps, per_dim, smooth_window, rows, runs, length)

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hrijax._checks import as_batch, check_positive
+from hrijax._checks import as_batch, check_positive, is_concrete
 from hrijax._xla import wide_jit
 from hrijax.series import _moving_average, check_window
 from hrijax.soft_dtw import _engine, _windowed
@@ -125,7 +125,7 @@ class GeneralizeResult(NamedTuple):
     template_index: jax.Array
 
 
-def template_paths(xs, band, band_rows=None, dp_runs: int = _windowed._HARD_BLOCKS):
+def template_paths(xs, band, band_rows=None, dp_runs: int = _windowed._HARD_BLOCKS, length=None):
     """Template (least summed DTW distance) and the DTW paths of it to every series.
 
     ``xs (N, T, k)`` finite; returns the template index and the ``(N, 2T - 1, 2)``
@@ -136,8 +136,15 @@ def template_paths(xs, band, band_rows=None, dp_runs: int = _windowed._HARD_BLOC
     int where it is known when tracing (:func:`~hrijax.soft_dtw._engine.static_band`):
     the DPs then sweep only the rows inside the band (the same values). ``dp_runs``:
     the DPs' runs of anti-diagonals (:func:`~hrijax.soft_dtw._windowed.check_dp_runs`).
+    ``length``: the series' valid length (traced; None: all ``T``): the samples from it
+    on are set to one padding value (:func:`~hrijax.soft_dtw._engine.pad_past`), so
+    the distances and the paths up to ``(length - 1, length - 1)`` are those of the
+    first ``length`` samples, exactly (a path then runs on through the padding).
     """
-    N = xs.shape[0]
+    N, T, k = xs.shape
+    if length is not None:
+        top = _engine.padding_magnitude(xs, length)
+        xs = _engine.pad_past(xs, length, _engine.pad_level(top, 2 * T, k))
     iu, ju = (jnp.asarray(a) for a in np.triu_indices(N, k=1))
     d = _windowed.dtw_to_data(xs[iu], xs[ju], band, n_blocks=dp_runs, band_rows=band_rows)
     dist = jnp.zeros((N, N), d.dtype).at[iu, ju].set(d)
@@ -148,21 +155,25 @@ def template_paths(xs, band, band_rows=None, dp_runs: int = _windowed._HARD_BLOC
     return template, paths
 
 
-def _align_block(xs, band, band_rows=None, dp_runs=_windowed._HARD_BLOCKS):
+def _align_block(xs, band, band_rows=None, dp_runs=_windowed._HARD_BLOCKS, length=None):
     """Template selection and warp for one block of dims: ``(N, T, k)`` -> aligned."""
-    template, paths = template_paths(xs, band, band_rows, dp_runs)
+    template, paths = template_paths(xs, band, band_rows, dp_runs, length)
     aligned = jax.vmap(warp_to, (None, 0, 0))(xs[template], xs, paths)
     return aligned, template
 
 
-def align_blocks(block_fn, xs, band, per_dim: bool, band_rows=None, dp_runs=_windowed._HARD_BLOCKS):
-    """Run ``block_fn((N, T, k), band, band_rows, dp_runs) -> (aligned, template)`` per
-    dimension or jointly (``band_rows``, ``dp_runs`` as :func:`template_paths`).
+def align_blocks(
+    block_fn, xs, band, per_dim: bool, band_rows=None, dp_runs=_windowed._HARD_BLOCKS,
+    length=None,
+):  # fmt: skip
+    """Run ``block_fn((N, T, k), band, band_rows, dp_runs, length) -> (aligned,
+    template)`` per dimension or jointly (``band_rows``, ``dp_runs``, ``length`` as
+    :func:`template_paths`).
 
     Returns ``aligned (N, T, d)`` (or a pytree of them, as ``block_fn`` returns) and
     ``template`` ``(d,)`` (per dimension) or ``(1,)``.
     """
-    block_fn = functools.partial(block_fn, band_rows=band_rows, dp_runs=dp_runs)
+    block_fn = functools.partial(block_fn, band_rows=band_rows, dp_runs=dp_runs, length=length)
     if per_dim:
         blocks = jnp.moveaxis(xs, 2, 0)[..., None]  # (d, N, T, 1)
         aligned, template = jax.vmap(block_fn, (0, None))(blocks, band)
@@ -174,16 +185,41 @@ def align_blocks(block_fn, xs, band, per_dim: bool, band_rows=None, dp_runs=_win
 
 @wide_jit(static_argnames=("per_dim", "smooth_window", "band_rows", "dp_runs"))
 def _generalize_core(
-    xs, band, eps, per_dim, smooth_window, band_rows=None, dp_runs=_windowed._HARD_BLOCKS
-):
-    aligned, template = align_blocks(_align_block, xs, band, per_dim, band_rows, dp_runs)
-    return _average_result(aligned, template, eps, smooth_window)
+    xs, band, eps, per_dim, smooth_window, band_rows=None, dp_runs=_windowed._HARD_BLOCKS,
+    length=None,
+):  # fmt: skip
+    aligned, template = align_blocks(_align_block, xs, band, per_dim, band_rows, dp_runs, length)
+    return _average_result(aligned, template, eps, smooth_window, length)
 
 
-def _average_result(aligned, template, eps, smooth_window):
-    """eq. 2.8 over the aligned demos, then the low-pass filter: a GeneralizeResult."""
+def nan_past(x, length, axis: int = 0):
+    """``x`` with NaN from ``length`` on along ``axis`` (None: ``x``)."""
+    if length is None:
+        return x
+    shape = [1] * x.ndim
+    shape[axis] = x.shape[axis]
+    return jnp.where(_engine.past(x.shape[axis], length).reshape(shape), jnp.nan, x)
+
+
+def _average_result(aligned, template, eps, smooth_window, length=None):
+    """eq. 2.8 over the aligned demos, then the low-pass filter: a GeneralizeResult
+    (NaN from ``length`` on)."""
     mean = _weighted_average(aligned, eps)
-    return GeneralizeResult(_moving_average(mean, smooth_window), mean, aligned, template)
+    smooth = _moving_average(mean, smooth_window, length)
+    return GeneralizeResult(
+        nan_past(smooth, length), nan_past(mean, length), nan_past(aligned, length, 1), template
+    )
+
+
+def check_padded(demos, length, name: str = "demos"):
+    """``length`` validated (None or an integer in ``[1, T]``); the samples of concrete
+    ``demos (N, T, d)`` before it must be finite (the padding may hold anything)."""
+    from hrijax._checks import check_finite
+
+    length = _engine.check_length(length, demos.shape[1])
+    if length is not None and is_concrete(demos) and is_concrete(length):
+        check_finite(demos[:, : int(length)], name)
+    return length
 
 
 def generalize(
@@ -194,13 +230,14 @@ def generalize(
     eps: float = DEFAULT_EPS,
     smooth_window: int = 5,
     dp_runs: int | None = None,
+    length=None,
 ) -> GeneralizeResult:
     """Generalize demonstrations: template -> DTW warp -> eq. 2.8 -> low-pass filter.
 
     Per-joint alignment (``per_dim=True``, the thesis' choice) runs one DTW per
     dimension with its own template; ``per_dim=False`` aligns the d-dimensional
     series jointly. Demos must share one length: use :func:`time_normalize` first
-    for recordings of different lengths.
+    for recordings of different lengths, or pad them to one and give ``length``.
 
     Args:
       demos: ``(N, T, d)`` (or ``(N, T)``) finite demos, N >= 2 (e.g. joint angles, rad).
@@ -213,11 +250,16 @@ def generalize(
         program called once or twice, e.g. on a new demo length: 2-3 s less compiling
         here). Where the DTW runs in C (float32 of 1-4 dimensions on a CPU, README's
         "The DTW kernels in C") it takes no runs and this does nothing.
+      length: optional valid length of demos padded to ``T`` samples (an int, may be
+        traced: one compile serves every length up to ``T``): the result's first
+        ``length`` samples are those of ``demos[:, :length]`` (tested equal) and NaN
+        from there on; the padding may hold any values, NaN too.
 
     Returns:
       :class:`GeneralizeResult`.
     """
-    demos = as_batch(demos, "demos", min_series=2)
+    demos = as_batch(demos, "demos", min_series=2, allow_nan=length is not None)
+    length = check_padded(demos, length)
     check_positive(eps, "eps")
     smooth_window = check_window(smooth_window, "smooth_window")
     if smooth_window % 2 == 0:
@@ -226,4 +268,6 @@ def generalize(
     b, rows = _engine.band_args(band, T, T)
     eps = jnp.asarray(eps, demos.dtype)
     runs = _windowed.check_dp_runs(dp_runs)
-    return _generalize_core(demos, b, eps, per_dim, smooth_window, rows, runs)
+    if length is not None:
+        demos = jnp.where(_engine.past(T, length)[:, None], 0.0, demos)  # no NaN padding
+    return _generalize_core(demos, b, eps, per_dim, smooth_window, rows, runs, length)

@@ -61,6 +61,24 @@ def test_lengths_equal_truncated_series(x64, rng):
     assert float(out[1]) == pytest.approx(float(dtw_distance(x, y)), rel=1e-12)
 
 
+@pytest.mark.parametrize("metric", ["euclidean", "sqeuclidean"])
+def test_lengths_without_band_are_the_truncated_distance_exactly(rng, metric):
+    """float32 (the C kernel where it is built): the full-length kernel on the series
+    padded past their traced lengths gives the truncated pair's distance bit for bit,
+    ties (integer data) included; one compile per data dimension."""
+    f = jax.jit(lambda a, b, n, m: dtw_distance(a, b, lengths=(n, m), metric=metric))
+    for trial in range(8):
+        d = 1 + trial % 4
+        x = 3 * rng.normal(size=(30, d)).astype(np.float32)
+        y = 3 * rng.normal(size=(26, d)).astype(np.float32)
+        if trial >= 4:
+            x, y = np.round(x), np.round(y)
+        n, m = int(rng.integers(1, 31)), int(rng.integers(1, 27))
+        got = float(f(x, y, n, m))
+        assert got == float(dtw_distance(x[:n], y[:m], metric=metric)), (trial, n, m)
+    assert f._cache_size() == 4
+
+
 def test_pairwise_matches_dtaidistance(x64, rng):
     xs = rng.normal(size=(6, 18, 3))
     P = np.asarray(pairwise_dtw(xs))

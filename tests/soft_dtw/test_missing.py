@@ -149,6 +149,54 @@ def test_generalize_missing_is_both_approaches(rng, per_dim):
     assert not np.isnan(np.asarray(both.interpolation.aligned)).any()
 
 
+def _padded(x, T_pad, value=np.nan):
+    pad = np.full((x.shape[0], T_pad - x.shape[1], x.shape[2]), value, x.dtype)
+    return np.concatenate([x, pad], 1)
+
+
+def test_padded_demos_give_the_unpadded_generalizations(rng):
+    """``length``: one compile for every demo length up to the padded one; the first
+    ``length`` samples those of the unpadded demos (to float32 rounding: XLA may round
+    the weighted average's sums differently at another shape), NaN after, the same
+    templates; whatever the padding holds."""
+    _, demos = warped_demos(rng, n=4, T=40)
+    demos = demos.astype(np.float32)
+    h = holey(demos, 6, 0.3)
+    both = jax.jit(lambda x, n: generalize_missing(x, length=n))
+    complete = jax.jit(lambda x, n: generalize(x, length=n))
+    tol = {"rtol": 1e-5, "atol": 1e-6}
+    for T, fill in ((40, np.nan), (31, np.nan), (24, 7.0)):
+        out, ref = both(_padded(h[:, :T], 48, fill), T), generalize_missing(h[:, :T])
+        for name in ("interpolation", "mdtw"):
+            a, b = getattr(out, name), getattr(ref, name)
+            np.testing.assert_allclose(np.asarray(a.trajectory)[:T], b.trajectory, **tol)
+            assert np.isnan(np.asarray(a.trajectory)[T:]).all()
+            np.testing.assert_array_equal(a.template_index, b.template_index)
+        a, b = complete(_padded(demos[:, :T], 48, fill), T), generalize(demos[:, :T])
+        np.testing.assert_allclose(np.asarray(a.trajectory)[:T], b.trajectory, **tol)
+        np.testing.assert_allclose(np.asarray(a.aligned)[:, :T], b.aligned, **tol)
+        np.testing.assert_array_equal(a.template_index, b.template_index)
+    assert both._cache_size() == complete._cache_size() == 1
+    one = generalize_interpolated(_padded(h[:, :31], 48), length=31).trajectory
+    np.testing.assert_allclose(one, both(_padded(h[:, :31], 48), 31).interpolation.trajectory)
+    one = generalize_mdtw(_padded(h[:, :31], 48), length=31).trajectory
+    np.testing.assert_allclose(one, both(_padded(h[:, :31], 48), 31).mdtw.trajectory)
+
+
+def test_bad_lengths(rng):
+    _, demos = warped_demos(rng, n=3, T=20)
+    padded = _padded(demos.astype(np.float32), 24)
+    for f in (generalize, generalize_missing, generalize_interpolated, generalize_mdtw):
+        for bad in (0, 25, 2.5, np.array([3, 4])):
+            with pytest.raises(ValueError, match="length"):
+                f(padded, length=bad)
+    with pytest.raises(ValueError, match="NaN"):  # NaN before the length: missing data
+        generalize(padded, length=21)
+    with pytest.raises(ValueError, match="NaN"):  # without a length NaN is not padding
+        generalize(padded)
+    assert np.isfinite(np.asarray(generalize(padded, length=20).trajectory[:20])).all()
+
+
 def test_jit_vmap_over_trials(rng):
     _, demos = warped_demos(rng, n=3, T=30)
     batch = jnp.stack([holey(demos.astype(np.float32), 5, 0.3, s) for s in range(3)])
