@@ -277,7 +277,27 @@ def _pchip_edge(h0, h1, d0, d1):
 
 
 def _pchip_column(y):
-    """PCHIP-fill one ``(T,)`` column at integer times; ends held at nearest value."""
+    """PCHIP-fill ``(..., T)``, each row at integer times; ends held at nearest value:
+    in C where the DTW kernels run (float32 on a CPU, :mod:`hrijax.soft_dtw._native`;
+    one custom call where this XLA version compiles into dozens of kernels: a chapter
+    2 grid program 2-3 s less to compile), else in XLA."""
+    from hrijax.soft_dtw import _native  # here: hrijax.soft_dtw imports this module
+
+    if _native.available(y.dtype):
+        return _native.pchip_rows(y, _pchip_rows_xla)
+    return _pchip_rows_xla(y)
+
+
+def _pchip_rows_xla(y):
+    """:func:`_pchip_column` in XLA's operations, over any leading axes."""
+    fill = _pchip_column_xla
+    for _ in range(y.ndim - 1):
+        fill = jax.vmap(fill)
+    return fill(y)
+
+
+def _pchip_column_xla(y):
+    """One ``(T,)`` row of :func:`_pchip_column` in XLA's operations."""
     T = y.shape[0]
     t = jnp.arange(T)
     known = ~jnp.isnan(y)
@@ -329,7 +349,8 @@ def _pchip_column(y):
 
 @jax.jit
 def _pchip_fill(x):
-    return jax.vmap(_pchip_column, in_axes=1, out_axes=1)(x)
+    """:func:`pchip_fill` of ``(T, d)``, each column (one C call for all of them)."""
+    return _pchip_column(x.T).T
 
 
 def pchip_fill(x) -> jax.Array:

@@ -376,4 +376,121 @@ XLA_FFI_Error *hrijax_dtw_value_euclidean(XLA_FFI_CallFrame *f) { return handle_
 XLA_FFI_Error *hrijax_dtw_paths_sqeuclidean(XLA_FFI_CallFrame *f) { return handle_hard(f, 0, 1); }
 XLA_FFI_Error *hrijax_dtw_paths_euclidean(XLA_FFI_CallFrame *f) { return handle_hard(f, 1, 1); }
 
+/* ---- PCHIP fill of rows (hrijax.series._pchip_column, in the same operations) ----
+   Each row (T,) at integer times, NaN = missing: the known samples kept, an interior
+   gap the Hermite cubic through its two known neighbours with scipy's
+   PchipInterpolator's (Fritsch-Carlson) slopes, a leading or trailing gap held at the
+   nearest known value; a row with no known sample comes out 0 and one with a single
+   known sample constant. The XLA version's many gathers compiled into dozens of
+   kernels for every call site (2-3 s of a chapter 2 grid program); this is one. */
+INLINE float sgn(float x) { return (float)((x > 0.0f) - (x < 0.0f)); }
+
+INLINE float pchip_slope(float h0, float h1, float d0, float d1) { /* _pchip_slopes */
+  const float w1 = 2 * h1 + h0, w2 = h1 + 2 * h0;
+  const int same = (sgn(d0) == sgn(d1)) & (d0 != 0.0f) & (d1 != 0.0f);
+  return same ? (w1 + w2) / (w1 / d0 + w2 / d1) : 0.0f;
+}
+
+INLINE float pchip_edge(float h0, float h1, float d0, float d1) { /* _pchip_edge */
+  float d = ((2 * h0 + h1) * d0 - h0 * d1) / (h0 + h1);
+  if (sgn(d) != sgn(d0)) d = 0.0f;
+  if (sgn(d0) != sgn(d1) && fabsf(d) > fabsf(3 * d0)) d = 3 * d0;
+  return d;
+}
+
+static void pchip_row(int T, const float *restrict y, float *restrict out, int *restrict at,
+                      float *restrict slope) {
+  int nk = 0; /* the known indices, in order */
+  for (int t = 0; t < T; t++)
+    if (y[t] == y[t]) at[nk++] = t;
+  if (nk == 0) {
+    for (int t = 0; t < T; t++) out[t] = 0.0f;
+    return;
+  }
+  for (int k = 0; k < nk; k++) {
+    float s = 0.0f;
+    if (nk >= 2) {
+      const int t = at[k];
+      if (k > 0 && k < nk - 1) {
+        const float hp = (float)(t - at[k - 1]), hn = (float)(at[k + 1] - t);
+        const float dp = (y[t] - y[at[k - 1]]) / hp, dn = (y[at[k + 1]] - y[t]) / hn;
+        s = pchip_slope(hp, hn, dp, dn);
+      } else if (k == 0) { /* the first knot: (k, kn, knn) */
+        const float hn = (float)(at[1] - t), dn = (y[at[1]] - y[t]) / hn;
+        if (nk >= 3) {
+          const float h_nn = (float)(at[2] - at[1]), d_nn = (y[at[2]] - y[at[1]]) / h_nn;
+          s = pchip_edge(hn, h_nn, dn, d_nn);
+        } else {
+          s = dn;
+        }
+      } else { /* the last knot: (kpp, kp, k) */
+        const float hp = (float)(t - at[k - 1]), dp = (y[t] - y[at[k - 1]]) / hp;
+        if (nk >= 3) {
+          const float h_pp = (float)(at[k - 1] - at[k - 2]);
+          const float d_pp = (y[at[k - 1]] - y[at[k - 2]]) / h_pp;
+          s = pchip_edge(hp, h_pp, dp, d_pp);
+        } else {
+          s = dp;
+        }
+      }
+    }
+    slope[k] = s;
+  }
+  int k = 0; /* at[k] is the next known index at or after t */
+  for (int t = 0; t < T; t++) {
+    while (k < nk && at[k] < t) k++;
+    if (k < nk && at[k] == t) {
+      out[t] = y[t];
+    } else if (k == 0) {
+      out[t] = y[at[0]];
+    } else if (k == nk) {
+      out[t] = y[at[nk - 1]];
+    } else {
+      const int a = at[k - 1], b = at[k];
+      const float h = (float)(b - a), s = (float)(t - a) / h;
+      const float ma = slope[k - 1], mb = slope[k], u = 1 - s;
+      const float h00 = (1 + 2 * s) * (u * u), h10 = s * (u * u);
+      const float h01 = (s * s) * (3 - 2 * s), h11 = (s * s) * (s - 1);
+      out[t] = h00 * y[a] + h10 * h * ma + h01 * y[b] + h11 * h * mb;
+    }
+  }
+}
+
+/* rows x (..., T) float32 -> filled (..., T) float32 */
+XLA_FFI_Error *hrijax_pchip_fill(XLA_FFI_CallFrame *frame) {
+  if (frame->extension_start != NULL && frame->extension_start->type == XLA_FFI_Extension_Metadata) {
+    XLA_FFI_Metadata *meta = ((XLA_FFI_Metadata_Extension *)frame->extension_start)->metadata;
+    meta->api_version.struct_size = XLA_FFI_Api_Version_STRUCT_SIZE;
+    meta->api_version.extension_start = NULL;
+    meta->api_version.major_version = XLA_FFI_API_MAJOR;
+    meta->api_version.minor_version = XLA_FFI_API_MINOR;
+    meta->traits = 0;
+    meta->state_type_id.type_id = 0;
+    return NULL;
+  }
+  if (frame->stage != XLA_FFI_ExecutionStage_EXECUTE) return NULL;
+  const XLA_FFI_Api *api = frame->api;
+  XLA_FFI_Buffer **a = (XLA_FFI_Buffer **)frame->args.args, **r = (XLA_FFI_Buffer **)frame->rets.rets;
+  if (frame->args.size != 1 || frame->rets.size != 1 || frame->args.types[0] != XLA_FFI_ArgType_BUFFER ||
+      a[0]->dtype != XLA_FFI_DataType_F32 || a[0]->rank < 1)
+    return fail(api, XLA_FFI_Error_Code_INVALID_ARGUMENT, "hrijax PCHIP kernel: one float32 (..., T) expected");
+  const int T = (int)a[0]->dims[a[0]->rank - 1];
+  long rows = 1;
+  for (int64_t k = 0; k < a[0]->rank - 1; k++) rows *= a[0]->dims[k];
+  if (rows == 0 || T == 0) return NULL;
+  int *at = malloc(sizeof(int) * (size_t)T);
+  float *slope = malloc(sizeof(float) * (size_t)T);
+  if (at == NULL || slope == NULL) {
+    free(at);
+    free(slope);
+    return status(api, -1);
+  }
+  const float *x = a[0]->data;
+  float *out = r[0]->data;
+  for (long p = 0; p < rows; p++) pchip_row(T, x + (size_t)p * T, out + (size_t)p * T, at, slope);
+  free(at);
+  free(slope);
+  return NULL;
+}
+
 #endif

@@ -14,6 +14,11 @@ found:
   as :func:`dtw_values` and :func:`dtw_paths`: the min-plus recursion on the same sweep,
   each cell's cheapest predecessor kept (ties: the diagonal, up, left) and the path
   walked back in C.
+* :func:`hrijax.series._pchip_column` (the PCHIP fill of the missing-data pipeline and
+  of :func:`hrijax.series.pchip_fill`), as :func:`pchip_rows`: the same operations in
+  the same order, bit for bit the XLA version (tested); one custom call where the XLA
+  version's gathers compiled into dozens of kernels at every call site (the chapter 2
+  grid's hard program 3.5-4.7 -> 1.2-1.6 s to compile).
 
 Values, gradients and paths agree with the XLA kernels to float rounding (the tests
 state the tolerances). The data dimensions are unrolled at compile time for d = 1, 2
@@ -64,7 +69,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-__all__ = ["available", "dtw_paths", "dtw_values", "soft_dtw_values"]
+__all__ = ["available", "dtw_paths", "dtw_values", "pchip_rows", "soft_dtw_values"]
 
 SOURCE = Path(__file__).with_name("_native.c")
 ENV_SWITCH = "HRIJAX_NATIVE"
@@ -180,9 +185,10 @@ def _hard_target(metric: str, want_paths: bool) -> str:
     return f"hrijax_dtw_{'paths' if want_paths else 'value'}_{metric}"
 
 
+PCHIP_TARGET = "hrijax_pchip_fill"
 TARGETS = tuple(
     name(metric, flag) for name in (_target, _hard_target) for metric in METRICS for flag in (0, 1)
-)
+) + (PCHIP_TARGET,)
 
 
 _LOADED: list = []  # the library this process registered the targets from
@@ -338,3 +344,22 @@ def dtw_paths(zs, ys, band, metric):
     )
     int_ = jnp.asarray(0).dtype
     return values, paths.astype(int_), lengths.astype(int_)
+
+
+def pchip_rows(x, reference):
+    """:func:`hrijax.series._pchip_column` of every row of ``x (..., T)`` (float32,
+    NaN = missing) in C, the same operations in the same order. Differentiable through
+    ``reference`` (the XLA version of the same rows), which computes the derivatives.
+    Unvalidated: check :func:`available` first."""
+
+    @jax.custom_jvp
+    def filled(rows):
+        shape = jax.ShapeDtypeStruct(rows.shape, jnp.float32)
+        return jax.ffi.ffi_call(PCHIP_TARGET, shape, vmap_method="broadcast_all")(rows)
+
+    @filled.defjvp
+    def _(primals, tangents):
+        (rows,), (dot,) = primals, tangents
+        return filled(rows), jax.jvp(reference, (rows,), (dot,))[1]
+
+    return filled(x)

@@ -176,7 +176,7 @@ def test_build_is_cached_and_keyed(tmp_path):
     assert second.stdout == first.stdout
     assert sorted(tmp_path.glob("kernels_*.so")) == built
     lib = ctypes.CDLL(str(built[0]))
-    assert len(_native.TARGETS) == 8
+    assert len(_native.TARGETS) == 9  # 4 soft-DTW, 4 hard DTW, the PCHIP fill
     assert all(hasattr(lib, name) for name in _native.TARGETS)
 
 
@@ -255,3 +255,40 @@ def test_hard_dtw_ties_break_as_the_xla_kernel():
     want = _windowed.dtw_paths_to_data(z, y, 15, "sqeuclidean", native=False)
     for g, w in zip(got, want, strict=True):
         np.testing.assert_array_equal(g, w)
+
+
+@needs_native
+def test_pchip_in_c_is_the_xla_fill_bit_for_bit(rng):
+    """The C PCHIP (one custom call for all rows) against the XLA version it stands in
+    for: the same float32 numbers on random gaps (and integer data: zero slopes, sign
+    changes), whole-NaN and one-sample rows, under vmap; gradients through the XLA
+    version; scipy's interpolant to float32 rounding."""
+    from scipy.interpolate import PchipInterpolator
+
+    from hrijax import series
+
+    xla, ours = jax.jit(series._pchip_rows_xla), jax.jit(series._pchip_column)
+    for trial in range(40):
+        T = int(rng.integers(1, 50))
+        y = np.cumsum(rng.normal(size=(4, T)), axis=1).astype(np.float32)
+        if trial % 4 == 0:
+            y = np.round(y)
+        y[rng.random((4, T)) < rng.uniform(0.0, 0.9)] = np.nan
+        y[0] = np.nan  # no known sample: 0
+        np.testing.assert_array_equal(np.asarray(ours(y)), np.asarray(xla(y)))
+    one = np.full((1, 9), np.nan, np.float32)
+    one[0, 4] = 2.5
+    np.testing.assert_array_equal(np.asarray(ours(one)), np.full((1, 9), 2.5, np.float32))
+    batch = np.where(rng.random((3, 5, 30)) < 0.3, np.nan, rng.normal(size=(3, 5, 30)))
+    batch = batch.astype(np.float32)
+    np.testing.assert_array_equal(
+        np.asarray(jax.vmap(series._pchip_column)(batch)), np.asarray(xla(batch))
+    )
+    y = np.sin(np.arange(40) / 5.0).astype(np.float32)
+    y[[3, 4, 5, 17, 30, 31]] = np.nan
+    known = ~np.isnan(y)
+    ref = PchipInterpolator(np.flatnonzero(known), y[known])(np.arange(40))
+    np.testing.assert_allclose(np.asarray(ours(y)), ref, atol=1e-6)
+    grad = jax.grad(lambda v: series._pchip_column(v).sum())(jnp.asarray(np.nan_to_num(y)))
+    ref_grad = jax.grad(lambda v: series._pchip_rows_xla(v).sum())(jnp.asarray(np.nan_to_num(y)))
+    np.testing.assert_array_equal(np.asarray(grad), np.asarray(ref_grad))
