@@ -70,15 +70,9 @@ static XLA_FFI_Error *fail(const XLA_FFI_Api *api, XLA_FFI_Error_Code code, cons
   return api->XLA_FFI_Error_Create(&args);
 }
 
-/* The call's shapes: P pairs in groups of `group` (a gamma and band each), n, m, d. */
-typedef struct { long P, group; int n, m, d; } Shapes;
-
-/* The metadata query, stages other than execution, arity and dtypes; the shapes of
-   z, y (the first two arguments) and of the last one (the per-group scalars). Returns
-   1 and sets *out (NULL: nothing to do) when the handler must return at once. */
-static int prologue(XLA_FFI_CallFrame *frame, int n_args, int n_rets, Shapes *shapes,
-                    XLA_FFI_Error **out) {
-  *out = NULL;
+/* The metadata query (answered here) and stages other than execution: 1 when the
+   handler has nothing to do. */
+static int not_executing(XLA_FFI_CallFrame *frame) {
   if (frame->extension_start != NULL && frame->extension_start->type == XLA_FFI_Extension_Metadata) {
     XLA_FFI_Metadata *meta = ((XLA_FFI_Metadata_Extension *)frame->extension_start)->metadata;
     meta->api_version.struct_size = XLA_FFI_Api_Version_STRUCT_SIZE;
@@ -89,7 +83,19 @@ static int prologue(XLA_FFI_CallFrame *frame, int n_args, int n_rets, Shapes *sh
     meta->state_type_id.type_id = 0; /* no state */
     return 1;
   }
-  if (frame->stage != XLA_FFI_ExecutionStage_EXECUTE) return 1;
+  return frame->stage != XLA_FFI_ExecutionStage_EXECUTE;
+}
+
+/* The call's shapes: P pairs in groups of `group` (a gamma and band each), n, m, d. */
+typedef struct { long P, group; int n, m, d; } Shapes;
+
+/* The metadata query, stages other than execution, arity and dtypes; the shapes of
+   z, y (the first two arguments) and of the last one (the per-group scalars). Returns
+   1 and sets *out (NULL: nothing to do) when the handler must return at once. */
+static int prologue(XLA_FFI_CallFrame *frame, int n_args, int n_rets, Shapes *shapes,
+                    XLA_FFI_Error **out) {
+  *out = NULL;
+  if (not_executing(frame)) return 1;
   const XLA_FFI_Api *api = frame->api;
   if (frame->args.size != n_args || frame->rets.size != n_rets) {
     *out = fail(api, XLA_FFI_Error_Code_INVALID_ARGUMENT, "hrijax DTW kernel: wrong arity");
@@ -458,17 +464,7 @@ static void pchip_row(int T, const float *restrict y, float *restrict out, int *
 
 /* rows x (..., T) float32 -> filled (..., T) float32 */
 XLA_FFI_Error *hrijax_pchip_fill(XLA_FFI_CallFrame *frame) {
-  if (frame->extension_start != NULL && frame->extension_start->type == XLA_FFI_Extension_Metadata) {
-    XLA_FFI_Metadata *meta = ((XLA_FFI_Metadata_Extension *)frame->extension_start)->metadata;
-    meta->api_version.struct_size = XLA_FFI_Api_Version_STRUCT_SIZE;
-    meta->api_version.extension_start = NULL;
-    meta->api_version.major_version = XLA_FFI_API_MAJOR;
-    meta->api_version.minor_version = XLA_FFI_API_MINOR;
-    meta->traits = 0;
-    meta->state_type_id.type_id = 0;
-    return NULL;
-  }
-  if (frame->stage != XLA_FFI_ExecutionStage_EXECUTE) return NULL;
+  if (not_executing(frame)) return NULL;
   const XLA_FFI_Api *api = frame->api;
   XLA_FFI_Buffer **a = (XLA_FFI_Buffer **)frame->args.args, **r = (XLA_FFI_Buffer **)frame->rets.rets;
   if (frame->args.size != 1 || frame->rets.size != 1 || frame->args.types[0] != XLA_FFI_ArgType_BUFFER ||
