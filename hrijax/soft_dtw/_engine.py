@@ -322,34 +322,27 @@ def past(T: int, length):
     return jnp.arange(T) >= length
 
 
-def pad_level(magnitude, n_plus_m: int, d: int):
-    """The value P that :func:`pad_past` writes: ``4 (M + 1)(n + m) d + 1`` for data of
-    largest magnitude ``M``. Every cost between a sample and the padding then exceeds
-    the cost of any warping path through the samples (``(n + m)`` cells of at most
-    ``d (2M)^2``, squared, or ``sqrt(d) 2M``, Euclidean), while two padding samples cost
-    exactly 0. Its square stays finite in float32 up to ``M`` of about 1e12."""
-    return lax.stop_gradient(4.0 * (magnitude + 1.0) * n_plus_m * d + 1.0)
+def pad_past(series, n_plus_m: int):
+    """``[(xs (..., T, d), length)]`` -> each ``xs`` with its samples from ``length`` on
+    (a traced int; NaN there is allowed) set to one value for all, ``P = 4 (M + 1)(n +
+    m) d + 1`` with ``M`` the largest ``|x|`` before the lengths and ``n + m`` the
+    longest pair's summed length: every cost between a sample and the padding then
+    exceeds the cost of any warping path through the samples (``n + m`` cells of at
+    most ``d (2M)^2``, squared, or ``sqrt(d) 2M``, Euclidean), while two padding samples
+    cost exactly 0 (P's square stays finite in float32 up to ``M`` of about 1e12).
 
-
-def pad_past(xs, length, level):
-    """``xs (..., T, d)`` with the samples from ``length`` on set to ``level``
-    (:func:`pad_level`; NaN there is allowed). Two series padded from their own
-    lengths ``n_e``, ``m_e`` with the same level, both with at least one padding
-    sample (or both with none), have the DTW distance of their first ``n_e``, ``m_e``
-    samples, exactly: the optimal path runs through the samples to ``(n_e - 1, m_e -
-    1)``, then to the last cell through padding alone, at cost 0, and leaves the
-    first block only there (every other way crosses a sample-padding cell, dearer than
-    any path through the samples); its rows up to ``(n_e - 1, m_e - 1)`` are those of
-    the unpadded pair, ties broken alike. So the fast full-length kernels serve padded
-    series of traced lengths."""
-    T = xs.shape[-2]
-    return jnp.where(past(T, length)[:, None], jnp.asarray(level, xs.dtype), xs)
-
-
-def padding_magnitude(xs, length):
-    """The largest ``|x|`` of ``xs (..., T, d)`` before ``length`` (0 past it)."""
-    T = xs.shape[-2]
-    return jnp.max(jnp.where(past(T, length)[:, None], 0.0, jnp.abs(xs)))
+    Two series so padded, both with at least one padding sample (or both with none),
+    have the DTW distance of their first ``n_e``, ``m_e`` samples, exactly: the optimal
+    path runs through the samples to ``(n_e - 1, m_e - 1)``, then to the last cell
+    through padding alone, at cost 0, and leaves the first block only there (every
+    other way crosses a sample-padding cell, dearer than any path through the
+    samples); its rows up to ``(n_e - 1, m_e - 1)`` are those of the unpadded pair,
+    ties broken alike. So the fast full-length kernels serve padded series of traced
+    lengths."""
+    masked = [(xs, past(xs.shape[-2], length)[:, None]) for xs, length in series]
+    top = jnp.max(jnp.stack([jnp.max(jnp.where(m, 0.0, jnp.abs(xs))) for xs, m in masked]))
+    level = lax.stop_gradient(4.0 * (top + 1.0) * n_plus_m * series[0][0].shape[-1] + 1.0)
+    return [jnp.where(m, level.astype(xs.dtype), xs) for xs, m in masked]
 
 
 def band_value(band, n, m):

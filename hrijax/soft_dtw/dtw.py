@@ -134,9 +134,7 @@ def _padded_distance_core(x, y, ne, me, metric, dp_runs=_windowed._HARD_BLOCKS):
     padding sample more on each, so both have padding (:func:`_engine.pad_past`)."""
     x, y = (jnp.pad(a, ((0, 1), (0, 0))) for a in (x, y))
     n_plus_m = x.shape[0] + y.shape[0]
-    top = jnp.maximum(_engine.padding_magnitude(x, ne), _engine.padding_magnitude(y, me))
-    level = _engine.pad_level(top, n_plus_m, x.shape[1])
-    x, y = _engine.pad_past(x, ne, level), _engine.pad_past(y, me, level)
+    x, y = _engine.pad_past([(x, ne), (y, me)], n_plus_m)
     return _windowed.dtw_to_data(x[None], y[None], jnp.asarray(n_plus_m), metric, dp_runs)[0]
 
 

@@ -31,11 +31,10 @@ from hrijax.soft_dtw.pipeline import (
 __all__ = ["MissingResults", "generalize_interpolated", "generalize_mdtw", "generalize_missing"]
 
 
-def _check_demos(demos):
-    demos = as_batch(demos, "demos", allow_nan=True, min_series=2)
+def _check_known(demos):
+    """Every demo of concrete ``demos (N, T, d)`` has a known sample in each dimension."""
     if is_concrete(demos) and bool(jnp.isnan(demos).all(axis=1).any()):
         raise ValueError("a demo has a dimension with no known sample")
-    return demos
 
 
 def _prepare(demos, band, eps, smooth_window, dp_runs, length):
@@ -48,7 +47,7 @@ def _prepare(demos, band, eps, smooth_window, dp_runs, length):
     demos = as_batch(demos, "demos", allow_nan=True, min_series=2)
     length = _engine.check_length(length, demos.shape[1])
     demos = nan_past(demos, length, 1)
-    _check_demos(demos)
+    _check_known(demos)
     check_positive(eps, "eps")
     smooth_window = check_window(smooth_window, "smooth_window")
     T = demos.shape[1]

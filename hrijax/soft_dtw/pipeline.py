@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hrijax._checks import as_batch, check_positive, is_concrete
+from hrijax._checks import as_batch, check_finite, check_positive, is_concrete
 from hrijax._xla import wide_jit
 from hrijax.series import _moving_average, check_window
 from hrijax.soft_dtw import _engine, _windowed
@@ -141,10 +141,9 @@ def template_paths(xs, band, band_rows=None, dp_runs: int = _windowed._HARD_BLOC
     the distances and the paths up to ``(length - 1, length - 1)`` are those of the
     first ``length`` samples, exactly (a path then runs on through the padding).
     """
-    N, T, k = xs.shape
+    N, T, _ = xs.shape
     if length is not None:
-        top = _engine.padding_magnitude(xs, length)
-        xs = _engine.pad_past(xs, length, _engine.pad_level(top, 2 * T, k))
+        (xs,) = _engine.pad_past([(xs, length)], 2 * T)
     iu, ju = (jnp.asarray(a) for a in np.triu_indices(N, k=1))
     d = _windowed.dtw_to_data(xs[iu], xs[ju], band, n_blocks=dp_runs, band_rows=band_rows)
     dist = jnp.zeros((N, N), d.dtype).at[iu, ju].set(d)
@@ -214,8 +213,6 @@ def _average_result(aligned, template, eps, smooth_window, length=None):
 def check_padded(demos, length, name: str = "demos"):
     """``length`` validated (None or an integer in ``[1, T]``); the samples of concrete
     ``demos (N, T, d)`` before it must be finite (the padding may hold anything)."""
-    from hrijax._checks import check_finite
-
     length = _engine.check_length(length, demos.shape[1])
     if length is not None and is_concrete(demos) and is_concrete(length):
         check_finite(demos[:, : int(length)], name)
