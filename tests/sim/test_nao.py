@@ -113,6 +113,50 @@ def test_ik_reaches_reachable_targets_and_flags_unreachable(nao, x64):
     assert not bool(far.converged) and float(far.residual) > 0.5
 
 
+def _ik_error_apart(nao, target, q0, joints, damping=1e-2, tol=1e-4, max_iter=100, step=0.2):
+    """The damped least-squares loop written plainly: the Jacobian and the error at the
+    new iterate evaluated apart (kin._ik's formulation before it shared the pass)."""
+    lo, hi = jnp.asarray(nao.lower[joints]), jnp.asarray(nao.upper[joints])
+
+    def error(q):
+        return target - kin.forward_kinematics(nao, q)
+
+    def body(state):
+        q, err, it = state
+        J = jax.jacfwd(lambda qj: kin.forward_kinematics(nao, q.at[joints].set(qj)))(q[joints])
+        dq = J.T @ jnp.linalg.solve(J @ J.T + damping**2 * jnp.eye(3, dtype=J.dtype), err)
+        q = q.at[joints].set(jnp.clip(q[joints] + jnp.clip(dq, -step, step), lo, hi))
+        return q, error(q), it + 1
+
+    def cond(state):
+        return (jnp.linalg.norm(state[1]) >= tol) & (state[2] < max_iter)
+
+    q = q0.at[joints].set(jnp.clip(q0[joints], lo, hi))
+    q, err, it = jax.lax.while_loop(cond, body, (q, error(q), jnp.asarray(0)))
+    return q, jnp.linalg.norm(err), it
+
+
+@pytest.mark.parametrize("max_iter", [0, 3, 100])
+def test_ik_iterates_equal_the_loop_with_the_error_apart_bit_for_bit(nao, max_iter):
+    arm = np.asarray(nao.arm_indices("R"))
+    rng = np.random.default_rng(5)
+    q_true = np.tile(nao.home, (40, 1))
+    q_true[:, arm] = rng.uniform(nao.lower[arm], nao.upper[arm], (40, arm.size))
+    targets = jax.vmap(kin.forward_kinematics, (None, 0))(nao, jnp.asarray(q_true, jnp.float32))
+    targets = targets.at[20:].add(0.05 * jnp.asarray(rng.normal(size=(20, 3)), jnp.float32))
+    home = jnp.asarray(nao.home, jnp.float32)
+    ours = jax.jit(
+        jax.vmap(lambda t: kin.inverse_kinematics(nao, t, home, joints=arm, max_iter=max_iter))
+    )(targets)
+    ref = jax.jit(jax.vmap(lambda t: _ik_error_apart(nao, t, home, arm, max_iter=max_iter)))(
+        targets
+    )
+    for a, b in zip((ours.q, ours.residual, ours.iterations), ref, strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert 0 < int(ours.converged.sum()) < 40 or max_iter < 100
+    np.testing.assert_array_equal(np.asarray(ours.converged), np.asarray(ref[1] < 1e-4))
+
+
 def test_mjx_rollout_matches_c_mujoco(x64):
     nao = load_nao("v5")  # model arrays in float64 under x64
     rng = np.random.default_rng(3)
