@@ -6,11 +6,17 @@
 models), ``hrijax.robot`` (the MJX Nao or a real one behind one interface) and
 ``hrijax.runner`` load on first use, so ``import hrijax`` stays light and ``hrijax.sim``
 works without its own import.
+
+On a CPU, ``import hrijax`` lowers ``jax.random``'s Threefry hash to one C call
+(``hrijax._threefry``): the same bits, compiled once instead of in every program that
+draws; ``HRIJAX_NATIVE=0`` keeps JAX's own lowering.
 """
 
 import importlib
 
-from hrijax import control, geometry, gmm, intent, kalman, metrics, series, soft_dtw
+from hrijax import _threefry, control, geometry, gmm, intent, kalman, metrics, series, soft_dtw
+
+_threefry.install()
 
 __version__ = "0.1.0"
 _LAZY = ("io", "robot", "runner", "sim", "tasks")

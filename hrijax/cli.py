@@ -146,6 +146,7 @@ def _run_in_children(args, names, overrides, jobs, runs) -> list[str]:
         module, path = load_experiment(name)
         load_config(module.Config, path, quick=args.quick, overrides=overrides)
         hints[name] = hint_of(module)
+    _build_kernels()
     print(
         f"running {len(names)} experiments, {jobs} at a time, each in a process of its own "
         "(--jobs 1: one after another in this one); each one's output comes when it ends"
@@ -159,6 +160,17 @@ def _run_in_children(args, names, overrides, jobs, runs) -> list[str]:
     )
     runs += done
     return failed
+
+
+def _build_kernels() -> None:
+    """Build the C kernels (:mod:`hrijax.soft_dtw._native`) here, before the children
+    start, so that no child builds them while the others wait on its lock inside their
+    first compile; says how long a build took (a cached one is loaded in milliseconds)."""
+    from hrijax.soft_dtw import _native
+
+    t0 = time.perf_counter()
+    if _native.available() and time.perf_counter() - t0 > 0.5:
+        print(f"built the C kernels ({time.perf_counter() - t0:.1f} s)", flush=True)
 
 
 def _run_experiments(args, names, overrides, processes, runs) -> None:

@@ -489,4 +489,64 @@ XLA_FFI_Error *hrijax_pchip_fill(XLA_FFI_CallFrame *frame) {
   return NULL;
 }
 
+
+/* Threefry-2x32 (Salmon et al. 2011, 20 rounds), the hash under jax.random's default
+   PRNG, as JAX's lowering computes it (jax._src.random.threefry2x32): the keys k1, k2
+   and the counts x1, x2, all uint32 of one shape (broadcast by the caller), hashed
+   element by element into y1, y2. Integer arithmetic only: the same bits as XLA's
+   loop. hrijax._threefry lowers jax.random's threefry2x32 primitive to this call on
+   CPUs, where XLA compiled its rounds anew in every program that draws. */
+#define ROTL32(v, r) (((v) << (r)) | ((v) >> (32 - (r))))
+#define MIX(r)                                                                 \
+  do {                                                                         \
+    a += b;                                                                    \
+    b = ROTL32(b, r) ^ a;                                                      \
+  } while (0)
+#define INJECT(ka, kb, s)                                                      \
+  do {                                                                         \
+    a += (ka);                                                                 \
+    b += (kb) + (uint32_t)(s);                                                 \
+  } while (0)
+
+static void threefry2x32(long n, const uint32_t *restrict k1, const uint32_t *restrict k2,
+                         const uint32_t *restrict x1, const uint32_t *restrict x2,
+                         uint32_t *restrict y1, uint32_t *restrict y2) {
+  for (long e = 0; e < n; e++) {
+    const uint32_t ks0 = k1[e], ks1 = k2[e], ks2 = ks0 ^ ks1 ^ 0x1BD11BDAu;
+    uint32_t a = x1[e] + ks0, b = x2[e] + ks1;
+    MIX(13); MIX(15); MIX(26); MIX(6);
+    INJECT(ks1, ks2, 1);
+    MIX(17); MIX(29); MIX(16); MIX(24);
+    INJECT(ks2, ks0, 2);
+    MIX(13); MIX(15); MIX(26); MIX(6);
+    INJECT(ks0, ks1, 3);
+    MIX(17); MIX(29); MIX(16); MIX(24);
+    INJECT(ks1, ks2, 4);
+    MIX(13); MIX(15); MIX(26); MIX(6);
+    INJECT(ks2, ks0, 5);
+    y1[e] = a;
+    y2[e] = b;
+  }
+}
+
+/* k1, k2, x1, x2 (...) uint32 -> y1, y2 (...) uint32 */
+XLA_FFI_Error *hrijax_threefry2x32(XLA_FFI_CallFrame *frame) {
+  if (not_executing(frame)) return NULL;
+  const XLA_FFI_Api *api = frame->api;
+  XLA_FFI_Buffer **a = (XLA_FFI_Buffer **)frame->args.args, **r = (XLA_FFI_Buffer **)frame->rets.rets;
+  if (frame->args.size != 4 || frame->rets.size != 2)
+    return fail(api, XLA_FFI_Error_Code_INVALID_ARGUMENT, "hrijax threefry kernel: 4 arguments, 2 results");
+  long n = 1;
+  for (int64_t k = 0; k < r[0]->rank; k++) n *= r[0]->dims[k];
+  for (int k = 0; k < 4; k++) {
+    long size = 1;
+    for (int64_t q = 0; q < a[k]->rank; q++) size *= a[k]->dims[q];
+    if (frame->args.types[k] != XLA_FFI_ArgType_BUFFER || a[k]->dtype != XLA_FFI_DataType_U32 || size != n)
+      return fail(api, XLA_FFI_Error_Code_INVALID_ARGUMENT,
+                  "hrijax threefry kernel: four uint32 arguments of the results' shape expected");
+  }
+  threefry2x32(n, a[0]->data, a[1]->data, a[2]->data, a[3]->data, r[0]->data, r[1]->data);
+  return NULL;
+}
+
 #endif

@@ -19,6 +19,9 @@ found:
   the same order, bit for bit the XLA version (tested); one custom call where the XLA
   version's gathers compiled into dozens of kernels at every call site (the chapter 2
   grid's hard program 3.5-4.7 -> 1.2-1.6 s to compile).
+* ``jax.random``'s Threefry-2x32 hash, ``hrijax_threefry2x32`` (:data:`THREEFRY_TARGET`):
+  :mod:`hrijax._threefry` lowers JAX's ``threefry2x32`` primitive to it on CPUs,
+  integer arithmetic, so every draw's bits are JAX's own (tested).
 
 Values, gradients and paths agree with the XLA kernels to float rounding (the tests
 state the tolerances). The data dimensions are unrolled at compile time for d = 1, 2
@@ -186,9 +189,10 @@ def _hard_target(metric: str, want_paths: bool) -> str:
 
 
 PCHIP_TARGET = "hrijax_pchip_fill"
+THREEFRY_TARGET = "hrijax_threefry2x32"
 TARGETS = tuple(
     name(metric, flag) for name in (_target, _hard_target) for metric in METRICS for flag in (0, 1)
-) + (PCHIP_TARGET,)
+) + (PCHIP_TARGET, THREEFRY_TARGET)
 
 
 _LOADED: list = []  # the library this process registered the targets from

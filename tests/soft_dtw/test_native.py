@@ -176,7 +176,7 @@ def test_build_is_cached_and_keyed(tmp_path):
     assert second.stdout == first.stdout
     assert sorted(tmp_path.glob("kernels_*.so")) == built
     lib = ctypes.CDLL(str(built[0]))
-    assert len(_native.TARGETS) == 9  # 4 soft-DTW, 4 hard DTW, the PCHIP fill
+    assert len(_native.TARGETS) == 10  # 4 soft-DTW, 4 hard DTW, the PCHIP fill, Threefry
     assert all(hasattr(lib, name) for name in _native.TARGETS)
 
 
