@@ -9,8 +9,9 @@ lowers the primitive on CPUs to one XLA FFI call of ``hrijax_threefry2x32`` in
 ``hrijax/soft_dtw/_native.c`` (built with the DTW kernels) instead. The hash is
 integer arithmetic, so the bits are JAX's own, and every draw is the same bit for bit
 (tested against JAX's lowering, in a process with the C kernels off). Where the C
-kernels are off (``HRIJAX_NATIVE=0``), not built or not found, JAX's own lowering
-runs. ``hrijax`` installs it on import.
+kernels are off (``HRIJAX_NATIVE=0``), not built or not found, and in programs lowered
+for ``jax.export`` (which run where the kernel is unknown), JAX's own lowering runs.
+``hrijax`` installs it on import.
 """
 
 from __future__ import annotations
@@ -52,7 +53,9 @@ def _rule(jax_rule):
         from hrijax.soft_dtw import _native
 
         empty = any(0 in a.shape for a in ctx.avals_out)
-        if empty or not _native._registered():
+        # jax.export's programs run where this process' FFI targets are unknown
+        exporting = getattr(ctx.module_context.lowering_parameters, "for_export", True)
+        if empty or exporting or not _native._registered():
             return jax_rule(ctx, *args)
         return _c_rule(ctx, *args)
 

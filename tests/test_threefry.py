@@ -40,6 +40,15 @@ def test_draws_lower_to_the_c_kernel():
     assert "hrijax_threefry2x32" not in jax.jit(lambda x: x + 1).lower(1.0).as_text()
 
 
+@needs_c
+def test_exported_programs_keep_jaxs_lowering():
+    """``jax.export``'s programs run where the C kernel is unknown: JAX's own rule."""
+    key = jax.random.PRNGKey(4)
+    exported = jax.export.export(jax.jit(lambda k: jax.random.normal(k, (6,))))(key)
+    assert _native.THREEFRY_TARGET not in exported.mlir_module()
+    np.testing.assert_array_equal(np.asarray(exported.call(key)), jax.random.normal(key, (6,)))
+
+
 _DRAWS = """
 import sys, numpy as np, jax, jax.numpy as jnp
 import hrijax
