@@ -3,10 +3,12 @@
 Every program that draws random numbers holds JAX's ``threefry2x32`` primitive, the
 hash under the default PRNG (keys, ``split``, ``fold_in``, ``uniform``, ``normal``).
 On a CPU, JAX lowers it to a loop of its 20 rounds of 32-bit adds, rotations and
-xors, which XLA compiles anew in every program and at every draw's shape: about
-0.3-0.6 s of a sampler's compile on this project's 2-core CPUs. :func:`install`
-lowers the primitive on CPUs to one XLA FFI call of ``hrijax_threefry2x32`` in
-``hrijax/soft_dtw/_native.c`` (built with the DTW kernels) instead. The hash is
+xors, which XLA compiles anew in every program and at every draw's shape (on this
+project's 2-core CPU, under load, a program drawing ``uniform`` compiled in 1.20 s,
+0.14 s with this lowering; ``normal`` 1.35 -> 0.36 s, ``split`` 0.62 -> 0.08 s).
+:func:`install` lowers the primitive on CPUs to one XLA FFI call of
+``hrijax_threefry2x32`` in ``hrijax/soft_dtw/_native.c`` (built with the DTW kernels)
+instead. The hash is
 integer arithmetic, so the bits are JAX's own, and every draw is the same bit for bit
 (tested against JAX's lowering, in a process with the C kernels off). Where the C
 kernels are off (``HRIJAX_NATIVE=0``), not built or not found, and in programs lowered

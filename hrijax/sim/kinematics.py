@@ -199,8 +199,9 @@ def _ik(nao, target, q0, site, joints, damping, tol, max_iter, max_step) -> IKRe
     joints gives the hand's position as its primal, so the error at ``q`` comes with
     the Jacobian at ``q`` (the step is taken only while the error is above ``tol`` and
     fewer than ``max_iter`` steps were taken). The same iterates bit for bit as a loop
-    that evaluates the error apart (tested), at about two thirds of the compile and
-    half of the run time."""
+    that evaluates the error apart (tested), at about three quarters of the compile
+    and 60 % of the run time (a vmapped program of 1000 targets: 4.1 -> 3.1 s, 515 ->
+    299 ms)."""
     joints = np.asarray(joints)
     lo, hi = jnp.asarray(nao.lower[joints]), jnp.asarray(nao.upper[joints])
 
