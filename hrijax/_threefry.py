@@ -8,12 +8,11 @@ project's 2-core CPU, under load, a program drawing ``uniform`` compiled in 1.20
 0.14 s with this lowering; ``normal`` 1.35 -> 0.36 s, ``split`` 0.62 -> 0.08 s).
 :func:`install` lowers the primitive on CPUs to one XLA FFI call of
 ``hrijax_threefry2x32`` in ``hrijax/soft_dtw/_native.c`` (built with the DTW kernels)
-instead. The hash is
-integer arithmetic, so the bits are JAX's own, and every draw is the same bit for bit
-(tested against JAX's lowering, in a process with the C kernels off). Where the C
-kernels are off (``HRIJAX_NATIVE=0``), not built or not found, and in programs lowered
-for ``jax.export`` (which run where the kernel is unknown), JAX's own lowering runs.
-``hrijax`` installs it on import.
+instead. The hash is integer arithmetic, so the bits are JAX's own, and every draw is
+the same bit for bit (tested against JAX's lowering, in a process with the C kernels
+off). Where the C kernels are off (``HRIJAX_NATIVE=0``), not built or not found, and
+in programs lowered for ``jax.export`` (which run where the kernel is unknown), JAX's
+own lowering runs. ``hrijax`` installs it on import.
 """
 
 from __future__ import annotations

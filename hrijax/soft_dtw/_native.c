@@ -489,7 +489,6 @@ XLA_FFI_Error *hrijax_pchip_fill(XLA_FFI_CallFrame *frame) {
   return NULL;
 }
 
-
 /* Threefry-2x32 (Salmon et al. 2011, 20 rounds), the hash under jax.random's default
    PRNG, as JAX's lowering computes it (jax._src.random.threefry2x32): the keys k1, k2
    and the counts x1, x2, all uint32 of one shape (broadcast by the caller), hashed
