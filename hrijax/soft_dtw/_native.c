@@ -13,6 +13,9 @@
    Euclidean, 1 Euclidean. Out: val; with the gradient also gz (n, d) = d val / d z and
    ed = <E, D> (for d val / d gamma = (val - ed) / gamma). */
 #include <math.h>
+#include <pthread.h>
+#include <stdatomic.h>
+#include <stddef.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -136,6 +139,121 @@ static XLA_FFI_Error *status(const XLA_FFI_Api *api, int rc) {
   return NULL;
 }
 
+/* ---- a call's pairs shared out over XLA's intra-op thread pool ----
+   The pool is the one XLA:CPU runs its own compute on. The calling thread and up to
+   `threads - 1` tasks claim pairs one at a time, so every pair is computed as alone
+   (the same bits however many threads run), and a task that starts late, or never
+   while the caller works, takes none. The caller waits for the pairs that were
+   claimed, never for a task to start; the job is freed by the last of the caller and
+   the tasks to let go of it (a late task reads only the job, not the call's
+   arguments, which live on the caller's stack until every pair is done). */
+typedef void PairFn(const void *call, long p, float *buf);
+
+typedef struct {
+  long P;           /* pairs */
+  size_t floats;    /* a worker's scratch */
+  PairFn *run;      /* computes pair p of call */
+  const void *call;
+  atomic_long next; /* the next pair to claim */
+  long done;        /* pairs finished (under mu) */
+  int holders;      /* the caller and the tasks not yet finished (under mu) */
+  pthread_mutex_t mu;
+  pthread_cond_t cv;
+} Job;
+
+static void let_go(Job *j) {
+  pthread_mutex_lock(&j->mu);
+  const int last = --j->holders == 0;
+  pthread_mutex_unlock(&j->mu);
+  if (!last) return;
+  pthread_mutex_destroy(&j->mu);
+  pthread_cond_destroy(&j->cv);
+  free(j);
+}
+
+/* Claim and compute pairs until none is left. */
+static void work(Job *j, float *buf) {
+  long p;
+  while ((p = atomic_fetch_add(&j->next, 1)) < j->P) {
+    j->run(j->call, p, buf);
+    pthread_mutex_lock(&j->mu);
+    if (++j->done == j->P) pthread_cond_broadcast(&j->cv);
+    pthread_mutex_unlock(&j->mu);
+  }
+}
+
+/* A pool task: it claims pairs only with its scratch in hand (else the caller, who
+   has its own, is left to do them). */
+static void task(void *data) {
+  Job *j = data;
+  float *buf = malloc(sizeof(float) * j->floats);
+  if (buf != NULL) work(j, buf);
+  free(buf);
+  let_go(j);
+}
+
+static void drop(const XLA_FFI_Api *api, XLA_FFI_Error *err) {
+  XLA_FFI_Error_Destroy_Args args = {XLA_FFI_Error_Destroy_Args_STRUCT_SIZE, NULL, err};
+  api->XLA_FFI_Error_Destroy(&args);
+}
+
+/* The threads to use: XLA's intra-op pool's size, at most $HRIJAX_NATIVE_THREADS (1:
+   the caller alone); 1 where the runtime has no pool. */
+static long pool_threads(XLA_FFI_CallFrame *frame) {
+  const XLA_FFI_Api *api = frame->api;
+  if (api->struct_size < offsetof(XLA_FFI_Api, XLA_FFI_ThreadPool_Schedule) + sizeof(void *))
+    return 1;
+  int64_t n = 1;
+  XLA_FFI_ThreadPool_NumThreads_Args args = {XLA_FFI_ThreadPool_NumThreads_Args_STRUCT_SIZE,
+                                             NULL, frame->ctx, &n};
+  XLA_FFI_Error *err = api->XLA_FFI_ThreadPool_NumThreads(&args);
+  if (err != NULL) {
+    drop(api, err);
+    return 1;
+  }
+  const char *cap = getenv("HRIJAX_NATIVE_THREADS");
+  if (cap != NULL && atol(cap) >= 1 && atol(cap) < n) n = atol(cap);
+  return n < 1 ? 1 : n;
+}
+
+/* below this many DP cells a call runs on the caller alone (a task's start and its
+   scratch cost more than the cells) */
+#define SHARE_CELLS 32768
+
+/* run(call, p, scratch) for the P pairs of `pair_cells` cells each; -1: out of memory. */
+static int share_pairs(XLA_FFI_CallFrame *frame, long P, double pair_cells, size_t floats,
+                       PairFn *run, const void *call) {
+  Job *j = calloc(1, sizeof(Job));
+  float *buf = malloc(sizeof(float) * floats);
+  if (j == NULL || buf == NULL) { free(j); free(buf); return -1; }
+  j->P = P, j->floats = floats, j->run = run, j->call = call, j->holders = 1;
+  atomic_init(&j->next, 0);
+  pthread_mutex_init(&j->mu, NULL);
+  pthread_cond_init(&j->cv, NULL);
+  long threads = P >= 2 && P * pair_cells >= SHARE_CELLS ? pool_threads(frame) : 1;
+  if (threads > P) threads = P;
+  for (long t = 1; t < threads; t++) {
+    pthread_mutex_lock(&j->mu);
+    j->holders++; /* before the task can run and let go */
+    pthread_mutex_unlock(&j->mu);
+    XLA_FFI_ThreadPool_Schedule_Args args = {XLA_FFI_ThreadPool_Schedule_Args_STRUCT_SIZE, NULL,
+                                             frame->ctx, task, j};
+    XLA_FFI_Error *err = frame->api->XLA_FFI_ThreadPool_Schedule(&args);
+    if (err != NULL) { /* no pool after all: this task will not run */
+      drop(frame->api, err);
+      let_go(j);
+      break;
+    }
+  }
+  work(j, buf);
+  free(buf);
+  pthread_mutex_lock(&j->mu);
+  while (j->done < j->P) pthread_cond_wait(&j->cv, &j->mu);
+  pthread_mutex_unlock(&j->mu);
+  let_go(j);
+  return 0;
+}
+
 /* HRIJAX_PART 1 or 2 compiles only the soft-DTW or the hard DTW half (the two are
    compiled in parallel and linked together); undefined, both. */
 #if HRIJAX_PART != 2
@@ -234,35 +352,34 @@ INLINE void pair(int n, int m, int d, const float *restrict z, const float *rest
   *ed = dot;
 }
 
-/* All P pairs; gamma and band per group of `group` consecutive pairs (vmap's batch). */
-INLINE int sweep_all(long P, long group, int n, int m, int d, const float *z, const float *y,
-                     const float *w, const float *gamma, const int *band, int metric, int want_grad,
-                     float *val, float *gz, float *ed) {
-  const size_t K = (size_t)n + m - 1;
-  const size_t floats = (size_t)d * n + (size_t)d * m + m + 3 * ((size_t)n + 1) +
-                        (want_grad ? 2 * ((size_t)n * m + 2 * K + 2) + (size_t)d * n : 0);
-  float *buf = malloc(sizeof(float) * floats);
-  if (buf == NULL) return -1;
-  for (long p = 0; p < P; p++) {
-    const float *zp = z + (size_t)p * n * d, *yp = y + (size_t)p * m * d, *wp = w + (size_t)p * m;
-    pair(n, m, d, zp, yp, wp, gamma[p / group], band[p / group], metric, want_grad, val + p,
-         want_grad ? gz + (size_t)p * n * d : NULL, want_grad ? ed + p : NULL, buf);
-  }
-  free(buf);
-  return 0;
-}
+/* One call's arguments: P pairs in groups of `group` (a gamma and band each). */
+typedef struct {
+  long group;
+  int n, m, d, metric, want_grad;
+  const float *z, *y, *w, *gamma;
+  const int *band;
+  float *val, *gz, *ed;
+} SoftCall;
 
-/* the sweep compiled for d = 1, 2 and 4 (the loops over dimensions unrolled inside the
-   vectorized loops over rows; the caller pads d = 3 to 4 and sends d > 4 to XLA) */
-INLINE int sweep(long P, long group, int n, int m, int d, const float *z, const float *y,
-                 const float *w, const float *gamma, const int *band, int metric, int want_grad,
-                 float *val, float *gz, float *ed) {
-  switch (d) {
-#define CASE(D) \
-  case D: return sweep_all(P, group, n, m, D, z, y, w, gamma, band, metric, want_grad, val, gz, ed);
-    CASE(1) CASE(2) CASE(4)
+/* pair p, the sweep compiled for d = 1, 2 and 4 and each metric and mode (the loops
+   over dimensions unrolled inside the vectorized loops over rows; the caller pads d = 3
+   to 4 and sends d > 4 to XLA) */
+static void soft_pair(const void *call, long p, float *buf) {
+  const SoftCall *c = call;
+  const int n = c->n, m = c->m;
+  const size_t zo = (size_t)p * n * c->d, yo = (size_t)p * m * c->d;
+  const float *w = c->w + (size_t)p * m, gamma = c->gamma[p / c->group];
+  const int band = c->band[p / c->group];
+  float *gz = c->want_grad ? c->gz + zo : NULL, *ed = c->want_grad ? c->ed + p : NULL;
+  switch (c->d * 4 + c->metric * 2 + c->want_grad) {
+#define CASE(D, M, G)                                                                      \
+  case D * 4 + M * 2 + G:                                                                  \
+    pair(n, m, D, c->z + zo, c->y + yo, w, gamma, band, M, G, c->val + p, gz, ed, buf);    \
+    break;
+    CASE(1, 0, 0) CASE(1, 0, 1) CASE(1, 1, 0) CASE(1, 1, 1)
+    CASE(2, 0, 0) CASE(2, 0, 1) CASE(2, 1, 0) CASE(2, 1, 1)
+    CASE(4, 0, 0) CASE(4, 0, 1) CASE(4, 1, 0) CASE(4, 1, 1)
 #undef CASE
-    default: return -2;
   }
 }
 
@@ -271,10 +388,15 @@ INLINE XLA_FFI_Error *handle(XLA_FFI_CallFrame *frame, int metric, int want_grad
   Shapes sh;
   XLA_FFI_Error *err;
   if (prologue(frame, 5, want_grad ? 3 : 1, &sh, &err)) return err;
+  if (sh.d != 1 && sh.d != 2 && sh.d != 4) return status(frame->api, -2);
   XLA_FFI_Buffer **a = (XLA_FFI_Buffer **)frame->args.args, **r = (XLA_FFI_Buffer **)frame->rets.rets;
-  return status(frame->api, sweep(sh.P, sh.group, sh.n, sh.m, sh.d, a[0]->data, a[1]->data,
-                                  a[2]->data, a[3]->data, a[4]->data, metric, want_grad, r[0]->data,
-                                  want_grad ? r[1]->data : NULL, want_grad ? r[2]->data : NULL));
+  const SoftCall call = {sh.group, sh.n, sh.m, sh.d, metric, want_grad,
+                         a[0]->data, a[1]->data, a[2]->data, a[3]->data, a[4]->data,
+                         r[0]->data, want_grad ? r[1]->data : NULL, want_grad ? r[2]->data : NULL};
+  const size_t K = (size_t)sh.n + sh.m - 1;
+  const size_t floats = (size_t)sh.d * sh.n + (size_t)sh.d * sh.m + sh.m + 3 * ((size_t)sh.n + 1) +
+                        (want_grad ? 2 * ((size_t)sh.n * sh.m + 2 * K + 2) + (size_t)sh.d * sh.n : 0);
+  return status(frame->api, share_pairs(frame, sh.P, (double)sh.n * sh.m, floats, soft_pair, &call));
 }
 
 XLA_FFI_Error *hrijax_soft_dtw_value_sqeuclidean(XLA_FFI_CallFrame *f) { return handle(f, 0, 0); }
@@ -339,30 +461,32 @@ INLINE void hard_pair(int n, int m, int d, const float *restrict z, const float 
   *length = steps;
 }
 
-INLINE int hard_all(long P, long group, int n, int m, int d, const float *z, const float *y,
-                    const int *band, int metric, int want_paths, float *val, int *paths,
-                    int *lengths) {
-  const size_t K = (size_t)n + m - 1;
-  const size_t floats = (size_t)d * n + (size_t)d * m + 3 * ((size_t)n + 1) +
-                        (want_paths ? (K * n + 3) / 4 : 0);
-  float *buf = malloc(sizeof(float) * floats);
-  if (buf == NULL) return -1;
-  for (long p = 0; p < P; p++)
-    hard_pair(n, m, d, z + (size_t)p * n * d, y + (size_t)p * m * d, band[p / group], metric,
-              want_paths, val + p, want_paths ? paths + (size_t)p * K * 2 : NULL,
-              want_paths ? lengths + p : NULL, buf);
-  free(buf);
-  return 0;
-}
+typedef struct {
+  long group;
+  int n, m, d, metric, want_paths;
+  const float *z, *y;
+  const int *band;
+  float *val;
+  int *paths, *lengths;
+} HardCall;
 
-INLINE int hard(long P, long group, int n, int m, int d, const float *z, const float *y,
-                const int *band, int metric, int want_paths, float *val, int *paths, int *lengths) {
-  switch (d) {
-#define CASE(D) \
-  case D: return hard_all(P, group, n, m, D, z, y, band, metric, want_paths, val, paths, lengths);
-    CASE(1) CASE(2) CASE(4)
+/* pair p, compiled for d = 1, 2 and 4, each metric and mode */
+static void hard_pair_of(const void *call, long p, float *buf) {
+  const HardCall *c = call;
+  const int n = c->n, m = c->m;
+  const size_t K = (size_t)n + m - 1, zo = (size_t)p * n * c->d, yo = (size_t)p * m * c->d;
+  const int band = c->band[p / c->group];
+  int *path = c->want_paths ? c->paths + (size_t)p * K * 2 : NULL;
+  int *length = c->want_paths ? c->lengths + p : NULL;
+  switch (c->d * 4 + c->metric * 2 + c->want_paths) {
+#define CASE(D, M, G)                                                                          \
+  case D * 4 + M * 2 + G:                                                                      \
+    hard_pair(n, m, D, c->z + zo, c->y + yo, band, M, G, c->val + p, path, length, buf);       \
+    break;
+    CASE(1, 0, 0) CASE(1, 0, 1) CASE(1, 1, 0) CASE(1, 1, 1)
+    CASE(2, 0, 0) CASE(2, 0, 1) CASE(2, 1, 0) CASE(2, 1, 1)
+    CASE(4, 0, 0) CASE(4, 0, 1) CASE(4, 1, 0) CASE(4, 1, 1)
 #undef CASE
-    default: return -2;
   }
 }
 
@@ -371,10 +495,15 @@ INLINE XLA_FFI_Error *handle_hard(XLA_FFI_CallFrame *frame, int metric, int want
   Shapes sh;
   XLA_FFI_Error *err;
   if (prologue(frame, 3, want_paths ? 3 : 1, &sh, &err)) return err;
+  if (sh.d != 1 && sh.d != 2 && sh.d != 4) return status(frame->api, -2);
   XLA_FFI_Buffer **a = (XLA_FFI_Buffer **)frame->args.args, **r = (XLA_FFI_Buffer **)frame->rets.rets;
-  return status(frame->api, hard(sh.P, sh.group, sh.n, sh.m, sh.d, a[0]->data, a[1]->data,
-                                 a[2]->data, metric, want_paths, r[0]->data,
-                                 want_paths ? r[1]->data : NULL, want_paths ? r[2]->data : NULL));
+  const HardCall call = {sh.group, sh.n, sh.m, sh.d, metric, want_paths,
+                         a[0]->data, a[1]->data, a[2]->data, r[0]->data,
+                         want_paths ? r[1]->data : NULL, want_paths ? r[2]->data : NULL};
+  const size_t K = (size_t)sh.n + sh.m - 1;
+  const size_t floats = (size_t)sh.d * sh.n + (size_t)sh.d * sh.m + 3 * ((size_t)sh.n + 1) +
+                        (want_paths ? (K * sh.n + 3) / 4 : 0);
+  return status(frame->api, share_pairs(frame, sh.P, (double)sh.n * sh.m, floats, hard_pair_of, &call));
 }
 
 XLA_FFI_Error *hrijax_dtw_value_sqeuclidean(XLA_FFI_CallFrame *f) { return handle_hard(f, 0, 0); }

@@ -47,6 +47,16 @@ a ``vmap`` of problems is one call over all of their pairs; inside ``shard_map``
 device calls it on its share. The soft-DTW differentiates once (``jax.custom_vjp``):
 the forward sweep keeps the gradient, the backward only scales it. The hard DTW's
 derivatives come from the XLA loops (``jax.custom_jvp``).
+
+A call's pairs are shared out over XLA's intra-op thread pool (the one XLA:CPU runs
+its own compute on, one thread a core), both DTW kernels: the calling thread and the
+pool's claim pairs one at a time, so every pair is computed as alone, the same bits
+with any number of threads (tested); calls of fewer than 32768 cells run on the caller
+alone. The soft-DTW barycenter of ``benchmarks/bench_dtw.py`` (20 series x 200 x 4, 30
+L-BFGS iterations) on one device took 88-97 ms instead of 175-232 ms on this project's
+2-core CPU, the chapter 2 grid (``missing_data`` alone) 104 s instead of 153 s.
+``HRIJAX_NATIVE_THREADS=N`` caps the threads (read at every call; 1: the caller
+alone).
 """
 
 from __future__ import annotations
@@ -82,7 +92,9 @@ METRICS = ("sqeuclidean", "euclidean")
 # -ffast-math (vectorized expf/logf); the hard DTW half (2) without it: a correctly
 # rounded sqrt, and FMA contraction in the order of XLA's (see sq_dist in the C), so its
 # costs and argmins are the XLA loops' bit for bit
-_FLAGS = ("-O2", "-ftree-vectorize", "-fvect-cost-model=dynamic", "-march=native", "-fPIC")
+_FLAGS = (
+    "-O2", "-ftree-vectorize", "-fvect-cost-model=dynamic", "-march=native", "-fPIC", "-pthread"
+)  # fmt: skip
 _PART_FLAGS = {
     1: ("-ffast-math",),
     2: ("-fno-math-errno", "-fno-trapping-math", "-ffp-contract=fast"),
@@ -173,7 +185,7 @@ def _compile(cc: str, lib: Path) -> None:
                 raise RuntimeError(f"{' '.join(cmd)} failed: {err.strip()[-500:]}")
         out = Path(tmp) / "kernels.so"
         # without -ffast-math: its crtfastmath would set flush-to-zero process-wide
-        link = [cc, "-shared", *map(str, objects), "-o", str(out), "-lm"]
+        link = [cc, "-shared", "-pthread", *map(str, objects), "-o", str(out), "-lm"]
         run = subprocess.run(link, capture_output=True, text=True, check=False)
         if run.returncode != 0:
             raise RuntimeError(f"{' '.join(link)} failed: {run.stderr.strip()[-500:]}")

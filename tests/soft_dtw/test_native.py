@@ -104,6 +104,42 @@ def test_agrees_with_xla_kernel_and_vmaps(rng):
 
 
 @needs_native
+def test_pairs_shared_over_threads_give_the_callers_bits(rng, monkeypatch):
+    """A call's pairs shared out over XLA's intra-op pool (the default) and on the
+    calling thread alone (``HRIJAX_NATIVE_THREADS=1``): the same soft-DTW values and
+    gradients and hard DTW values and paths bit for bit, in repeated calls (a race
+    would show as a differing or missing pair), with a gamma and band per vmapped
+    problem and an odd number of pairs."""
+    P, B, n, m, d = 3, 7, 90, 110, 2  # 7 pairs of 9900 cells a problem: shared
+    ys = jnp.asarray(np.cumsum(rng.normal(size=(P, B, m, d)), 2), jnp.float32)
+    zs = jnp.asarray(rng.normal(size=(P, B, n, d)), jnp.float32)
+    w = jnp.asarray(rng.uniform(size=(P, B, m)) > 0.1, jnp.float32)
+    gammas = jnp.asarray([0.01, 0.1, 1.0], jnp.float32)
+    bands = jnp.asarray([5, 40, n + m], jnp.int32)
+
+    def f(z, y, wt, g, b):
+        return jnp.sum(_windowed.soft_dtw_to_data(z, y, g, b, y_weight=wt))
+
+    def g(z, y, b):
+        return _windowed.dtw_paths_to_data(z, y, b, "sqeuclidean")
+
+    soft = jax.jit(jax.vmap(jax.value_and_grad(f, argnums=(0, 3))))
+    hard = jax.jit(jax.vmap(g))
+
+    def both():
+        out = soft(zs, ys, w, gammas, bands), hard(zs, ys, bands)
+        return [np.asarray(a) for a in jax.tree.leaves(out)]
+
+    monkeypatch.setenv("HRIJAX_NATIVE_THREADS", "1")
+    alone = both()
+    monkeypatch.delenv("HRIJAX_NATIVE_THREADS")
+    for _ in range(20):
+        for a, b in zip(alone, both(), strict=True):
+            np.testing.assert_array_equal(a.view(np.uint32), b.view(np.uint32))
+    assert np.isfinite(alone[0]).all() and (alone[0] > 0).all()
+
+
+@needs_native
 def test_routing():
     """float32 with 1-4 dimensions runs the C (a custom call in the program); float64 and
     more than 4 dimensions run the XLA loops."""
