@@ -5,7 +5,9 @@ barycenters on these smooth series and on random walks of the same size.
 Run: ``python -m benchmarks.bench_dtw`` (needs the ``bench`` extra). The soft-DTW
 rows that go through the barycenter's kernel (value+grad, the barycenters) run its C
 version where it is built; ``HRIJAX_NATIVE=0 python -m benchmarks.bench_dtw`` times
-the XLA one.
+the XLA one. The C shares a call's pairs over XLA's intra-op pool (a thread a core);
+the "one thread" rows cap it at the calling thread (``HRIJAX_NATIVE_THREADS=1``), as
+tslearn's barycenter runs on one core.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.common import report, time_call
+from benchmarks.common import native_threads, report, time_call
 from hrijax import soft_dtw as sd
 
 
@@ -67,6 +69,9 @@ def main(n_series: int = 20, T: int = 200, d: int = 4, gamma: float = 0.1):
     ratios["pairwise_dtw"] = report(
         "all-pairs DTW (190 pairs)", ours, peer, "dtaidistance", first, target=2.0
     )
+    with native_threads(1):
+        first_1, ours_1 = time_call(sd.pairwise_dtw, X32)
+    report("  ... the C on one thread", ours_1, peer, "dtaidistance", first_1)
     print(f"{'':<36} max relative difference {err:.1e}")
     devices = jax.devices()
     if len(devices) > 1:
@@ -164,6 +169,18 @@ def main(n_series: int = 20, T: int = 200, d: int = 4, gamma: float = 0.1):
             ratios[key + ("" if split is None else "_split")] = report(
                 f"soft-DTW barycenter, {label}{where}", ours, peer, "tslearn", first, target=10.0
             )
+            if split is None:  # tslearn runs on one core: the same on one thread
+                with native_threads(1):
+                    first_1, ours_1 = time_call(
+                        lambda xs, init=init: (
+                            sd.soft_dtw_barycenter(
+                                xs, gamma, init=jnp.asarray(init, jnp.float32), n_iter=30
+                            ).barycenter
+                        ),
+                        jnp.asarray(data, jnp.float32),
+                        repeats=3,
+                    )
+                report("  ... the C on one thread", ours_1, peer, "tslearn", first_1)
     return ratios
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
 import time
 
 import jax
@@ -30,3 +32,18 @@ def report(name: str, ours: float, peer: float, peer_name: str, compile_s: float
         f"speed-up {ratio:6.2f}x{tgt}   [compile {compile_s:.1f} s]"
     )
     return ratio
+
+
+@contextlib.contextmanager
+def native_threads(n: int):
+    """Cap the C kernels' threads at ``n`` inside the block (``HRIJAX_NATIVE_THREADS``,
+    read at every call; 1: the calling thread alone, as one core)."""
+    old = os.environ.get("HRIJAX_NATIVE_THREADS")
+    os.environ["HRIJAX_NATIVE_THREADS"] = str(n)
+    try:
+        yield
+    finally:
+        if old is None:
+            del os.environ["HRIJAX_NATIVE_THREADS"]
+        else:
+            os.environ["HRIJAX_NATIVE_THREADS"] = old
