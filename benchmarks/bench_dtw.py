@@ -45,9 +45,9 @@ def main(n_series: int = 20, T: int = 200, d: int = 4, gamma: float = 0.1):
     X += rng.normal(scale=0.01, size=X.shape)
     X64 = X.astype(np.float64)
     X32 = jnp.asarray(X, jnp.float32)
-    from hrijax.soft_dtw import _native
+    from hrijax import _native
 
-    kernel = "C (hrijax.soft_dtw._native)" if _native.available() else "XLA"
+    kernel = "C (hrijax._native)" if _native.available() else "XLA"
     print(
         f"workload: {n_series} series x {T} steps x {d} dims; {jax.devices()[0].platform}, "
         f"{os.cpu_count()} cpus, float32 for hrijax; the barycenter's soft-DTW kernel: "

@@ -1,5 +1,5 @@
 """The barycenter's soft-DTW kernel three ways: hrijax's XLA loops, hrijax's C kernel
-(``hrijax.soft_dtw._native``, the default on CPUs where it is built) and a plain C
+(``hrijax._native``, the default on CPUs where it is built) and a plain C
 reference swept another way.
 
 Not a peer library: ``benchmarks/native/soft_dtw_ref.c`` holds Alg. 1 and 2 of Cuturi &
@@ -30,8 +30,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks.common import time_call
+from hrijax import _native
 from hrijax._xla import set_small_loop_threshold
-from hrijax.soft_dtw import _native
 from hrijax.soft_dtw._windowed import soft_dtw_to_data
 
 REFERENCE = Path(__file__).with_name("native") / "soft_dtw_ref.c"

@@ -7,12 +7,12 @@ xors, which XLA compiles anew in every program and at every draw's shape (on thi
 project's 2-core CPU, under load, a program drawing ``uniform`` compiled in 1.20 s,
 0.14 s with this lowering; ``normal`` 1.35 -> 0.36 s, ``split`` 0.62 -> 0.08 s).
 :func:`install` lowers the primitive on CPUs to one XLA FFI call of
-``hrijax_threefry2x32`` in ``hrijax/soft_dtw/_native.c`` (built with the DTW kernels)
-instead. The hash is integer arithmetic, so the bits are JAX's own, and every draw is
-the same bit for bit (tested against JAX's lowering, in a process with the C kernels
-off). Where the C kernels are off (``HRIJAX_NATIVE=0``), not built or not found, and
-in programs lowered for ``jax.export`` (which run where the kernel is unknown), JAX's
-own lowering runs. ``hrijax`` installs it on import.
+``hrijax_threefry2x32`` in ``hrijax/_native.c`` (the project's C library, built
+with the DTW kernels) instead. The hash is integer arithmetic, so the bits are JAX's
+own, and every draw is the same bit for bit (tested against JAX's lowering, in a
+process with the C kernels off). Where the C kernels are off (``HRIJAX_NATIVE=0``),
+not built or not found, and in programs lowered for ``jax.export`` (which run where
+the kernel is unknown), JAX's own lowering runs. ``hrijax`` installs it on import.
 """
 
 from __future__ import annotations
@@ -23,6 +23,8 @@ import jax
 import jax.numpy as jnp
 from jax.extend.random import threefry2x32_p
 from jax.interpreters import mlir
+
+from hrijax import _native
 
 __all__ = ["install"]
 
@@ -38,8 +40,6 @@ def _jax_cpu_rule():
 
 def _hash_in_c(k1, k2, x1, x2):
     """The hash of the broadcast ``k1, k2, x1, x2`` (uint32) by the C kernel."""
-    from hrijax.soft_dtw import _native
-
     shape = jnp.broadcast_shapes(*(jnp.shape(a) for a in (k1, k2, x1, x2)))
     args = [jnp.broadcast_to(a, shape) for a in (k1, k2, x1, x2)]
     out = jax.ShapeDtypeStruct(shape, jnp.uint32)
@@ -51,8 +51,6 @@ _c_rule = mlir.lower_fun(_hash_in_c, multiple_results=True)
 
 def _rule(jax_rule):
     def lower(ctx, *args):
-        from hrijax.soft_dtw import _native
-
         empty = any(0 in a.shape for a in ctx.avals_out)
         # jax.export's programs run where this process' FFI targets are unknown
         exporting = getattr(ctx.module_context.lowering_parameters, "for_export", True)

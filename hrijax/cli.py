@@ -163,10 +163,10 @@ def _run_in_children(args, names, overrides, jobs, runs) -> list[str]:
 
 
 def _build_kernels() -> None:
-    """Build the C kernels (:mod:`hrijax.soft_dtw._native`) here, before the children
+    """Build the C kernels (:mod:`hrijax._native`) here, before the children
     start, so that no child builds them while the others wait on its lock inside their
     first compile; says how long a build took (a cached one is loaded in milliseconds)."""
-    from hrijax.soft_dtw import _native
+    from hrijax import _native
 
     t0 = time.perf_counter()
     if _native.available() and time.perf_counter() - t0 > 0.5:

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from hrijax import _random
+from hrijax import _native, _random
 from hrijax._checks import as_series, check_int, is_concrete
 
 __all__ = [
@@ -278,11 +278,9 @@ def _pchip_edge(h0, h1, d0, d1):
 
 def _pchip_column(y):
     """PCHIP-fill ``(..., T)``, each row at integer times; ends held at nearest value:
-    in C where the DTW kernels run (float32 on a CPU, :mod:`hrijax.soft_dtw._native`;
+    in C where the DTW kernels run (float32 on a CPU, :mod:`hrijax._native`;
     one custom call where this XLA version compiles into dozens of kernels: a chapter
     2 grid program 2-3 s less to compile), else in XLA."""
-    from hrijax.soft_dtw import _native  # here: hrijax.soft_dtw imports this module
-
     if _native.available(y.dtype):
         return _native.pchip_rows(y, _pchip_rows_xla)
     return _pchip_rows_xla(y)

@@ -11,8 +11,7 @@ import pytest
 from jax.extend.random import threefry_2x32
 
 import hrijax  # noqa: F401  (installs the lowering)
-from hrijax import _threefry
-from hrijax.soft_dtw import _native
+from hrijax import _native, _threefry
 
 needs_c = pytest.mark.skipif(
     not _native.available(), reason="the C kernels are not built here (no compiler, or off)"

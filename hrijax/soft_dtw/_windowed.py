@@ -38,7 +38,8 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from hrijax.soft_dtw import _engine, _native
+from hrijax import _native
+from hrijax.soft_dtw import _engine
 
 __all__ = ["soft_dtw_to_data"]
 
@@ -57,7 +58,7 @@ def check_dp_runs(dp_runs) -> int:
     cores take: the runs of anti-diagonals the hard DTW sweeps in XLA's loops, each on
     only the rows its cells occupy. The values are the same for any count; more runs
     sweep fewer cells (faster to run) and compile longer (each run is a loop of its
-    own). The C kernel (:mod:`hrijax.soft_dtw._native`) takes no runs."""
+    own). The C kernel (:mod:`hrijax._native`) takes no runs."""
     if dp_runs is None:
         return _HARD_BLOCKS
     if isinstance(dp_runs, bool) or not isinstance(dp_runs, int) or dp_runs < 1:
@@ -66,7 +67,7 @@ def check_dp_runs(dp_runs) -> int:
 
 
 def _runs_native(native: bool, zs, *data) -> bool:
-    """Whether a kernel here runs in C (:mod:`hrijax.soft_dtw._native`): asked for, and
+    """Whether a kernel here runs in C (:mod:`hrijax._native`): asked for, and
     ``zs (B, n, d)`` and the data arrays all of one dtype the C takes."""
     same = all(jnp.dtype(a.dtype) == jnp.dtype(zs.dtype) for a in data)
     return native and same and _native.available(zs.dtype, zs.shape[-1])
@@ -294,7 +295,7 @@ def soft_dtw_to_data(
     ``y_weight`` are treated as constants (``lax.stop_gradient``). Unvalidated: a
     building block.
 
-    float32 on a CPU runs the C kernel of :mod:`hrijax.soft_dtw._native` where it
+    float32 on a CPU runs the C kernel of :mod:`hrijax._native` where it
     could be built (the same values to float rounding, differentiable once);
     ``native=False`` forces the XLA loops here.
     """
@@ -348,7 +349,7 @@ def dtw_to_data(
     as a static int (:func:`~hrijax.soft_dtw._engine.static_band`), so only the rows
     inside the band are swept; None sweeps every row. Unvalidated: a building block.
 
-    float32 on a CPU runs the C kernel of :mod:`hrijax.soft_dtw._native` where it
+    float32 on a CPU runs the C kernel of :mod:`hrijax._native` where it
     could be built (the same values to float rounding; ``n_blocks`` and ``band_rows``
     do not apply there, it masks the band); ``native=False`` forces the XLA loops.
     Derivatives come from the XLA loops either way.

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from tslearn.barycenters import dtw_barycenter_averaging, softdtw_barycenter
 
-from hrijax.soft_dtw import _native, dba, soft_dtw, soft_dtw_barycenter
+from hrijax import _native
+from hrijax.soft_dtw import dba, soft_dtw, soft_dtw_barycenter
 
 from .test_pipeline import warped_demos
 
@@ -49,7 +50,7 @@ def test_soft_dtw_barycenter_objective_vs_tslearn(x64, rng):
 
 @pytest.mark.parametrize("d", [1, 2])
 def test_soft_dtw_barycenter_float32_vs_tslearn(rng, d):
-    """float32 runs the C kernel where it is built (``hrijax.soft_dtw._native``; the XLA
+    """float32 runs the C kernel where it is built (``hrijax._native``; the XLA
     loops elsewhere): it reaches tslearn's float64 objective within 1 %, as float64
     does above, and the XLA loops' own float32 barycenter within 1e-3 of the data's
     scale (L-BFGS from the same start; rounding moves the iterates a little)."""

@@ -1,4 +1,4 @@
-"""The C DTW kernels (``hrijax.soft_dtw._native``) against the float64 cost-matrix
+"""The C DTW kernels (``hrijax._native``) against the float64 cost-matrix
 kernel (itself tested against tslearn) and against the XLA kernels they stand in for:
 soft-DTW values, gradients in the moving series and in gamma, hard DTW values and
 paths, bands, weights, both metrics, 1-4 dimensions, ``vmap``, the fallbacks and the
@@ -14,7 +14,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hrijax.soft_dtw import _native, _windowed
+from hrijax import _native
+from hrijax.soft_dtw import _windowed
 from hrijax.soft_dtw.soft import batched_soft_dtw
 
 needs_native = pytest.mark.skipif(
@@ -194,7 +195,8 @@ def test_build_is_cached_and_keyed(tmp_path):
     """A second process finds the library built by the first and runs no compiler (the
     same compiler's version, but any build would fail)."""
     code = (
-        "import jax.numpy as jnp; from hrijax.soft_dtw import _native, _windowed; "
+        "import jax.numpy as jnp; from hrijax import _native; "
+        "from hrijax.soft_dtw import _windowed; "
         "assert _native.available(); z = jnp.ones((1, 3, 1)); "
         "print(float(_windowed.soft_dtw_to_data(z, z, 0.1, 6)[0]))"
     )

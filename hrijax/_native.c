@@ -1,5 +1,5 @@
 /* Soft-DTW from moving series to fixed data (Cuturi & Blondel 2017, Alg. 1 and 2) and
-   the hard DTW (eq. 2.7, below) in plain C, as XLA FFI handlers: hrijax.soft_dtw._native
+   the hard DTW (eq. 2.7, below) in plain C, as XLA FFI handlers: hrijax._native
    compiles it on first use and soft_dtw_to_data, dtw_to_data and dtw_paths_to_data
    (hrijax.soft_dtw._windowed) call it on CPUs, float32. The same
    recursion, costs and band as the XLA kernel there, swept the same way: anti-diagonal

@@ -1,13 +1,13 @@
-"""The DTW kernels in C (private): compiled on first use, called as XLA FFI targets.
+"""The project's C library (private): compiled on first use, called as XLA FFI targets.
 
-Two of :mod:`hrijax.soft_dtw._windowed`'s kernels run ``_native.c`` instead of their
-XLA loops when the arrays are float32 on a CPU with 1-4 dimensions and a C compiler is
-found:
+``_native.c`` holds the kernels that run in C instead of their XLA loops when the
+arrays are float32 on a CPU (the DTW kernels with 1-4 dimensions) and a C compiler
+is found:
 
 * :func:`~hrijax.soft_dtw._windowed.soft_dtw_to_data` (the soft-DTW barycenter's
   objective), as :func:`soft_dtw_values`: the same recursion (Cuturi & Blondel 2017,
   Alg. 1 and 2 with the stored softmin shares), costs, weights and band, swept by
-  anti-diagonals in the same order, one pair at a time. XLA's loops take 8.1-9.3 ns a
+  anti-diagonals in the same order, one pair at a time on each thread. XLA's loops take 8.1-9.3 ns a
   cell for a value and gradient on this project's 2-core Zen 2 CPU, the C 4.5-5.7
   (``benchmarks/bench_native.py``: 1.65-2.0x).
 * :func:`~hrijax.soft_dtw._windowed.dtw_to_data` and ``dtw_paths_to_data`` (eq. 2.7),
