@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.interpolate import PchipInterpolator
 
+from hrijax import _native
 from hrijax.soft_dtw import (
-    _native,
     dtw_distance,
     generalize,
     generalize_interpolated,
