@@ -139,6 +139,17 @@ static XLA_FFI_Error *status(const XLA_FFI_Api *api, int rc) {
   return NULL;
 }
 
+/* The kernels are compiled for d = 1, 2 and 4 (the loops over dimensions unrolled
+   inside the vectorized loops over rows; the callers pad d = 3 to 4 and send d > 4 to
+   XLA), each metric (0 squared Euclidean, 1 Euclidean) and mode (1: with the gradient
+   or the paths): a pair's function switches on SPECIALIZATION over these. */
+#define COMPILED_FOR(d) ((d) == 1 || (d) == 2 || (d) == 4)
+#define SPECIALIZATION(d, metric, mode) ((d) * 4 + (metric) * 2 + (mode))
+#define EACH_SPECIALIZATION(X) \
+  X(1, 0, 0) X(1, 0, 1) X(1, 1, 0) X(1, 1, 1) \
+  X(2, 0, 0) X(2, 0, 1) X(2, 1, 0) X(2, 1, 1) \
+  X(4, 0, 0) X(4, 0, 1) X(4, 1, 0) X(4, 1, 1)
+
 /* ---- a call's pairs shared out over XLA's intra-op thread pool ----
    The pool is the one XLA:CPU runs its own compute on. The calling thread and up to
    `threads - 1` tasks claim pairs one at a time, so every pair is computed as alone
@@ -361,9 +372,7 @@ typedef struct {
   float *val, *gz, *ed;
 } SoftCall;
 
-/* pair p, the sweep compiled for d = 1, 2 and 4 and each metric and mode (the loops
-   over dimensions unrolled inside the vectorized loops over rows; the caller pads d = 3
-   to 4 and sends d > 4 to XLA) */
+/* pair p of the call, in its specialization */
 static void soft_pair(const void *call, long p, float *buf) {
   const SoftCall *c = call;
   const int n = c->n, m = c->m;
@@ -371,14 +380,12 @@ static void soft_pair(const void *call, long p, float *buf) {
   const float *w = c->w + (size_t)p * m, gamma = c->gamma[p / c->group];
   const int band = c->band[p / c->group];
   float *gz = c->want_grad ? c->gz + zo : NULL, *ed = c->want_grad ? c->ed + p : NULL;
-  switch (c->d * 4 + c->metric * 2 + c->want_grad) {
+  switch (SPECIALIZATION(c->d, c->metric, c->want_grad)) {
 #define CASE(D, M, G)                                                                      \
-  case D * 4 + M * 2 + G:                                                                  \
+  case SPECIALIZATION(D, M, G):                                                            \
     pair(n, m, D, c->z + zo, c->y + yo, w, gamma, band, M, G, c->val + p, gz, ed, buf);    \
     break;
-    CASE(1, 0, 0) CASE(1, 0, 1) CASE(1, 1, 0) CASE(1, 1, 1)
-    CASE(2, 0, 0) CASE(2, 0, 1) CASE(2, 1, 0) CASE(2, 1, 1)
-    CASE(4, 0, 0) CASE(4, 0, 1) CASE(4, 1, 0) CASE(4, 1, 1)
+    EACH_SPECIALIZATION(CASE)
 #undef CASE
   }
 }
@@ -388,7 +395,7 @@ INLINE XLA_FFI_Error *handle(XLA_FFI_CallFrame *frame, int metric, int want_grad
   Shapes sh;
   XLA_FFI_Error *err;
   if (prologue(frame, 5, want_grad ? 3 : 1, &sh, &err)) return err;
-  if (sh.d != 1 && sh.d != 2 && sh.d != 4) return status(frame->api, -2);
+  if (!COMPILED_FOR(sh.d)) return status(frame->api, -2);
   XLA_FFI_Buffer **a = (XLA_FFI_Buffer **)frame->args.args, **r = (XLA_FFI_Buffer **)frame->rets.rets;
   const SoftCall call = {sh.group, sh.n, sh.m, sh.d, metric, want_grad,
                          a[0]->data, a[1]->data, a[2]->data, a[3]->data, a[4]->data,
@@ -470,7 +477,7 @@ typedef struct {
   int *paths, *lengths;
 } HardCall;
 
-/* pair p, compiled for d = 1, 2 and 4, each metric and mode */
+/* pair p of the call, in its specialization */
 static void hard_pair_of(const void *call, long p, float *buf) {
   const HardCall *c = call;
   const int n = c->n, m = c->m;
@@ -478,14 +485,12 @@ static void hard_pair_of(const void *call, long p, float *buf) {
   const int band = c->band[p / c->group];
   int *path = c->want_paths ? c->paths + (size_t)p * K * 2 : NULL;
   int *length = c->want_paths ? c->lengths + p : NULL;
-  switch (c->d * 4 + c->metric * 2 + c->want_paths) {
+  switch (SPECIALIZATION(c->d, c->metric, c->want_paths)) {
 #define CASE(D, M, G)                                                                          \
-  case D * 4 + M * 2 + G:                                                                      \
+  case SPECIALIZATION(D, M, G):                                                                \
     hard_pair(n, m, D, c->z + zo, c->y + yo, band, M, G, c->val + p, path, length, buf);       \
     break;
-    CASE(1, 0, 0) CASE(1, 0, 1) CASE(1, 1, 0) CASE(1, 1, 1)
-    CASE(2, 0, 0) CASE(2, 0, 1) CASE(2, 1, 0) CASE(2, 1, 1)
-    CASE(4, 0, 0) CASE(4, 0, 1) CASE(4, 1, 0) CASE(4, 1, 1)
+    EACH_SPECIALIZATION(CASE)
 #undef CASE
   }
 }
@@ -495,7 +500,7 @@ INLINE XLA_FFI_Error *handle_hard(XLA_FFI_CallFrame *frame, int metric, int want
   Shapes sh;
   XLA_FFI_Error *err;
   if (prologue(frame, 3, want_paths ? 3 : 1, &sh, &err)) return err;
-  if (sh.d != 1 && sh.d != 2 && sh.d != 4) return status(frame->api, -2);
+  if (!COMPILED_FOR(sh.d)) return status(frame->api, -2);
   XLA_FFI_Buffer **a = (XLA_FFI_Buffer **)frame->args.args, **r = (XLA_FFI_Buffer **)frame->rets.rets;
   const HardCall call = {sh.group, sh.n, sh.m, sh.d, metric, want_paths,
                          a[0]->data, a[1]->data, a[2]->data, r[0]->data,
