@@ -212,7 +212,8 @@ static void drop(const XLA_FFI_Api *api, XLA_FFI_Error *err) {
    the caller alone); 1 where the runtime has no pool. */
 static long pool_threads(XLA_FFI_CallFrame *frame) {
   const XLA_FFI_Api *api = frame->api;
-  if (api->struct_size < offsetof(XLA_FFI_Api, XLA_FFI_ThreadPool_Schedule) + sizeof(void *))
+  /* both pool functions (NumThreads follows Schedule in the table) */
+  if (api->struct_size < offsetof(XLA_FFI_Api, XLA_FFI_ThreadPool_NumThreads) + sizeof(void *))
     return 1;
   int64_t n = 1;
   XLA_FFI_ThreadPool_NumThreads_Args args = {XLA_FFI_ThreadPool_NumThreads_Args_STRUCT_SIZE,
