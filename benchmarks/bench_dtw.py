@@ -156,30 +156,21 @@ def main(n_series: int = 20, T: int = 200, d: int = 4, gamma: float = 0.1):
         )
         key = "soft_dtw_barycenter" + ("" if label == "smooth" else "_random_walk")
         for split in (None, devices) if len(devices) > 1 else (None,):
-            first, ours = time_call(
-                lambda xs, init=init, split=split: (
-                    sd.soft_dtw_barycenter(
-                        xs, gamma, init=jnp.asarray(init, jnp.float32), n_iter=30, devices=split
-                    ).barycenter
-                ),
-                jnp.asarray(data, jnp.float32),
-                repeats=3,
-            )
+
+            def ours_fn(xs, init=init, split=split):
+                return sd.soft_dtw_barycenter(
+                    xs, gamma, init=jnp.asarray(init, jnp.float32), n_iter=30, devices=split
+                ).barycenter
+
+            xs32 = jnp.asarray(data, jnp.float32)
+            first, ours = time_call(ours_fn, xs32, repeats=3)
             where = "" if split is None else f", {len(devices)} host devices"
             ratios[key + ("" if split is None else "_split")] = report(
                 f"soft-DTW barycenter, {label}{where}", ours, peer, "tslearn", first, target=10.0
             )
             if split is None:  # tslearn runs on one core: the same on one thread
                 with native_threads(1):
-                    first_1, ours_1 = time_call(
-                        lambda xs, init=init: (
-                            sd.soft_dtw_barycenter(
-                                xs, gamma, init=jnp.asarray(init, jnp.float32), n_iter=30
-                            ).barycenter
-                        ),
-                        jnp.asarray(data, jnp.float32),
-                        repeats=3,
-                    )
+                    first_1, ours_1 = time_call(ours_fn, xs32, repeats=3)
                 report("  ... the C on one thread", ours_1, peer, "tslearn", first_1)
     return ratios
 

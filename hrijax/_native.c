@@ -89,6 +89,17 @@ static int not_executing(XLA_FFI_CallFrame *frame) {
   return frame->stage != XLA_FFI_ExecutionStage_EXECUTE;
 }
 
+/* The kernels are compiled for d = 1, 2 and 4 (the loops over dimensions unrolled
+   inside the vectorized loops over rows; the callers pad d = 3 to 4 and send d > 4 to
+   XLA), each metric (0 squared Euclidean, 1 Euclidean) and mode (1: with the gradient
+   or the paths): a pair's function switches on SPECIALIZATION over these. */
+#define COMPILED_FOR(d) ((d) == 1 || (d) == 2 || (d) == 4)
+#define SPECIALIZATION(d, metric, mode) ((d) * 4 + (metric) * 2 + (mode))
+#define EACH_SPECIALIZATION(X) \
+  X(1, 0, 0) X(1, 0, 1) X(1, 1, 0) X(1, 1, 1) \
+  X(2, 0, 0) X(2, 0, 1) X(2, 1, 0) X(2, 1, 1) \
+  X(4, 0, 0) X(4, 0, 1) X(4, 1, 0) X(4, 1, 1)
+
 /* The call's shapes: P pairs in groups of `group` (a gamma and band each), n, m, d. */
 typedef struct { long P, group; int n, m, d; } Shapes;
 
@@ -124,6 +135,10 @@ static int prologue(XLA_FFI_CallFrame *frame, int n_args, int n_rets, Shapes *sh
   shapes->d = (int)dims[rank - 1];
   shapes->m = (int)a[1]->dims[rank - 2];
   if (P == 0 || shapes->n == 0 || shapes->m == 0) return 1;
+  if (!COMPILED_FOR(shapes->d)) {
+    *out = fail(api, XLA_FFI_Error_Code_INVALID_ARGUMENT, "hrijax DTW kernel: d must be 1, 2 or 4");
+    return 1;
+  }
   if (groups < 1 || P % groups != 0) {
     *out = fail(api, XLA_FFI_Error_Code_INVALID_ARGUMENT, "hrijax DTW kernel: band must be (...)");
     return 1;
@@ -134,21 +149,9 @@ static int prologue(XLA_FFI_CallFrame *frame, int n_args, int n_rets, Shapes *sh
 }
 
 static XLA_FFI_Error *status(const XLA_FFI_Api *api, int rc) {
-  if (rc == -2) return fail(api, XLA_FFI_Error_Code_INVALID_ARGUMENT, "hrijax DTW kernel: d must be 1, 2 or 4");
   if (rc != 0) return fail(api, XLA_FFI_Error_Code_RESOURCE_EXHAUSTED, "hrijax DTW kernel: out of memory");
   return NULL;
 }
-
-/* The kernels are compiled for d = 1, 2 and 4 (the loops over dimensions unrolled
-   inside the vectorized loops over rows; the callers pad d = 3 to 4 and send d > 4 to
-   XLA), each metric (0 squared Euclidean, 1 Euclidean) and mode (1: with the gradient
-   or the paths): a pair's function switches on SPECIALIZATION over these. */
-#define COMPILED_FOR(d) ((d) == 1 || (d) == 2 || (d) == 4)
-#define SPECIALIZATION(d, metric, mode) ((d) * 4 + (metric) * 2 + (mode))
-#define EACH_SPECIALIZATION(X) \
-  X(1, 0, 0) X(1, 0, 1) X(1, 1, 0) X(1, 1, 1) \
-  X(2, 0, 0) X(2, 0, 1) X(2, 1, 0) X(2, 1, 1) \
-  X(4, 0, 0) X(4, 0, 1) X(4, 1, 0) X(4, 1, 1)
 
 /* ---- a call's pairs shared out over XLA's intra-op thread pool ----
    The pool is the one XLA:CPU runs its own compute on. The calling thread and up to
@@ -396,15 +399,14 @@ INLINE XLA_FFI_Error *handle(XLA_FFI_CallFrame *frame, int metric, int want_grad
   Shapes sh;
   XLA_FFI_Error *err;
   if (prologue(frame, 5, want_grad ? 3 : 1, &sh, &err)) return err;
-  if (!COMPILED_FOR(sh.d)) return status(frame->api, -2);
   XLA_FFI_Buffer **a = (XLA_FFI_Buffer **)frame->args.args, **r = (XLA_FFI_Buffer **)frame->rets.rets;
   const SoftCall call = {sh.group, sh.n, sh.m, sh.d, metric, want_grad,
                          a[0]->data, a[1]->data, a[2]->data, a[3]->data, a[4]->data,
                          r[0]->data, want_grad ? r[1]->data : NULL, want_grad ? r[2]->data : NULL};
-  const size_t K = (size_t)sh.n + sh.m - 1;
-  const size_t floats = (size_t)sh.d * sh.n + (size_t)sh.d * sh.m + sh.m + 3 * ((size_t)sh.n + 1) +
-                        (want_grad ? 2 * ((size_t)sh.n * sh.m + 2 * K + 2) + (size_t)sh.d * sh.n : 0);
-  return status(frame->api, share_pairs(frame, sh.P, (double)sh.n * sh.m, floats, soft_pair, &call));
+  const size_t n = sh.n, m = sh.m, d = sh.d, K = n + m - 1;
+  const size_t floats = d * n + d * m + m + 3 * (n + 1) +
+                        (want_grad ? 2 * (n * m + 2 * K + 2) + d * n : 0); /* as pair() */
+  return status(frame->api, share_pairs(frame, sh.P, (double)n * m, floats, soft_pair, &call));
 }
 
 XLA_FFI_Error *hrijax_soft_dtw_value_sqeuclidean(XLA_FFI_CallFrame *f) { return handle(f, 0, 0); }
@@ -501,15 +503,13 @@ INLINE XLA_FFI_Error *handle_hard(XLA_FFI_CallFrame *frame, int metric, int want
   Shapes sh;
   XLA_FFI_Error *err;
   if (prologue(frame, 3, want_paths ? 3 : 1, &sh, &err)) return err;
-  if (!COMPILED_FOR(sh.d)) return status(frame->api, -2);
   XLA_FFI_Buffer **a = (XLA_FFI_Buffer **)frame->args.args, **r = (XLA_FFI_Buffer **)frame->rets.rets;
   const HardCall call = {sh.group, sh.n, sh.m, sh.d, metric, want_paths,
                          a[0]->data, a[1]->data, a[2]->data, r[0]->data,
                          want_paths ? r[1]->data : NULL, want_paths ? r[2]->data : NULL};
-  const size_t K = (size_t)sh.n + sh.m - 1;
-  const size_t floats = (size_t)sh.d * sh.n + (size_t)sh.d * sh.m + 3 * ((size_t)sh.n + 1) +
-                        (want_paths ? (K * sh.n + 3) / 4 : 0);
-  return status(frame->api, share_pairs(frame, sh.P, (double)sh.n * sh.m, floats, hard_pair_of, &call));
+  const size_t n = sh.n, m = sh.m, d = sh.d, K = n + m - 1;
+  const size_t floats = d * n + d * m + 3 * (n + 1) + (want_paths ? (K * n + 3) / 4 : 0);
+  return status(frame->api, share_pairs(frame, sh.P, (double)n * m, floats, hard_pair_of, &call));
 }
 
 XLA_FFI_Error *hrijax_dtw_value_sqeuclidean(XLA_FFI_CallFrame *f) { return handle_hard(f, 0, 0); }

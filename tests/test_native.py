@@ -111,7 +111,7 @@ def test_pairs_shared_over_threads_give_the_callers_bits(rng, monkeypatch):
     gradients and hard DTW values and paths bit for bit, in repeated calls (a race
     would show as a differing or missing pair), with a gamma and band per vmapped
     problem and an odd number of pairs."""
-    P, B, n, m, d = 3, 7, 90, 110, 2  # 7 pairs of 9900 cells a problem: shared
+    P, B, n, m, d = 3, 7, 90, 110, 2  # one call of 21 pairs of 9900 cells: shared
     ys = jnp.asarray(np.cumsum(rng.normal(size=(P, B, m, d)), 2), jnp.float32)
     zs = jnp.asarray(rng.normal(size=(P, B, n, d)), jnp.float32)
     w = jnp.asarray(rng.uniform(size=(P, B, m)) > 0.1, jnp.float32)
