@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from functools import cache, partial
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -20,6 +20,7 @@ import numpy as np
 from hrijax import intent as I
 from hrijax.runner.jobs import Hint
 from hrijax.runner.store import indented, pyplot
+from hrijax.runner.timing import compile_seconds
 from hrijax.sim.subjects import SETUPS, default_cook_subjects, random_cook_subjects, transfer
 from hrijax.tasks import cooking as task
 
@@ -39,7 +40,7 @@ class Config(task.Config):
     thesis_trials: int = 15
     many_subjects: int = 20
     many_trials: int = 200
-    sweep_thresholds: int = 100  # one jitted call: thresholds x trials
+    sweep_thresholds: int = 100  # thresholds x trials through the tables' one program
     sweep_trials: int = 1000
     sweep_max_mm: float = 400.0
     max_wrong: float = 5.0  # %, for the Bayesian comparison
@@ -63,29 +64,14 @@ class Config(task.Config):
         I.enumerate_plans(self.order, 3)  # an order that cannot be served is an error
 
 
-@cache
-def _line_fn(min_motion: float, window: int, dims: tuple):
-    """The jitted line-fit predictor, thresholds traced: one compile per trial shape,
-    shared by every call site and both setups."""
-    return jax.jit(
-        lambda trials, th: task.evaluate(
-            trials, th, min_motion=min_motion, window=window, dims=dims
-        )
-    )
-
-
 def _line(config, thresholds_m, dims=None):
-    """The line-fit predictor at ``thresholds_m (K,)`` with the config's motion rule, in
-    ``dims`` (default the config's: the table plane): ``trials -> Outcome``."""
-    fn = _line_fn(config.min_motion, config.window, tuple(config.dims if dims is None else dims))
-    return lambda trials: fn(trials, jnp.asarray(thresholds_m))
-
-
-@cache
-def _bayes_fn(dims: tuple, model: str):
-    """The jitted Bayesian predictor, thresholds and beta traced."""
-    return jax.jit(
-        lambda trials, th, beta: task.evaluate_bayes(trials, th, beta=beta, dims=dims, model=model)
+    """The line-fit predictor at ``thresholds_m`` (scalar or ``(K,)``) with the config's
+    motion rule, in ``dims`` (default the config's: the table plane): ``trials ->
+    Outcome`` (NumPy), through the one program of :func:`~hrijax.tasks.cooking.evaluate_many`
+    that every call site, trial set and setup shares."""
+    dims = tuple(config.dims if dims is None else dims)
+    return lambda trials: task.evaluate_many(
+        trials, thresholds_m, min_motion=config.min_motion, window=config.window, dims=dims
     )
 
 
@@ -167,14 +153,16 @@ def compare_bayes(config, setup, key):
     post_th = 1.0 - jnp.logspace(-4, np.log10(0.5), 50)
 
     def curve(outcome, sl):  # (K, 5) over the subjects in sl, pooled
-        part = jax.tree.map(lambda a: a[sl], outcome)
+        part = jax.tree.map(lambda a: np.asarray(a)[sl], outcome)
         return _table(task.summarize(_pool(part)).per_subject)[0]
 
     candidates = [("line fit", _line(config, line_th), line_th, "")]
     candidates += [
         (
             "bayesian",
-            partial(_bayes_fn(d, m), th=post_th, beta=jnp.float32(b)),
+            partial(
+                task.evaluate_many, thresholds=post_th, predictor="bayes", beta=b, dims=d, model=m
+            ),
             post_th,
             f"{m}, beta {b:g}/m, {'xyz' if len(d) == 3 else 'xy'}",
         )
@@ -333,7 +321,7 @@ def run_all(config):
             res["many_std" + tag] = _table(summary.std).tolist()
         if setup == 1 and config.drop_heights_mm:
             res["drop_height"] = drop_height_sensitivity(config, ks, setup)
-        # the sweep: sweep_thresholds x sweep_trials in one jitted call
+        # the sweep: sweep_thresholds x sweep_trials through the tables' program
         sweep_th = jnp.linspace(0.005, config.sweep_max_mm / 1e3, config.sweep_thresholds)
         n_sub = 10
         sw = sample(
@@ -342,13 +330,9 @@ def run_all(config):
             n_trials=config.sweep_trials // n_sub,
             subjects=random_cook_subjects(jax.random.fold_in(ks, 4), n_sub),
         )
-        f = _line_fn(config.min_motion, config.window, tuple(config.dims))
-        t0 = time.perf_counter()
-        compiled = f.lower(sw, sweep_th).compile()
-        tc = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        outcome = jax.block_until_ready(compiled(sw, sweep_th))
-        tr = time.perf_counter() - t0
+        t0, c0 = time.perf_counter(), compile_seconds()
+        outcome = _line(config, sweep_th)(sw)  # the tables' program, compiled already
+        tr, tc = time.perf_counter() - t0, compile_seconds() - c0
         res["sweep"] = {
             "thresholds_mm": (1e3 * np.asarray(sweep_th)).tolist(),
             "summary": _table(task.summarize(_pool(outcome)).per_subject)[0].tolist(),

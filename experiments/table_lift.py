@@ -119,7 +119,7 @@ def run_all(config):
         the Table 4.1 program, ``tr``'s trials repeated to its shape (a program of its
         own for one trial cost 3.7 s of compiling; the same loop, to float rounding)."""
         reps = trials.intended.shape[1] // tr.intended.shape[1]
-        tr = tr._replace(**{f: np.repeat(getattr(tr, f), reps, 1) for f in _PER_TRIAL})
+        tr = tr._replace(**{f: np.repeat(np.asarray(getattr(tr, f)), reps, 1) for f in _PER_TRIAL})
         return evaluate_with_trace(tr, p, True, 0, False)[1]
 
     human_human = jax.jit(task.human_human)  # the same shapes for both speeds: one compile
@@ -170,7 +170,7 @@ def run_all(config):
     sweep_rmse = np.stack(
         [
             np.asarray(evaluate(trials, task.LiftParams(ph, config.q, config.r), True, 0, False))
-            for ph in phis
+            for ph in np.asarray(phis)  # host values: iterating a jax.Array unstacks it
         ]
     )
     out["sweep"] = {

@@ -70,7 +70,7 @@ def run_sim(config):
     )  # fmt: skip
     out = jax.block_until_ready(out)
     elapsed = time.perf_counter() - t0
-    executed, targets = out.executed[0], out.targets[0]
+    executed, targets = (np.asarray(a)[0] for a in (out.executed, out.targets))
     t0 = time.perf_counter()
     subject = jax.tree.map(lambda a: a[0], subjects)
     situations = task.new_situations(
@@ -82,8 +82,9 @@ def run_sim(config):
     )  # fmt: skip
     starts = jax.block_until_ready(starts)
     starts_s = time.perf_counter() - t0
-    final = 1e3 * out.final_distance[0]
-    spread = 1e3 * out.spread[0]
+    # the glue on the host: eager slices and scalings compiled a program each
+    final = 1e3 * np.asarray(out.final_distance)[0]
+    spread = 1e3 * np.asarray(out.spread)[0]
     return {
         "calib_before_mm": [float(cal.before_mm.mean()), float(cal.before_mm.max())],
         "calib_after_mm": [float(cal.after_mm.mean()), float(cal.after_mm.max())],
@@ -95,14 +96,14 @@ def run_sim(config):
         "gmm": [np.asarray(a).tolist() for a in gmm],
         "demos": np.asarray(compensated).tolist(),
         "gmr_mean": np.asarray(res.mean).tolist(),
-        "gmr_std": np.sqrt(np.asarray(jnp.diagonal(res.covariance, axis1=1, axis2=2))).tolist(),
+        "gmr_std": np.sqrt(np.diagonal(np.asarray(res.covariance), axis1=1, axis2=2)).tolist(),
         "spread_mm": [float(spread[0]), float(spread[config.n_steps // 2]), float(spread[-1])],
         "final_mm": np.asarray(final).tolist(),
         "jerk_robot": np.asarray(out.jerk[0]).tolist(),
         "jerk_plan": np.asarray(task.rms_jerk(targets, config.control_dt)).tolist(),
-        "executed": np.asarray(executed[:5]).tolist(),
-        "targets": np.asarray(targets[:5]).tolist(),
-        "grasp": np.asarray(tables.grasp[:5]).tolist(),
+        "executed": np.asarray(executed)[:5].tolist(),
+        "targets": np.asarray(targets)[:5].tolist(),
+        "grasp": np.asarray(tables.grasp)[:5].tolist(),
         "reproduce_s": elapsed,
         "starts": {
             "reach_mm": (1e3 * np.asarray(starts.reach_error)).tolist(),
@@ -111,8 +112,8 @@ def run_sim(config):
             "jerk": np.asarray(starts.jerk).tolist(),
             "candidates": int(situations.n_candidates),
             "reachable": int(situations.n_reachable),
-            "executed": np.asarray(starts.executed[:, :3]).tolist(),
-            "reference": np.asarray(situations.reference[:3]).tolist(),
+            "executed": np.asarray(starts.executed)[:, :3].tolist(),
+            "reference": np.asarray(situations.reference)[:3].tolist(),
             "seconds": starts_s,
         },
     }

@@ -16,7 +16,6 @@ they are the plain ``jax.random`` calls.
 from __future__ import annotations
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from hrijax._checks import is_concrete
@@ -81,7 +80,7 @@ def prefix(x, n: int, axis: int = 0):
     index = (slice(None),) * axis + (slice(0, n),)
     if not is_concrete(x):
         return x[index]
-    return jnp.asarray(np.asarray(x)[index])
+    return jax.device_put(np.asarray(x)[index])  # jnp.asarray would compile a copy
 
 
 def split(key, num: int = 2):

@@ -115,6 +115,11 @@ def constant_acceleration_model(dt=1.0, q=1.0, r=70.0) -> LinearGaussianModel:
     check_positive(dt, "dt")
     check_positive(q, "q", allow_zero=True)
     check_positive(r, "r")
+    return _constant_acceleration(dt, q, r)
+
+
+@jax.jit  # one program, not a dozen eager ops (each compiles on its own)
+def _constant_acceleration(dt, q, r) -> LinearGaussianModel:
     dt = jnp.asarray(dt, jnp.result_type(float))
     F = jnp.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], dt.dtype)
     F = F.at[0, 1].set(dt).at[1, 2].set(dt).at[0, 2].set(0.5 * dt**2)

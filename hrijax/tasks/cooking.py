@@ -13,6 +13,8 @@ correct predictions only (as the thesis).
   ``jax.vmap(lambda d: evaluate(trials, d))(thresholds)`` is a sweep compiled once
   (a ``(K,)`` ``d_thresh`` does the same and shares the line fits);
   :func:`evaluate_bayes` the same for the Bayesian goal posterior (beyond the thesis);
+  :func:`evaluate_many` runs either on any number of trials and thresholds through one
+  program compiled for a fixed chunk of trials and a fixed block of thresholds;
 - :func:`summarize` -> :class:`Summary`: eqs. 5.1/5.2 and the outcome shares (Tables
   5.1/5.2), per subject and across subjects.
 
@@ -27,6 +29,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from hrijax import _random
 from hrijax import intent as I
@@ -43,6 +46,7 @@ __all__ = [
     "drop_point",
     "evaluate",
     "evaluate_bayes",
+    "evaluate_many",
     "sample",
     "summarize",
 ]
@@ -133,7 +137,8 @@ def sample(
     shape = (n_subjects, n_trials)
     M = n_subjects * n_trials
     keys = _random.split(key, M)  # trial (s, n) is row s * n_trials + n
-    trial_subjects = jax.tree.map(lambda a: jnp.repeat(jnp.asarray(a), n_trials, axis=0), subjects)
+    # the glue on the host (NumPy): as eager JAX ops each compiled a program per shape
+    trial_subjects = jax.tree.map(lambda a: np.repeat(np.asarray(a), n_trials, axis=0), subjects)
     settings = (
         config.n_steps, config.dt, config.hold, jnp.asarray(config.drop_spread),
         jnp.asarray(config.drop_height), jnp.asarray(config.capture_noise),
@@ -141,7 +146,7 @@ def sample(
     spots = jnp.asarray(SETUPS[setup]["ingredients"])
     # every trial-set size through the one program compiled for _CHUNK trials
     paths, target, pick, drop = (
-        a.reshape(*shape, *a.shape[1:])
+        np.asarray(a).reshape(*shape, *a.shape[1:])
         for a in in_chunks(
             lambda k, s: _sample_chunk(k, s, bowls, spots, *settings),
             _CHUNK,
@@ -149,13 +154,10 @@ def sample(
             trial_subjects,
         )
     )
+    host = np.broadcast_to(np.asarray(bowls), (*shape, *bowls.shape))
     return Trials(
-        paths,
-        target,
-        pick,
-        drop,
-        jnp.broadcast_to(bowls, (*shape, *bowls.shape)),
-        jnp.full(shape, config.dt, paths.dtype),
+        *jax.device_put((paths, target, pick, drop, host)),
+        jax.device_put(np.full(shape, config.dt, paths.dtype)),
     )
 
 
@@ -250,6 +252,71 @@ def evaluate_bayes(
         return jax.vmap(first)(th) if th.ndim == 1 else first(th)
 
     return _per_trial(fn, trials)
+
+
+PREDICTORS = ("line", "bayes")
+EVAL_CHUNK = 256  # trials per call of evaluate_many's program
+THRESHOLD_BLOCK = 128  # thresholds per call (padded to a multiple of it)
+
+
+def evaluate_many(
+    trials: Trials,
+    thresholds,
+    *,
+    predictor: str = "line",
+    chunk: int = EVAL_CHUNK,
+    block: int = THRESHOLD_BLOCK,
+    **settings,
+) -> Outcome:
+    """:func:`evaluate` (``predictor="line"``) or :func:`evaluate_bayes` (``"bayes"``)
+    at ``thresholds`` (a scalar or ``(K,)``), called on ``chunk`` trials at a time with
+    the thresholds padded to a multiple of ``block`` (by repeating the last): every
+    trial set and every threshold count up to ``block`` runs through the one program
+    compiled for its ``settings`` (the predictor's keywords: ``min_motion``, ``window``,
+    ``dims``; ``beta``, ``dims``, ``model``; ``beta`` is traced). A trial's outcome at a
+    threshold depends on nothing else, so this is one call's outcome, the padding
+    dropped again. Not traceable (a loop of calls); for a sweep inside your own program
+    use the predictors themselves.
+
+    Returns the :class:`Outcome` as NumPy arrays, ``(S, N)`` for a scalar threshold,
+    else ``(S, N, K)``.
+    """
+    if predictor not in PREDICTORS:
+        raise ValueError(f"predictor must be one of {PREDICTORS}, got {predictor!r}")
+    for name, v in (("chunk", chunk), ("block", block)):
+        if not isinstance(v, (int, np.integer)) or v < 1:
+            raise ValueError(f"{name} must be an int >= 1, got {v!r}")
+    th = np.asarray(thresholds, dtype=jnp.result_type(float))
+    if th.ndim > 1 or th.size == 0:
+        raise ValueError(f"thresholds must be a scalar or (K,) with K >= 1, got shape {th.shape}")
+    flat = th.reshape(-1)
+    padded = np.concatenate([flat, np.repeat(flat[-1:], -flat.size % block)])
+    if predictor == "line" and "beta" in settings:
+        raise ValueError("beta is the Bayesian predictor's setting, not the line fit's")
+    beta = np.asarray(settings.pop("beta", 50.0), dtype=th.dtype)
+    S, N = np.shape(trials.target)
+    rows = [np.asarray(a).reshape(S * N, *np.shape(a)[2:]) for a in trials]
+    static = (predictor, tuple(sorted((k, _hashable(v)) for k, v in settings.items())))
+    outcome = in_chunks(lambda *r: _chunk_outcome(Trials(*r), padded, beta, *static), chunk, *rows)
+    shape = (S, N) if th.ndim == 0 else (S, N, flat.size)
+    index = (slice(None), 0) if th.ndim == 0 else (slice(None), slice(0, flat.size))
+    return Outcome(*(np.asarray(a)[index].reshape(shape) for a in outcome))
+
+
+def _hashable(v):
+    return tuple(v) if isinstance(v, (list, tuple, np.ndarray)) else v
+
+
+@partial(jax.jit, static_argnums=(3, 4))
+def _chunk_outcome(rows: Trials, thresholds, beta, predictor: str, settings: tuple):
+    """:func:`evaluate_many`'s program: the outcomes ``(C, K)`` of ``rows`` (trials
+    with one leading axis ``C``)."""
+    trials = jax.tree.map(lambda a: a[None], rows)
+    if predictor == "line":
+        out = evaluate(trials, thresholds, **dict(settings))
+    else:
+        out = evaluate_bayes(trials, thresholds, beta=beta, **dict(settings))
+    return jax.tree.map(lambda a: a[0], out)
 
 
 class Measures(NamedTuple):

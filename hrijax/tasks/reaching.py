@@ -657,7 +657,7 @@ def compare_starts(
     # (2, B, T, 3) each, one method at a time: the (1, B) shape of evaluate's call
     runs = [
         _execute_plans(config, nao, H, plan[None], tabs, situations.q_start, engine)
-        for plan in plans
+        for plan in np.asarray(plans)  # host rows: iterating a jax.Array unstacks it
     ]
     executed, targets = (jnp.concatenate(parts) for parts in zip(*runs, strict=True))
     return StartOutcome(

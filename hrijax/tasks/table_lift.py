@@ -420,7 +420,7 @@ def tune(
     for _ in range(steps):
         theta, state, value = step(theta, state)
         history.append(float(value))
-    return unpack(theta), history
+    return jax.jit(unpack)(theta), history  # one program, not three eager ops
 
 
 def confidence_drop(confidence, pause_step: int, threshold: float = 0.5):
