@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 import jax
+import numpy as np
 
 from hrijax.sim.subjects import default_gesture_subjects
 from hrijax.tasks import gestures as task
@@ -30,9 +31,10 @@ class DemoSettings(task.Config):
 def captured_demos(config: DemoSettings, gesture: str):
     """``(raw, filtered)``, each ``(n_demos, T, 4)``: the chosen subject's captured
     joint angles of ``gesture`` (eqs. 2.1-2.3), before and after the moving average."""
+    # host slices: eager ones compile a program each
     subjects = jax.tree.map(
-        lambda a: a[config.subject : config.subject + 1], default_gesture_subjects()
+        lambda a: np.asarray(a)[config.subject : config.subject + 1], default_gesture_subjects()
     )
     key = task.gesture_key(config.seed, gesture)
     trials = task.sample(key, config, 1, config.n_demos, gesture=gesture, subjects=subjects)
-    return trials.raw[0], trials.filtered[0]
+    return jax.device_put((np.asarray(trials.raw)[0], np.asarray(trials.filtered)[0]))

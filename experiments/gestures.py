@@ -47,12 +47,13 @@ class Config(DemoSettings):
 def human_part(config, gesture: str):
     """Demos of one gesture -> captured angles -> generalized trajectory (as lists)."""
     raw, filtered = captured_demos(config, gesture)
-    out = task.evaluate(task.Trials(raw[None], filtered[None]), config=config)
+    # the glue on the host: eager slices and new axes compile a program each
+    out = task.evaluate(task.Trials(*(np.asarray(a)[None] for a in (raw, filtered))), config=config)
     return {
         "raw": np.asarray(raw).tolist(),
-        "aligned": np.asarray(out.aligned[0]).tolist(),
-        "generalized": np.asarray(out.generalized[0]).tolist(),
-        "template": np.asarray(out.template[0]).tolist(),
+        "aligned": np.asarray(out.aligned)[0].tolist(),
+        "generalized": np.asarray(out.generalized)[0].tolist(),
+        "template": np.asarray(out.template)[0].tolist(),
     }
 
 

@@ -368,8 +368,8 @@ def _damage(key, demos, gap, fraction, draws):
     S, N, T = demos.shape[:3]
     keys = _random.split(key, S * draws * N)
     mask_of = partial(_missing_masks_on_host, n_samples=T, gap_length=gap, fraction=fraction)
-    mask = chunked_map(mask_of, keys, chunk=_MASK_CHUNK).reshape(S, draws, N, T)
-    return np.where(np.asarray(mask)[..., None], np.nan, np.asarray(demos)[:, None])
+    mask = np.asarray(chunked_map(mask_of, keys, chunk=_MASK_CHUNK)).reshape(S, draws, N, T)
+    return np.where(mask[..., None], np.nan, np.asarray(demos)[:, None])
 
 
 # a cell is one (gap, fraction) of one data set: the grid's extent, the other data

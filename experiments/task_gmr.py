@@ -50,15 +50,16 @@ class Config(task.Config):
 
 def run_sim(config):
     key = jax.random.PRNGKey(config.seed)
-    k_cal, k_demo, k_bias, k_gmm, k_tab = _random.split(key, 5)
+    # host copies: unpacking a JAX array compiles a program per shape
+    k_cal, k_demo, k_bias, k_gmm, k_tab = np.asarray(_random.split(key, 5))
     nao = load_nao("v5")
     cal = task.calibrate(k_cal, config, nao)
     subjects = jax.tree.map(
-        lambda a: a[config.subject : config.subject + 1], default_reach_subjects()
+        lambda a: np.asarray(a)[config.subject : config.subject + 1], default_reach_subjects()
     )
     trials = task.sample(k_demo, config, 1, config.n_demos, subjects=subjects)
     bias = task.estimate_bias(k_bias, config, nao, cal.H, jax.tree.map(lambda a: a[0], subjects))
-    compensated = geometry.mirror(trials.demos[0], axis=1) - bias[None, None]
+    compensated = geometry.mirror(np.asarray(trials.demos)[0], axis=1) - np.asarray(bias)
     gmm, sel, _ = task.fit_task(k_gmm, config, compensated)  # K by BIC when n_components = 0
     t = jnp.linspace(0.0, 1.0, config.n_steps)
     res = G.gmr(gmm, t, [0], [1, 2, 3], covariance=config.covariance)

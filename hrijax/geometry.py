@@ -305,8 +305,9 @@ def mirror(points, axis: int = 1):
     points = _check_points(points, "points")
     if isinstance(axis, bool) or axis not in (0, 1, 2):
         raise ValueError(f"axis must be 0, 1 or 2, got {axis!r}")
-    sign = jnp.ones(3, points.dtype).at[axis].set(-1.0)
-    return points * _lift(sign, points.ndim)
+    sign = np.ones((1,) * (points.ndim - 1) + (3,), points.dtype)  # a constant, not 8 ops
+    sign[..., axis] = -1.0
+    return points * sign
 
 
 class PlatePose(NamedTuple):

@@ -191,6 +191,12 @@ def _generalize_core(
     return _average_result(aligned, template, eps, smooth_window, length)
 
 
+@jax.jit  # one program, not four eager ops
+def _zero_past(demos, length):
+    """``demos (N, T, d)`` with zeros from ``length`` on."""
+    return jnp.where(_engine.past(demos.shape[1], length)[:, None], 0.0, demos)
+
+
 def nan_past(x, length, axis: int = 0):
     """``x`` with NaN from ``length`` on along ``axis`` (None: ``x``)."""
     if length is None:
@@ -215,7 +221,7 @@ def check_padded(demos, length, name: str = "demos"):
     ``demos (N, T, d)`` before it must be finite (the padding may hold anything)."""
     length = _engine.check_length(length, demos.shape[1])
     if length is not None and is_concrete(demos) and is_concrete(length):
-        check_finite(demos[:, : int(length)], name)
+        check_finite(np.asarray(demos)[:, : int(length)], name)  # on the host: no slice program
     return length
 
 
@@ -266,5 +272,5 @@ def generalize(
     eps = jnp.asarray(eps, demos.dtype)
     runs = _windowed.check_dp_runs(dp_runs)
     if length is not None:
-        demos = jnp.where(_engine.past(T, length)[:, None], 0.0, demos)  # no NaN padding
+        demos = _zero_past(demos, length)  # no NaN padding
     return _generalize_core(demos, b, eps, per_dim, smooth_window, rows, runs, length)

@@ -40,6 +40,7 @@ import numpy as np
 
 from hrijax import gmm as G
 from hrijax import metrics
+from hrijax._checks import is_concrete
 from hrijax._parallel import map_split
 from hrijax.gmm.em import check_active
 
@@ -105,12 +106,16 @@ class Folds(NamedTuple):
 
 def folds(demos) -> Folds:
     """Folds of ``demos (S, N, T, 2)`` (mm); N >= 3."""
-    demos = jnp.asarray(demos)
+    if is_concrete(demos):  # on the host: the eager gather compiled 5 programs
+        demos = np.asarray(demos)
+        demos = demos.astype(jax.dtypes.canonicalize_dtype(demos.dtype), copy=False)
+    else:
+        demos = jnp.asarray(demos)
     if demos.ndim != 4 or demos.shape[-1] != 2 or demos.shape[1] < 3:
         raise ValueError(f"demos must have shape (S, N >= 3, T, 2), got {demos.shape}")
     N = demos.shape[1]
     index = np.array([[j for j in range(N) if j != i] for i in range(N)])
-    return Folds(demos[:, index], demos)
+    return Folds(*jax.device_put((demos[:, index], demos)))
 
 
 def _with_time(paths):

@@ -566,7 +566,7 @@ def new_situations(
             f"only {found} of {max_rounds * n} drawn starts are reachable by the Nao within "
             f"start_tol={start_tol} m; raise max_rounds (now {max_rounds}) to get n={n}"
         )
-    joined = jax.tree.map(lambda *a: jnp.asarray(np.concatenate(a)[:n]), *kept)
+    joined = jax.tree.map(lambda *a: jax.device_put(np.concatenate(a)[:n]), *kept)
     return Situations(*joined, (r + 1) * n, found)
 
 
@@ -659,7 +659,9 @@ def compare_starts(
         _execute_plans(config, nao, H, plan[None], tabs, situations.q_start, engine)
         for plan in np.asarray(plans)  # host rows: iterating a jax.Array unstacks it
     ]
-    executed, targets = (jnp.concatenate(parts) for parts in zip(*runs, strict=True))
+    executed, targets = (
+        jax.device_put(np.concatenate(parts)) for parts in zip(*runs, strict=True)
+    )  # joined on the host: an eager concatenate compiles a program
     return StartOutcome(
         *_start_measures(executed, targets, situations.reference, tabs.grasp, config.control_dt),
         executed,
