@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hrijax import intent as I
+from hrijax._xla import single_run_jit
 from hrijax.runner.jobs import Hint
 from hrijax.runner.store import indented, pyplot
 from hrijax.runner.timing import compile_seconds
@@ -195,7 +196,7 @@ def _plan_text(order, bowls) -> str:
     return ", ".join(f"{d}->B{b + 1}" for d, b in zip(order, bowls, strict=True))
 
 
-@partial(jax.jit, static_argnums=0)
+@single_run_jit(static_argnums=0)  # a few calls: LLVM's lowest level
 def _session_transfer(config, key, n, subject, spot, bowls, b):
     """The session's ``n``-th human transfer (to ``bowls[b]``) and the line fit's first
     prediction on it: ``(pick, drop, step, bowl)`` ints (step and bowl -1 without a

@@ -41,7 +41,7 @@ import numpy as np
 
 from hrijax import _random
 from hrijax import soft_dtw as sd
-from hrijax._xla import single_run_options
+from hrijax._xla import single_run_jit, single_run_options
 from hrijax.runner.jobs import Hint
 from hrijax.runner.sharding import chunked_map, device_map
 from hrijax.runner.store import progress, pyplot
@@ -393,13 +393,19 @@ SENSITIVITY_IGNORE = GRID_KEYS + (
 )  # fmt: skip
 
 
+# a truth is one call per data set, its DTWs in C: compiled at LLVM's lowest level
+_generalize_once = single_run_jit(
+    sd.generalize, static_argnames=("smooth_window", "eps", "dp_runs")
+)
+
+
 def _truth(config, demos, pad_to=None):
     """The ground truth of complete demos ``(N, T, d)``: their generalization ``(T, d)``
     (``(pad_to, d)``, NaN past T, from the demos padded to ``pad_to``)."""
     kw = {"smooth_window": config.smooth_window, "eps": config.eps, "dp_runs": FEW_CALLS_DP_RUNS}
     if pad_to is None:
-        return sd.generalize(demos, **kw).trajectory
-    return sd.generalize(_pad(demos, pad_to), length=demos.shape[1], **kw).trajectory
+        return _generalize_once(demos, **kw).trajectory
+    return _generalize_once(_pad(demos, pad_to), length=demos.shape[1], **kw).trajectory
 
 
 def _truths(config, series, names, pad_to=None):

@@ -19,6 +19,7 @@ import numpy as np
 
 from hrijax import _random
 from hrijax import kalman as K
+from hrijax._xla import single_run_jit
 from hrijax.runner.jobs import Hint
 from hrijax.runner.store import indented, pyplot
 from hrijax.sim import load_nao, mjx_jit
@@ -122,7 +123,8 @@ def run_all(config):
         tr = tr._replace(**{f: np.repeat(np.asarray(getattr(tr, f)), reps, 1) for f in _PER_TRIAL})
         return evaluate_with_trace(tr, p, True, 0, False)[1]
 
-    human_human = jax.jit(task.human_human)  # the same shapes for both speeds: one compile
+    # the same shapes for both speeds: one compile, at LLVM's lowest level (two calls)
+    human_human = single_run_jit(task.human_human)
 
     def run(p, predict, delay=config.actuation_delay):
         return evaluate(trials, p, predict, delay, False)
@@ -154,7 +156,7 @@ def run_all(config):
     trace = trace_one(trials, hand)
     kf_model = K.constant_acceleration_model(1.0, config.q, config.r)
 
-    @jax.jit  # the filter and the confidence at three phi (eq. 4.8): one program
+    @single_run_jit  # the filter and the confidence at three phi (eq. 4.8): one program
     def filtered(z, phis):
         kf = K.kf_filter(kf_model, z)
         return kf.means, jax.vmap(lambda ph: K.confidence(kf.likelihoods, ph))(phis)

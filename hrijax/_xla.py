@@ -39,7 +39,12 @@ call the default is faster: for sweeps of that size put
 ``--xla_backend_optimization_level=2`` in ``XLA_FLAGS``, which wins).
 Programs that are called many times or run long stay at the default: the reaching
 task's executor (inverse kinematics at every step, then MJX) compiled in half the time
-at level 0 but ran 45 s longer; level 1 compiled only 20 % faster.
+at level 0 but ran 45 s longer; level 1 compiled only 20 % faster. The reaching task's
+other programs run once (the calibration, the bias grasps, the learning, the start
+plans, the sampler): at level 0 they compiled in 2.9 instead of 6.9 s (round 29, each
+experiment alone) and ran no longer; their numbers move by float rounding, which EM
+and the inverse kinematics amplify (the TP-GMM's spread of the reach error 0.173 ->
+0.166 mm, the calibration's residual 1.44849 -> 1.44845 mm; ``docs/speed.md``).
 """
 
 from __future__ import annotations

@@ -34,6 +34,7 @@ import numpy as np
 from hrijax import _random
 from hrijax import intent as I
 from hrijax._parallel import in_chunks
+from hrijax._xla import single_run_jit
 from hrijax.sim.subjects import SETUPS, default_cook_subjects, random_cook_subjects, transfer
 from hrijax.tasks._common import pick_subjects
 
@@ -339,7 +340,9 @@ class Summary(NamedTuple):
     std: Measures
 
 
-@jax.jit  # one program per shape, not one per eager op (each compiles on its own)
+# one program per shape, not one per eager op (each compiles on its own); a few means
+# a call: LLVM's lowest level (hrijax._xla.single_run_jit) compiles it in half the time
+@single_run_jit
 def summarize(outcome: Outcome) -> Summary:
     """Pool an :class:`Outcome` with leading ``(S, N)`` axes over trials, then subjects.
 

@@ -14,7 +14,6 @@ Angles in rad, the four thesis angles in the order of :data:`JOINTS`.
 from __future__ import annotations
 
 import dataclasses
-from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -108,7 +107,7 @@ def _captured_angles(key, rotations, positions, noise):
     return geometry.arm_joint_angles(*(t.rotation for t in tracks)).stack()
 
 
-@partial(jax.jit, static_argnames=("noise",))
+@single_run_jit(static_argnames=("noise",))
 def _executed_angles(key, site_rot, site_pos, noise):
     """The robot's arm as captured, one program: sites ``(B, T, 3, 3, 3)`` and ``(B,
     T, 3, 3)`` -> ``(B, T, 4)`` angles, trajectory ``i`` with key ``fold_in(key, i)``

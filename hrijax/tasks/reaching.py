@@ -159,7 +159,7 @@ class Calibration(NamedTuple):
     after_mm: jax.Array
 
 
-@partial(jax.jit, static_argnames=("config", "nao"))  # one program, not ~300 eager ops
+@single_run_jit(static_argnames=("config", "nao"))  # one program, not ~300 eager ops
 def calibrate(key, config: Config, nao) -> Calibration:
     """Calibrate the motion capture against the Nao's kinematics (eq. 3.1)."""
     k_q, k_noise = jax.random.split(key)
@@ -200,7 +200,7 @@ def sample(key, config: Config, n_subjects: int, n_trials: int, *, subjects=None
     return _sample_core(key, subjects, config, n_trials)
 
 
-@partial(jax.jit, static_argnames=("config", "n_trials"))
+@single_run_jit(static_argnames=("config", "n_trials"))
 def _sample_core(key, subjects, config: Config, n_trials: int) -> Trials:
     """:func:`sample` after picking the subjects: one program."""
     k_pose, k_reach = jax.random.split(key)
@@ -235,7 +235,7 @@ def estimate_bias(key, config: Config, nao, H, subject):
     return _bias_from(human, jnp.asarray(grasp.site_pos[-1, 0], human.dtype), H, R_w, p_w)
 
 
-@partial(jax.jit, static_argnames=("config", "nao"))  # one program, not ~300 eager ops
+@single_run_jit(static_argnames=("config", "nao"))  # one program, not ~300 eager ops
 def _bias_grasps(key, config: Config, nao, subject):
     """:func:`estimate_bias` before the robot moves: the human's mirrored marker ``(3,)``
     (table frame), the robot's IK grasp ``q (nq,)`` and the table's captured pose."""
@@ -453,7 +453,7 @@ def evaluate(
     return Outcome(path, spread, ll, targets, executed, final, jerk)
 
 
-@partial(jax.jit, static_argnames=("config", "n_components"))
+@single_run_jit(static_argnames=("config", "n_components"))
 def _learn_paths(key, config: Config, demos, bias, n_components: int):
     """:func:`evaluate`'s learning, one program: each subject's demos ``(S, N, T, 3)``
     mirrored, ``bias (S, 3)`` subtracted, GMM and GMR -> ``(path, spread, ll)`` (eagerly,
@@ -668,7 +668,7 @@ def compare_starts(
     )
 
 
-@partial(jax.jit, static_argnames=("config", "n_components"))
+@single_run_jit(static_argnames=("config", "n_components"))
 def _start_plans(key, config: Config, demos_table, n_components: int, bias, start, R, p):
     """:func:`compare_starts`' two plans ``(2, B, T, 3)`` (table frame), one program:
     the table-frame GMR path at every table, and the TP-GMR path from each ``start

@@ -328,7 +328,7 @@ def calibrate_speed(
     if not target_mm > 0:
         raise ValueError(f"target_mm must be > 0, got {target_mm!r}")
 
-    @jax.jit
+    @single_run_jit  # a few calls of a short run: LLVM's lowest level compiles faster
     def level(log_speed):
         trials = sample(key, config, n_subjects, n_trials, subjects=subjects,
                         speed=jnp.exp(log_speed))  # fmt: skip
