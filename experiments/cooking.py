@@ -41,7 +41,7 @@ class Config(task.Config):
     thesis_trials: int = 15
     many_subjects: int = 20
     many_trials: int = 200
-    sweep_thresholds: int = 100  # thresholds x trials through the tables' one program
+    sweep_thresholds: int = 100  # thresholds x trials through one program
     sweep_trials: int = 1000
     sweep_max_mm: float = 400.0
     max_wrong: float = 5.0  # %, for the Bayesian comparison
@@ -322,7 +322,7 @@ def run_all(config):
             res["many_std" + tag] = _table(summary.std).tolist()
         if setup == 1 and config.drop_heights_mm:
             res["drop_height"] = drop_height_sensitivity(config, ks, setup)
-        # the sweep: sweep_thresholds x sweep_trials through the tables' program
+        # the sweep: sweep_thresholds x sweep_trials through one program (chunks of trials)
         sweep_th = jnp.linspace(0.005, config.sweep_max_mm / 1e3, config.sweep_thresholds)
         n_sub = 10
         sw = sample(
@@ -332,7 +332,7 @@ def run_all(config):
             subjects=random_cook_subjects(jax.random.fold_in(ks, 4), n_sub),
         )
         t0, c0 = time.perf_counter(), compile_seconds()
-        outcome = _line(config, sweep_th)(sw)  # the tables' program, compiled already
+        outcome = _line(config, sweep_th)(sw)
         tr, tc = time.perf_counter() - t0, compile_seconds() - c0
         res["sweep"] = {
             "thresholds_mm": (1e3 * np.asarray(sweep_th)).tolist(),

@@ -257,7 +257,7 @@ def evaluate_bayes(
 
 PREDICTORS = ("line", "bayes")
 EVAL_CHUNK = 256  # trials per call of evaluate_many's program
-THRESHOLD_BLOCK = 128  # thresholds per call (padded to a multiple of it)
+MIN_THRESHOLDS = 8  # thresholds per call at least (padded to a power of two)
 
 
 def evaluate_many(
@@ -266,32 +266,35 @@ def evaluate_many(
     *,
     predictor: str = "line",
     chunk: int = EVAL_CHUNK,
-    block: int = THRESHOLD_BLOCK,
+    min_block: int = MIN_THRESHOLDS,
     **settings,
 ) -> Outcome:
     """:func:`evaluate` (``predictor="line"``) or :func:`evaluate_bayes` (``"bayes"``)
     at ``thresholds`` (a scalar or ``(K,)``), called on ``chunk`` trials at a time with
-    the thresholds padded to a multiple of ``block`` (by repeating the last): every
-    trial set and every threshold count up to ``block`` runs through the one program
-    compiled for its ``settings`` (the predictor's keywords: ``min_motion``, ``window``,
-    ``dims``; ``beta``, ``dims``, ``model``; ``beta`` is traced). A trial's outcome at a
-    threshold depends on nothing else, so this is one call's outcome, the padding
-    dropped again. Not traceable (a loop of calls); for a sweep inside your own program
-    use the predictors themselves.
+    the thresholds padded (by repeating the last) to the next power of two, at least
+    ``min_block``: every trial set runs through the one program compiled for its
+    ``settings`` (the predictor's keywords: ``min_motion``, ``window``, ``dims``;
+    ``beta``, ``dims``, ``model``; ``beta`` is traced) and its threshold block, and any
+    number of thresholds through a few blocks (1-8, 9-16, 17-32, ...: a block costs
+    its size in the run, so they stay small). A trial's outcome at a threshold depends
+    on nothing else, so this is one call's outcome, the padding dropped again. Not
+    traceable (a loop of calls); for a sweep inside your own program use the
+    predictors themselves.
 
     Returns the :class:`Outcome` as NumPy arrays, ``(S, N)`` for a scalar threshold,
     else ``(S, N, K)``.
     """
     if predictor not in PREDICTORS:
         raise ValueError(f"predictor must be one of {PREDICTORS}, got {predictor!r}")
-    for name, v in (("chunk", chunk), ("block", block)):
+    for name, v in (("chunk", chunk), ("min_block", min_block)):
         if not isinstance(v, (int, np.integer)) or v < 1:
             raise ValueError(f"{name} must be an int >= 1, got {v!r}")
     th = np.asarray(thresholds, dtype=jnp.result_type(float))
     if th.ndim > 1 or th.size == 0:
         raise ValueError(f"thresholds must be a scalar or (K,) with K >= 1, got shape {th.shape}")
     flat = th.reshape(-1)
-    padded = np.concatenate([flat, np.repeat(flat[-1:], -flat.size % block)])
+    block = max(int(min_block), 1 << (flat.size - 1).bit_length())
+    padded = np.concatenate([flat, np.repeat(flat[-1:], block - flat.size)])
     if predictor == "line" and "beta" in settings:
         raise ValueError("beta is the Bayesian predictor's setting, not the line fit's")
     beta = np.asarray(settings.pop("beta", 50.0), dtype=th.dtype)

@@ -112,23 +112,26 @@ def test_sample_errors():
 
 
 def test_evaluate_many_is_one_call_through_one_program(trials):
-    """Chunks of 4 trials (small, so that the 6 trials cross a border) and blocks of 8
-    thresholds: every outcome equals one direct call's, and one program serves every
-    trial count and every threshold count up to 8."""
+    """Chunks of 4 trials (small, so that the 6 trials cross a border) and blocks of at
+    least 8 thresholds: every outcome equals one direct call's, and one program serves
+    every trial count and every threshold count up to 8; 9 thresholds take a block
+    of 16."""
     config, tr = trials
     th = jnp.array([0.02, 0.05, 0.1, 0.15, 0.3])
     kw = dict(min_motion=config.min_motion, window=config.window, dims=(0, 1))
-    many = T.evaluate_many(tr, th, chunk=4, block=8, **kw)
+    many = T.evaluate_many(tr, th, chunk=4, min_block=8, **kw)
     direct = T.evaluate(tr, th, **kw)
     before = T._chunk_outcome._cache_size()
     for a, b in zip(many, direct, strict=True):
         assert isinstance(a, np.ndarray) and a.shape == (2, 3, 5)
         np.testing.assert_array_equal(a, np.asarray(b))
     # a scalar threshold and fewer trials: (S, N) outcomes, the same program
-    one = T.evaluate_many(jax.tree.map(lambda a: a[:1], tr), 0.05, chunk=4, block=8, **kw)
+    one = T.evaluate_many(jax.tree.map(lambda a: a[:1], tr), 0.05, chunk=4, min_block=8, **kw)
     np.testing.assert_array_equal(one.step, np.asarray(direct.step)[:1, :, 1])
     assert T._chunk_outcome._cache_size() == before
-    bayes = T.evaluate_many(tr, [0.9, 0.99], predictor="bayes", beta=100.0, chunk=4, block=8)
+    nine = T.evaluate_many(tr, jnp.linspace(0.02, 0.3, 9), chunk=4, min_block=8, **kw)
+    assert nine.step.shape == (2, 3, 9) and T._chunk_outcome._cache_size() == before + 1
+    bayes = T.evaluate_many(tr, [0.9, 0.99], predictor="bayes", beta=100.0, chunk=4, min_block=8)
     ref = T.evaluate_bayes(tr, jnp.array([0.9, 0.99]), beta=100.0)
     for a, b in zip(bayes, ref, strict=True):
         np.testing.assert_array_equal(a, np.asarray(b))
@@ -144,5 +147,7 @@ def test_evaluate_many_errors(trials):
         T.evaluate_many(tr, [])
     with pytest.raises(ValueError, match="chunk"):
         T.evaluate_many(tr, 0.1, chunk=0)
+    with pytest.raises(ValueError, match="min_block"):
+        T.evaluate_many(tr, 0.1, min_block=0)
     with pytest.raises(ValueError, match="beta"):
         T.evaluate_many(tr, 0.1, beta=10.0)
