@@ -41,7 +41,7 @@ Programs that are called many times or run long stay at the default: the reachin
 task's executor (inverse kinematics at every step, then MJX) compiled in half the time
 at level 0 but ran 45 s longer; level 1 compiled only 20 % faster. The reaching task's
 other programs run once (the calibration, the bias grasps, the learning, the start
-plans, the sampler): at level 0 they compiled in 2.9 instead of 6.9 s (round 29, each
+plans, the sampler): at level 0 they compiled in 4.1 instead of 7.0 s (round 29, each
 experiment alone) and ran no longer; their numbers move by float rounding, which EM
 and the inverse kinematics amplify (the TP-GMM's spread of the reach error 0.173 ->
 0.166 mm, the calibration's residual 1.44849 -> 1.44845 mm; ``docs/speed.md``).
