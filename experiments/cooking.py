@@ -68,8 +68,8 @@ class Config(task.Config):
 def _line(config, thresholds_m, dims=None):
     """The line-fit predictor at ``thresholds_m`` (scalar or ``(K,)``) with the config's
     motion rule, in ``dims`` (default the config's: the table plane): ``trials ->
-    Outcome`` (NumPy), through the one program of :func:`~hrijax.tasks.cooking.evaluate_many`
-    that every call site, trial set and setup shares."""
+    Outcome`` (NumPy), through :func:`~hrijax.tasks.cooking.evaluate_many`'s programs (one
+    per setting and threshold block, shared by every call site, trial set and setup)."""
     dims = tuple(config.dims if dims is None else dims)
     return lambda trials: task.evaluate_many(
         trials, thresholds_m, min_motion=config.min_motion, window=config.window, dims=dims
