@@ -13,8 +13,8 @@ correct predictions only (as the thesis).
   ``jax.vmap(lambda d: evaluate(trials, d))(thresholds)`` is a sweep compiled once
   (a ``(K,)`` ``d_thresh`` does the same and shares the line fits);
   :func:`evaluate_bayes` the same for the Bayesian goal posterior (beyond the thesis);
-  :func:`evaluate_many` runs either on any number of trials and thresholds through one
-  program compiled for a fixed chunk of trials and a fixed block of thresholds;
+  :func:`evaluate_many` runs either on any number of trials and thresholds through the
+  programs compiled for a fixed chunk of trials and a few threshold blocks;
 - :func:`summarize` -> :class:`Summary`: eqs. 5.1/5.2 and the outcome shares (Tables
   5.1/5.2), per subject and across subjects.
 

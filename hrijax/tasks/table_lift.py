@@ -397,11 +397,8 @@ def tune(
     :class:`LiftParams` and the loss history (one value per step).
     """
 
-    def unpack(theta):
-        return LiftParams(jax.nn.sigmoid(theta[0]), jnp.exp(theta[1]), jnp.exp(theta[2]))
-
     def loss(theta):
-        rm = evaluate(trials, q_table, unpack(theta), arm=arm, predict=True, relax=relax).rmse
+        rm = evaluate(trials, q_table, _unpack(theta), arm=arm, predict=True, relax=relax).rmse
         return jnp.mean(rm**2)
 
     p = float(init.phi)
@@ -420,7 +417,13 @@ def tune(
     for _ in range(steps):
         theta, state, value = step(theta, state)
         history.append(float(value))
-    return jax.jit(unpack)(theta), history  # one program, not three eager ops
+    return _unpack(theta), history
+
+
+@jax.jit  # one program (compiled once per process), not three eager ops
+def _unpack(theta):
+    """:func:`tune`'s ``(logit phi, log q, log r)`` -> :class:`LiftParams`."""
+    return LiftParams(jax.nn.sigmoid(theta[0]), jnp.exp(theta[1]), jnp.exp(theta[2]))
 
 
 def confidence_drop(confidence, pause_step: int, threshold: float = 0.5):
